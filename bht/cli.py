@@ -1,0 +1,60 @@
+"""`bht`: one console script with subcommands. Errors print one line and exit non-zero."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from common.errors import BhtError
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are a single line on stderr (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+Command = Callable[[argparse.Namespace], int]
+
+
+def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]]:
+    from bht import tune
+
+    table: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]] = {
+        "tune": ("assess or design the impedance models (Sec. 3.2-3.3)", tune.add_arguments),
+    }
+    try:
+        from bht import experiment
+
+        table["experiment"] = ("run a paper experiment in lockstep simulation", experiment.add_arguments)
+    except ImportError:  # pragma: no cover - during bring-up of the simulation package
+        pass
+    return table
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="bht", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    for name, (helptext, add) in _commands().items():
+        p = sub.add_parser(name, help=helptext, description=helptext)
+        p.set_defaults(func=add(p))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except BhtError as exc:
+        print(f"bht {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"bht {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,236 @@
+"""Configuration models of the control core (pydantic v2, frozen, unknown fields rejected, SI units).
+
+The paper (Sharifi et al. 2018) fixes the impedance parameters of Tables 1-2 and Sec. 6.2 but gives no
+values for the BRAIC gains eta_1, eta_2, eta_3, H, gamma and mu_hat(0); ours are chosen and justified in
+docs/gains.md and kept in the presets below.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+from common.errors import ConfigError
+
+PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+# A scalar (same on every task axis) or one value per Cartesian task axis.
+
+
+def _as_tuple(v: object) -> object:
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return (float(v),)
+    if isinstance(v, list):
+        return tuple(v)
+    return v
+
+
+PerAxis = Annotated[tuple[PositiveFloat, ...], BeforeValidator(_as_tuple), Field(min_length=1)]
+
+
+class Frozen(BaseModel):
+    """Base: immutable, no unknown fields, no NaN/Inf."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+def per_axis(value: float | tuple[float, ...], n: int) -> np.ndarray:
+    """Broadcast a scalar-or-per-axis parameter to an (n,) array."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        return np.full(n, float(arr[0]))
+    if arr.size != n:
+        raise ConfigError(f"per-axis parameter has {arr.size} values; expected 1 or {n}")
+    return arr.copy()
+
+
+class Impedance(Frozen):
+    """Second-order reference impedance m x'' + c x' + k x = f (Eqs. 8-9), scalar or per axis.
+
+    m [kg], c [N s/m], k [N/m]; all strictly positive so the model is stable (Sec. 3.1).
+    """
+
+    m: PerAxis = Field(description="virtual mass [kg]")
+    c: PerAxis = Field(description="virtual damping [N s/m]")
+    k: PerAxis = Field(description="virtual stiffness [N/m]")
+
+    @model_validator(mode="after")
+    def _same_length(self) -> Impedance:
+        sizes = {len(v) for v in (self.m, self.c, self.k) if len(v) > 1}
+        if len(sizes) > 1:
+            raise ValueError(f"m, c and k given per axis must have the same length, got {sorted(sizes)}")
+        return self
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(m, c, k) as (n,) arrays."""
+        return per_axis(self.m, n), per_axis(self.c, n), per_axis(self.k, n)
+
+    @property
+    def omega_n(self) -> np.ndarray:
+        """Natural frequency sqrt(k/m) [rad/s] per given axis."""
+        n = _n_axes(self)
+        m, _, k = self.arrays(n)
+        return np.sqrt(k / m)
+
+    @property
+    def zeta(self) -> np.ndarray:
+        """Damping ratio c / (2 sqrt(m k)) per given axis."""
+        n = _n_axes(self)
+        m, c, k = self.arrays(n)
+        return c / (2.0 * np.sqrt(m * k))
+
+
+def _n_axes(imp: Impedance) -> int:
+    return max(len(v) for v in (imp.m, imp.c, imp.k))
+
+
+class Scaling(Frozen):
+    """Position scaling k_p (Eq. 8: x_imp_s - k_p x_m) and force scaling k_f (Eq. 9)."""
+
+    k_p: float = Field(default=0.7, gt=0.0, le=10.0, description="position scaling [-]")
+    k_f: float = Field(default=2.0, gt=0.0, le=100.0, description="force scaling [-]")
+
+
+class HeartBand(Frozen):
+    """The patient's heart-rate band [beats/min] the impedance models are tuned against (Sec. 3.3)."""
+
+    hr_min_bpm: float = Field(default=60.0, gt=10.0, le=300.0)
+    hr_max_bpm: float = Field(default=100.0, gt=10.0, le=300.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> HeartBand:
+        if self.hr_min_bpm > self.hr_max_bpm:
+            raise ValueError(
+                f"hr_min_bpm ({self.hr_min_bpm}) must not exceed hr_max_bpm ({self.hr_max_bpm})"
+            )
+        return self
+
+    @property
+    def omega_min(self) -> float:
+        """Lowest heart frequency omega_HB,min [rad/s]."""
+        return 2.0 * math.pi * self.hr_min_bpm / 60.0
+
+    @property
+    def omega_max(self) -> float:
+        """Highest heart frequency omega_HB,max [rad/s]."""
+        return 2.0 * math.pi * self.hr_max_bpm / 60.0
+
+
+class Adaptation(Frozen):
+    """Adaptation laws (22) for beta_hat and (24) for mu_hat, with optional robustness modifications.
+
+    law = "pure": exactly (22) and (24). law = "robust": the same laws with
+    - a dead-zone: no adaptation while ||eps||_inf < dead_zone [m/s] (noise and the tanh boundary
+      layer cannot drive slow drift), and
+    - projection: beta_hat kept in the box beta_hat(0) +/- (beta_rel |beta_hat(0)| + beta_abs), and
+      mu_hat in [0, mu_max]. A box projection with a diagonal H keeps V of Eq. (19) non-increasing.
+    """
+
+    law: Literal["pure", "robust"] = "robust"
+    H: PerAxis = Field(
+        default=(0.05,), description="adaptation gain matrix H (diagonal; scalar = same on all)"
+    )
+    gamma: PositiveFloat = Field(default=2.0, description="robust-gain adaptation rate gamma [N s/m]")
+    mu0: PositiveFloat = Field(default=0.05, description="initial robust gain mu_hat(0) [N]")
+    dead_zone: NonNegFloat = Field(default=2e-3, description="dead-zone on ||eps||_inf [m/s]")
+    beta_rel: NonNegFloat = Field(default=1.0, description="projection box, relative half-width")
+    beta_abs: NonNegFloat = Field(default=0.05, description="projection box, absolute half-width")
+    mu_max: PositiveFloat = Field(default=5.0, description="upper bound of mu_hat [N]")
+
+
+class Gains(Frozen):
+    """BRAIC gains of Eqs. (10)-(16): eta_1 [1/s], eta_2 [1/s^2], eta_3 [1/s], tanh slope [s/m]."""
+
+    eta1: PositiveFloat = Field(default=40.0, description="eta_1 of Eq. (10) [1/s]")
+    eta2: PositiveFloat = Field(default=400.0, description="eta_2 of Eq. (10) [1/s^2]")
+    eta3: PositiveFloat = Field(default=40.0, description="eta_3 of Eqs. (12)-(13) [1/s]")
+    tanh_slope: PositiveFloat = Field(
+        default=150.0, description="sgn(eps) replaced by tanh(slope eps) (paper: 150) [s/m]"
+    )
+    adaptation: Adaptation = Adaptation()
+
+
+class Side(Frozen):
+    """One robot's reference impedance and its controller gains."""
+
+    impedance: Impedance
+    gains: Gains = Gains()
+
+
+class Bilateral(Frozen):
+    """Both impedance models, the scaling and the heart band they are tuned for."""
+
+    name: str = "custom"
+    description: str = ""
+    master: Side
+    slave: Side
+    scaling: Scaling = Scaling()
+    heart_band: HeartBand = HeartBand()
+
+
+# ---------------------------------------------------------------------------------------------
+# Presets. Impedances are the paper's; gains are ours (docs/gains.md).
+# ---------------------------------------------------------------------------------------------
+MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0)
+SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0)
+
+_TABLE1_MASTER = Impedance(m=16.0, c=11.2, k=4.0)
+_TABLE1_SLAVE = Impedance(m=0.04, c=2.8, k=100.0)
+
+PRESETS: dict[str, Bilateral] = {
+    "table1": Bilateral(
+        name="table1",
+        description="Table 1, Sec. 6.1: normal heart rate 60-100 bpm",
+        master=Side(impedance=_TABLE1_MASTER, gains=MASTER_GAINS),
+        slave=Side(impedance=_TABLE1_SLAVE, gains=SLAVE_GAINS),
+        heart_band=HeartBand(hr_min_bpm=60.0, hr_max_bpm=100.0),
+    ),
+    "table2": Bilateral(
+        name="table2",
+        description="Table 2, Sec. 6.4: high heart rate 100-180 bpm (c_s as printed: zeta_s = 0.22)",
+        master=Side(impedance=Impedance(m=4.0, c=5.6, k=4.0), gains=MASTER_GAINS),
+        slave=Side(impedance=Impedance(m=0.011, c=0.467, k=100.0), gains=SLAVE_GAINS),
+        heart_band=HeartBand(hr_min_bpm=100.0, hr_max_bpm=180.0),
+    ),
+    "slave-sluggish": Bilateral(
+        name="slave-sluggish",
+        description="Sec. 6.2 first case: slave omega_n = 2 rad/s (m_s = 25, c_s = 70, k_s = 100)",
+        master=Side(impedance=_TABLE1_MASTER, gains=MASTER_GAINS),
+        slave=Side(impedance=Impedance(m=25.0, c=70.0, k=100.0), gains=SLAVE_GAINS),
+        heart_band=HeartBand(hr_min_bpm=60.0, hr_max_bpm=100.0),
+    ),
+    "master-soft": Bilateral(
+        name="master-soft",
+        description="Sec. 6.2 second case: soft master k_m = 1 (m_m = 4, c_m = 2.8)",
+        master=Side(impedance=Impedance(m=4.0, c=2.8, k=1.0), gains=MASTER_GAINS),
+        slave=Side(impedance=_TABLE1_SLAVE, gains=SLAVE_GAINS),
+        heart_band=HeartBand(hr_min_bpm=60.0, hr_max_bpm=100.0),
+    ),
+}
+
+
+def preset(name: str) -> Bilateral:
+    """The named preset; ConfigError listing the valid names otherwise."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(
+            f"unknown preset {name!r}; valid presets: {', '.join(sorted(PRESETS))}"
+        ) from None
+
+
+def describe_validation_error(err: ValidationError) -> str:
+    """One line naming the first offending field and what is accepted (for CLI messages)."""
+    e = err.errors()[0]
+    loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+    ctx = e.get("ctx") or {}
+    bounds = ", ".join(f"{k} {v}" for k, v in ctx.items() if k in ("gt", "ge", "lt", "le"))
+    accepted = f" (accepted: {bounds})" if bounds else ""
+    msg = str(e["msg"]).removeprefix("Value error, ")
+    if not e["loc"] or isinstance(e.get("input"), dict):
+        return f"{loc}: {msg}{accepted}"
+    return f"{loc}: {msg}{accepted}; got {e.get('input')!r}"
+
