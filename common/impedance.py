@@ -11,7 +11,8 @@ Discretisation is exact for the assumed input between samples (no forward Euler)
 [t_k, t_k+1] the input is the quadratic through the samples u_{k-1}, u_k, u_{k+1} (a causal choice at
 tick k+1, when u_{k+1} has just been measured). The state transition and the three input columns come
 from one matrix exponential of an augmented system, so piecewise-constant and piecewise-linear
-inputs (steps, ramps) are reproduced exactly at the samples, and a sinusoid of frequency w has a
+inputs (steps, ramps) are reproduced exactly at the samples (a kink inside the three-sample window
+costs one interval of quadratic approximation), and a sinusoid of frequency w has a
 relative error of order (w T)^3 (1e-8 at 70 bpm and 1 kHz; a zero-order hold would give w T / 2,
 3.7e-3). The acceleration returned is the model's own, (u - c e' - k e) / m, at the sample instant.
 """

@@ -1,0 +1,37 @@
+# Quick start:  make demo   (sets up and runs the main job)
+#               make test   (sets up and runs every test)
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+OUT    ?= out
+
+.PHONY: demo test bench lint venv sysdeps clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+# Debian tools some tests need (virtual screen + software renderer for the Rerun viewer,
+# iproute2 for network namespaces). Installed only when missing and when we are root.
+sysdeps:
+	@sh scripts/sysdeps.sh
+
+demo: $(STAMP)
+	$(VENV)/bin/bht experiment table1 --out $(OUT)/table1
+
+test: $(STAMP) sysdeps
+	$(VENV)/bin/pytest -q
+
+bench: $(STAMP)
+	$(PY) scripts/bench_step.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

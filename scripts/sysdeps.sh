@@ -1,0 +1,17 @@
+#!/bin/sh
+# Install the Debian packages the tests use, only if missing. Safe to run repeatedly.
+set -e
+need=""
+command -v xvfb-run >/dev/null 2>&1 || need="$need xvfb xauth"
+[ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || [ -e /usr/share/vulkan/icd.d/lvp_icd.json ] || need="$need mesa-vulkan-drivers"
+command -v ip >/dev/null 2>&1 || need="$need iproute2"
+[ -z "$need" ] && exit 0
+if [ "$(id -u)" != "0" ]; then
+  echo "sysdeps: missing$need (not root: tests that need them will be skipped)"; exit 0
+fi
+if ! command -v apt-get >/dev/null 2>&1; then
+  echo "sysdeps: missing$need and no apt-get (tests that need them will be skipped)"; exit 0
+fi
+echo "sysdeps: installing$need"
+apt-get update -qq >/dev/null
+DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $need >/dev/null
