@@ -1,0 +1,405 @@
+"""Rigid-body dynamics of the master and slave arms, Eqs. (1)-(7) of Sharifi et al. (2018).
+
+Joint space, Eqs. (1)-(2) (left-hand side)::
+
+    M(q) qdd + C(q, qd) qd + G(q) + F(qd)
+
+Cartesian (end-effector) space, Eqs. (3)-(4), related to joint space by Eq. (6)::
+
+    M_x = J^-T M J^-1                     G_x = J^-T G
+    C_x = J^-T (C - M J^-1 J_dot) J^-1    F_x = J^-T F
+
+Property 1, Eq. (7): ``M psi1 + C(q, qd) psi2 + G + F(qd) = Y(q, qd, psi1, psi2) beta``.
+Property 2: ``M_dot - 2 C`` and ``M_x_dot - 2 C_x`` are skew-symmetric (Christoffel C).
+
+Everything is computed by Pinocchio 4.1 on a model built from an MJCF file; this module is the only
+place in ``common/`` that imports Pinocchio.  SI units throughout: q in rad, qd in rad/s, torques
+in N m, task positions in m (linear axes) or rad (angular axes), task forces in N or N m.
+
+Conventions
+-----------
+* Task axes index the 6-D spatial velocity ``[vx, vy, vz, wx, wy, wz]`` of the end-effector frame
+  expressed in the world frame at the frame origin (Pinocchio ``LOCAL_WORLD_ALIGNED``).  A MuJoCo
+  site becomes a Pinocchio frame with the same name and placement, so the same site is meant.
+* For linear axes the task position is the world position of the frame.  For angular axes it is
+  the rotation vector ``log3(R)`` of the frame orientation; its derivative equals the world angular
+  velocity only to first order around R = I (fine for the 6/7-DOF cost benchmarks, not for large
+  rotations).
+* Friction, per joint: ``F(qd) = fv * qd + fc * tanh(qd / V_EPS_RAD_S)`` (viscous plus smoothed
+  Coulomb), identical in ``friction`` and in the friction columns of the regressor.
+* Parameter vector ``beta`` (length ``n_params = 10 * n_bodies + 2 * n``): for each moving body
+  (one per joint; jointless MJCF bodies are merged into their parent by Pinocchio) the 10 values
+  ``[m, m c_x, m c_y, m c_z, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]`` about the joint frame, in joint order,
+  then ``fv`` (n), then ``fc`` (n).  Only a linear combination of ``beta`` is identifiable (e.g.
+  the parameters of the slave's first body that act only through the z axis); adaptation needs
+  no identifiability, only the linear parameterisation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from common.errors import ConfigError, DynamicsError, SingularJacobianError
+
+FloatArray = npt.NDArray[np.float64]
+ArrayLike = npt.ArrayLike
+
+V_EPS_RAD_S: Final[float] = 1e-3
+"""Velocity scale of the smoothed Coulomb friction ``fc * tanh(qd / V_EPS_RAD_S)``, rad/s."""
+
+SIGMA_MIN: Final[float] = 1e-2
+"""Default singularity threshold on the smallest singular value of the task Jacobian (m/rad for
+linear rows, rad/rad for angular rows).  For the slave arm it is reached at an elbow angle of
+about 0.08 rad (4.6 degrees) from the stretched configuration."""
+
+_N_INERTIAL: Final[int] = 10  # dynamic parameters per body
+
+
+@dataclass(frozen=True, eq=False)
+class CartesianDynamics:
+    """End-effector dynamics matrices of Eqs. (3)-(4), computed from joint space by Eq. (6).
+
+    Attributes:
+        M_x: task-space inertia ``J^-T M J^-1``, (k, k), kg (linear) / kg m^2 (angular).
+        C_x: task-space Coriolis/centrifugal matrix ``J^-T (C - M J^-1 J_dot) J^-1``, (k, k).
+        G_x: task-space gravity force ``J^-T G``, (k,), N.
+        F_x: task-space friction force ``J^-T F(qd)``, (k,), N.
+        J: task Jacobian, (k, n).
+        J_dot: its time derivative, (k, n).
+    """
+
+    M_x: FloatArray  # (k,k)
+    C_x: FloatArray  # (k,k)
+    G_x: FloatArray  # (k,)
+    F_x: FloatArray  # (k,)
+    J: FloatArray  # (k,n)
+    J_dot: FloatArray  # (k,n)
+
+
+class TaskKinematics(NamedTuple):
+    """Task-space kinematics from one forward pass (a tuple ``(x, x_dot, J, J_dot)``).
+
+    Attributes:
+        x: task position, (k,), m (linear axes) or rad (rotation vector, angular axes).
+        x_dot: task velocity ``J qd``, (k,), m/s or rad/s (world angular velocity).
+        J: task Jacobian, (k, n).
+        J_dot: its time derivative, (k, n).
+    """
+
+    x: FloatArray  # (k,)
+    x_dot: FloatArray  # (k,)
+    J: FloatArray  # (k,n)
+    J_dot: FloatArray  # (k,n)
+
+
+def _vec(a: ArrayLike) -> FloatArray:
+    return np.asarray(a, dtype=np.float64)
+
+
+class RobotDynamics:
+    """Joint- and task-space dynamics of one serial arm (Eqs. (1)-(7)) on a cached Pinocchio model.
+
+    Attributes:
+        model: the Pinocchio model (pure rigid body: no armature, damping or friction).
+        n: number of joints.
+        k: number of task dimensions, ``len(task_axes)``.
+        n_bodies: number of moving bodies (one per joint).
+        n_params: length of ``beta``, ``10 * n_bodies + 2 * n``.
+        task_axes: rows of the 6-D world-aligned spatial velocity used as task space.
+        damping: maximum damping of the damped least-squares inverse near a singularity
+            (0: raise ``SingularJacobianError`` instead).
+        sigma_min: singularity threshold on the smallest singular value of J.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        ee_frame: str,
+        task_axes: Sequence[int],
+        damping: float = 0.0,
+        sigma_min: float = SIGMA_MIN,
+    ) -> None:
+        """Wrap a Pinocchio model whose joints are all 1-DOF (hinges), gravity already set.
+
+        Raises:
+            ConfigError: unknown frame, bad task axes, negative damping or non-1-DOF joints.
+        """
+        if not (model.nq == model.nv == model.njoints - 1):
+            raise ConfigError(
+                f"model {model.name!r}: every joint must be 1-DOF (hinge); got nq={model.nq}, "
+                f"nv={model.nv}, joints={model.njoints - 1}"
+            )
+        if not model.existFrame(ee_frame):
+            names = [f.name for f in model.frames]
+            raise ConfigError(f"ee_frame {ee_frame!r} not in model; frames are {names}")
+        axes = tuple(int(a) for a in task_axes)
+        if not axes or len(set(axes)) != len(axes) or not all(0 <= a < 6 for a in axes):
+            raise ConfigError(f"task_axes {task_axes!r}: need distinct values in 0..5")
+        if damping < 0.0 or sigma_min <= 0.0:
+            raise ConfigError(
+                f"damping={damping} must be >= 0 and sigma_min={sigma_min} must be > 0"
+            )
+        self.model: pin.Model = model
+        self._data: pin.Data = model.createData()
+        self._fid: int = model.getFrameId(ee_frame)
+        self.ee_frame: str = ee_frame
+        self.task_axes: tuple[int, ...] = axes
+        self._rows = np.array(axes, dtype=np.intp)
+        self._linear_only: bool = all(a < 3 for a in axes)
+        self.n: int = model.nv
+        self.k: int = len(axes)
+        self.n_bodies: int = model.njoints - 1
+        self.n_params: int = _N_INERTIAL * self.n_bodies + 2 * self.n
+        self.damping: float = float(damping)
+        self.sigma_min: float = float(sigma_min)
+        self._zeros: FloatArray = np.zeros(self.n)
+        self._diag: npt.NDArray[np.intp] = np.arange(self.n)
+
+    @classmethod
+    def from_mjcf(
+        cls,
+        path: str | Path,
+        ee_frame: str,
+        task_axes: Sequence[int],
+        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        damping: float = 0.0,
+        sigma_min: float = SIGMA_MIN,
+    ) -> RobotDynamics:
+        """Build from an MJCF file (Pinocchio ignores the MJCF gravity option, so pass it here).
+
+        Args:
+            path: MJCF file.
+            ee_frame: end-effector frame, i.e. a site name of the MJCF.
+            task_axes: indices into ``[vx, vy, vz, wx, wy, wz]`` (world-aligned).
+            gravity: gravity acceleration in the world frame, m/s^2.
+            damping: maximum damped-least-squares damping near singularities (see
+                ``task_inverse``); 0 raises ``SingularJacobianError`` there instead.
+            sigma_min: singularity threshold on the smallest singular value of J.
+        """
+        model = pin.buildModelFromMJCF(str(path))
+        model.gravity.linear = _vec(gravity)
+        return cls(model, ee_frame, task_axes, damping=damping, sigma_min=sigma_min)
+
+    # ---- joint space, Eqs. (1)-(2) -------------------------------------------------------
+
+    def mass(self, q: ArrayLike) -> FloatArray:
+        """Joint-space inertia matrix M(q), (n, n), symmetric positive definite (CRBA)."""
+        return pin.crba(self.model, self._data, _vec(q))  # (n,n)
+
+    def coriolis(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
+        """Coriolis/centrifugal matrix C(q, qd), (n, n), from Christoffel symbols.
+
+        Christoffel-consistent: ``M_dot = C + C^T``, so ``M_dot - 2C`` is skew (Property 2).
+        """
+        return pin.computeCoriolisMatrix(self.model, self._data, _vec(q), _vec(v))  # (n,n)
+
+    def gravity(self, q: ArrayLike) -> FloatArray:
+        """Gravity torque G(q), (n,), N m."""
+        return pin.computeGeneralizedGravity(self.model, self._data, _vec(q))  # (n,)
+
+    def friction(self, v: ArrayLike, fv: ArrayLike, fc: ArrayLike) -> FloatArray:
+        """Friction torque ``F(qd) = fv qd + fc tanh(qd / V_EPS_RAD_S)``, (n,), N m.
+
+        Args:
+            v: joint velocity qd, (n,), rad/s.
+            fv: viscous coefficients, scalar or (n,), N m s/rad.
+            fc: Coulomb levels, scalar or (n,), N m.
+        """
+        qd = _vec(v)
+        return _vec(fv) * qd + _vec(fc) * np.tanh(qd / V_EPS_RAD_S)  # (n,)
+
+    def inverse_dynamics(
+        self,
+        q: ArrayLike,
+        v: ArrayLike,
+        a: ArrayLike,
+        fv: ArrayLike | None = None,
+        fc: ArrayLike | None = None,
+    ) -> FloatArray:
+        """Left side of Eqs. (1)-(2): ``M a + C qd + G + F(qd)`` (RNEA plus friction), (n,), N m."""
+        tau = pin.rnea(self.model, self._data, _vec(q), _vec(v), _vec(a))
+        if fv is not None or fc is not None:
+            tau = tau + self.friction(v, 0.0 if fv is None else fv, 0.0 if fc is None else fc)
+        return tau  # (n,)
+
+    # ---- task-space kinematics ------------------------------------------------------------
+
+    def _task_x(self) -> FloatArray:
+        oMf = self._data.oMf[self._fid]
+        if self._linear_only:
+            return oMf.translation[self._rows]
+        x6 = np.concatenate((oMf.translation, pin.log3(oMf.rotation)))
+        return x6[self._rows]  # (k,)
+
+    def task_position(self, q: ArrayLike) -> FloatArray:
+        """Task position x(q), (k,): frame position (m) on linear axes, ``log3(R)`` (rad) on
+        angular axes (first-order valid, see module docstring)."""
+        pin.framesForwardKinematics(self.model, self._data, _vec(q))
+        return self._task_x()
+
+    def jacobian(self, q: ArrayLike) -> FloatArray:
+        """Task Jacobian J(q), (k, n): the task rows of the LOCAL_WORLD_ALIGNED frame Jacobian."""
+        J6 = pin.computeFrameJacobian(
+            self.model, self._data, _vec(q), self._fid, pin.LOCAL_WORLD_ALIGNED
+        )
+        return J6[self._rows]  # (k,n)
+
+    def jacobian_dot(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
+        """Time derivative J_dot(q, qd) of the task Jacobian, (k, n), 1/s times J's units."""
+        pin.computeJointJacobiansTimeVariation(self.model, self._data, _vec(q), _vec(v))
+        pin.updateFramePlacement(self.model, self._data, self._fid)
+        dJ6 = pin.getFrameJacobianTimeVariation(
+            self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED
+        )
+        return dJ6[self._rows]  # (k,n)
+
+    def kinematics(self, q: ArrayLike, v: ArrayLike) -> TaskKinematics:
+        """x, x_dot = J qd, J and J_dot from a single forward-kinematics pass."""
+        qv, vv = _vec(q), _vec(v)
+        pin.computeJointJacobiansTimeVariation(self.model, self._data, qv, vv)
+        pin.updateFramePlacement(self.model, self._data, self._fid)
+        J = pin.getFrameJacobian(self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED)
+        dJ = pin.getFrameJacobianTimeVariation(
+            self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED
+        )
+        J = J[self._rows]  # (k,n)
+        return TaskKinematics(self._task_x(), J @ vv, J, dJ[self._rows])
+
+    def task_inverse(self, J: ArrayLike) -> FloatArray:
+        """Inverse of the task Jacobian used for ``J^-1`` in Eq. (6), (n, k).
+
+        With the SVD ``J = U diag(s) V^T``:
+
+        * ``s_min >= sigma_min``: ``V diag(1/s) U^T`` -- the exact inverse when J is square, the
+          right pseudo-inverse ``J^T (J J^T)^-1`` when ``k < n`` (redundant arm).
+        * ``s_min < sigma_min`` and ``damping == 0``: raise ``SingularJacobianError``.
+        * ``s_min < sigma_min`` and ``damping > 0``: damped least squares
+          ``V diag(s / (s^2 + lam^2)) U^T`` with the variable damping
+          ``lam^2 = damping^2 (1 - (s_min / sigma_min)^2)`` (Chiaverini 1994), which is continuous
+          at the threshold and equals ``damping`` at the singularity.  Always finite.
+
+        Raises:
+            SingularJacobianError: near-singular J with ``damping == 0``.
+            DynamicsError: J holds NaN or inf.
+        """
+        Jm = _vec(J)
+        if not np.isfinite(Jm).all():
+            raise DynamicsError("task Jacobian holds NaN or inf (check q and qd)")
+        U, s, Vt = np.linalg.svd(Jm, full_matrices=False)  # (k,r) (r,) (r,n)
+        s_min = float(s[-1])
+        if s_min >= self.sigma_min:
+            return (Vt.T / s) @ U.T  # (n,k)
+        if self.damping == 0.0:
+            raise SingularJacobianError(
+                f"task Jacobian of {self.ee_frame!r} near singular: smallest singular value "
+                f"{s_min:.3g} < sigma_min={self.sigma_min:.3g}; use damping > 0 for a damped "
+                "least-squares inverse"
+            )
+        lam2 = self.damping**2 * (1.0 - (s_min / self.sigma_min) ** 2)
+        return (Vt.T * (s / (s * s + lam2))) @ U.T  # (n,k)
+
+    # ---- task space, Eq. (6) ---------------------------------------------------------------
+
+    def cartesian(
+        self,
+        q: ArrayLike,
+        v: ArrayLike,
+        fv: ArrayLike | None = None,
+        fc: ArrayLike | None = None,
+    ) -> CartesianDynamics:
+        """End-effector dynamics of Eqs. (3)-(4) via Eq. (6).
+
+        ``M_x = J^-T M J^-1``, ``C_x = J^-T (C - M J^-1 J_dot) J^-1``, ``G_x = J^-T G``,
+        ``F_x = J^-T F(qd)``, with ``J^-1`` from ``task_inverse`` (for a redundant arm this is
+        the pseudo-inverse, and M_x is then not the dynamically consistent ``(J M^-1 J^T)^-1``).
+        Friction is zero when fv and fc are both None.
+        """
+        qv, vv = _vec(q), _vec(v)
+        kin = self.kinematics(qv, vv)
+        M = self.mass(qv)
+        C = self.coriolis(qv, vv)
+        G = self.gravity(qv)
+        Ji = self.task_inverse(kin.J)  # (n,k)
+        JiT = Ji.T  # (k,n)
+        M_x = JiT @ M @ Ji
+        C_x = JiT @ (C - M @ Ji @ kin.J_dot) @ Ji
+        G_x = JiT @ G
+        if fv is None and fc is None:
+            F_x = np.zeros(self.k)
+        else:
+            F = self.friction(vv, 0.0 if fv is None else fv, 0.0 if fc is None else fc)
+            F_x = JiT @ F
+        return CartesianDynamics(M_x=M_x, C_x=C_x, G_x=G_x, F_x=F_x, J=kin.J, J_dot=kin.J_dot)
+
+    # ---- linear parameterisation, Property 1 / Eq. (7) -------------------------------------
+
+    def regressor(self, q: ArrayLike, v: ArrayLike, psi1: ArrayLike, psi2: ArrayLike) -> FloatArray:
+        """Regressor Y(q, qd, psi1, psi2) of Eq. (7), (n, n_params).
+
+        ``Y beta = M(q) psi1 + C(q, qd) psi2 + G(q) + F(qd)``.  Pinocchio's joint-torque regressor
+        ``Y_p(q, v, a)`` gives ``M a + C(q, v) v + G``; since ``C(q, v) w`` is a symmetric bilinear
+        form in (v, w) for the Christoffel C, polarisation gives the exact identity
+
+            ``Y = Y_p(q, 0, psi1) + 1/4 [Y_p(q, qd + psi2, 0) - Y_p(q, qd - psi2, 0)]``
+
+        (gravity cancels in the difference), followed by the friction columns ``diag(qd)`` and
+        ``diag(tanh(qd / V_EPS_RAD_S))``.
+        """
+        qv, vv, p1, p2 = _vec(q), _vec(v), _vec(psi1), _vec(psi2)
+        m, d, z = self.model, self._data, self._zeros
+        nb = _N_INERTIAL * self.n_bodies
+        Y = np.zeros((self.n, self.n_params))
+        Y[:, :nb] = pin.computeJointTorqueRegressor(m, d, qv, z, p1)
+        Yp = pin.computeJointTorqueRegressor(m, d, qv, vv + p2, z)
+        Ym = pin.computeJointTorqueRegressor(m, d, qv, vv - p2, z)
+        Y[:, :nb] += 0.25 * (Yp - Ym)
+        i = self._diag
+        Y[i, nb + i] = vv
+        Y[i, nb + self.n + i] = np.tanh(vv / V_EPS_RAD_S)
+        return Y
+
+    def parameters(self, fv: ArrayLike | None = None, fc: ArrayLike | None = None) -> FloatArray:
+        """Parameter vector beta of the loaded model, (n_params,), in the regressor's order.
+
+        Per body (joint order) Pinocchio's ``Inertia.toDynamicParameters()``:
+        ``[m, m c (3), Ixx, Ixy, Iyy, Ixz, Iyz, Izz]`` about the joint frame (kg, kg m, kg m^2);
+        then the viscous ``fv`` (n, N m s/rad) and Coulomb ``fc`` (n, N m) coefficients,
+        default 0.
+        """
+        inertial = [self.model.inertias[j].toDynamicParameters() for j in range(1, self.n + 1)]
+        fric = np.zeros(2 * self.n)
+        if fv is not None:
+            fric[: self.n] = _vec(fv)
+        if fc is not None:
+            fric[self.n :] = _vec(fc)
+        return np.concatenate([*inertial, fric])  # (n_params,)
+
+    def with_parameter_error(
+        self,
+        rng: np.random.Generator,
+        rel: float,
+        fv: ArrayLike | None = None,
+        fc: ArrayLike | None = None,
+    ) -> FloatArray:
+        """beta with a physically consistent per-body error, for simulated model mismatch.
+
+        Each body's 10 inertial parameters (mass, first moment, inertia) are scaled by the same
+        factor ``1 + u``, ``u ~ U(-rel, rel)``: the body keeps its COM and stays physically
+        valid (positive mass, positive-definite inertia).  Friction entries are fv, fc as given.
+
+        Raises:
+            ConfigError: rel outside [0, 1).
+        """
+        if not 0.0 <= rel < 1.0:
+            raise ConfigError(f"rel={rel}: the relative parameter error must be in [0, 1)")
+        beta = self.parameters(fv, fc)
+        factors = 1.0 + rng.uniform(-rel, rel, self.n_bodies)
+        beta[: _N_INERTIAL * self.n_bodies] *= np.repeat(factors, _N_INERTIAL)
+        return beta
