@@ -355,11 +355,12 @@ class RobotDynamics:
         qv, vv, p1, p2 = _vec(q), _vec(v), _vec(psi1), _vec(psi2)
         m, d, z = self.model, self._data, self._zeros
         nb = _N_INERTIAL * self.n_bodies
-        Y = np.zeros((self.n, self.n_params))
-        Y[:, :nb] = pin.computeJointTorqueRegressor(m, d, qv, z, p1)
         Yp = pin.computeJointTorqueRegressor(m, d, qv, vv + p2, z)
-        Ym = pin.computeJointTorqueRegressor(m, d, qv, vv - p2, z)
-        Y[:, :nb] += 0.25 * (Yp - Ym)
+        Yp -= pin.computeJointTorqueRegressor(m, d, qv, vv - p2, z)
+        Yp *= 0.25
+        Yp += pin.computeJointTorqueRegressor(m, d, qv, z, p1)
+        Y = np.zeros((self.n, self.n_params))
+        Y[:, :nb] = Yp
         i = self._diag
         Y[i, nb + i] = vv
         Y[i, nb + self.n + i] = np.tanh(vv / V_EPS_RAD_S)
