@@ -1,0 +1,436 @@
+"""The human operator at the master: a scripted surgeon's hand holding the stylus.
+
+The paper's experiments have a person move the PHANToM in the x-y plane, touch the beating
+tissue, hold a stapling force, and let go (Figs. 5-6). This module stands in for that person.
+Each 1 ms step it returns the hand's muscular force on the handle (world frame, N):
+
+    f_hand = k_h (x_intent - x) + c_h (v_intent - v)
+
+the passive arm impedance about an intended hand position (van Beek et al. 2015: 135 N/m,
+6.5 N·s/m, 0.55 kg). The hand *mass* is not integrated here: the MuJoCo scene welds a 0.55 kg
+hand body (``hand_mass_kg``) to the handle and this model supplies only the muscle force.
+
+Felt-force sign convention
+--------------------------
+``felt_force`` given to :meth:`Surgeon.step` is the force vector (3,) [N, world] that the
+device's handle applies to the hand. The scalar the surgeon regulates is
+
+    f_felt = -felt_force · approach_axis
+
+so ``f_felt > 0`` means the device pushes the hand back, against the approach direction.
+
+Task script (phases, exposed as :attr:`Surgeon.phase`)
+------------------------------------------------------
+``approach``  intent still for ``start_delay_s``, then a minimum-jerk move of
+              ``approach_distance_m`` along ``approach_axis`` plus ``lateral_offset_m`` (so x and
+              y both move, as in Fig. 5) over ``approach_s``; then it creeps on along the axis at
+              ``creep_speed_m_s``. Ends when the *perceived* (delayed) felt force exceeds
+              ``contact_threshold_n``; if that has not happened by ``contact_timeout_s`` the
+              surgeon gives up and retracts (``hold_window`` stays ``None``).
+``contact``   force regulation (below) has started. Ends when the surgeon judges the force
+              steady: at least ``settle_s`` after contact, the perceived force averaged over
+              the last ``settle_window_s`` is within ``settle_band_fraction`` of the target;
+              at the latest ``settle_max_s`` after contact. (With a heavy rendered master the
+              free-space felt force - inertia, damping, the k_m spring - can exceed the 0.2 N
+              threshold, so ``contact`` may start before the tool touches; regulation then
+              pushes on at ~K_i * target until it does, and this gate keeps that transient
+              out of the hold window.)
+``hold``      stapling: regulation continues for ``hold_s``; ``hold_window`` is known from
+              its start: ``(t_hold, t_hold + hold_s)``.
+``retract``   minimum-jerk move of ``retract_distance_m`` back along ``-approach_axis`` over
+              ``retract_s``.
+``done``      intent held still.
+
+Force regulation (contact and hold)
+-----------------------------------
+The surgeon perceives ``f_p = B(s) e^{-s tau} f_felt``: the felt force delayed by ``tau =
+reaction_delay_s`` (a delay line of whole steps) and low-passed by ``B``, a 2nd-order
+Butterworth with cut-off ``bandwidth_hz`` (bilinear transform, pre-warped). Butterworth rather
+than 1st order because the heart (1.17 Hz at 70 bpm) sits just above the 1 Hz bandwidth: it
+gives -4.6 dB at 1.17 Hz and -40 dB/decade above, versus -3.7 dB and -20 dB/decade for a 1st
+order. The intent along the axis moves by integral action:
+
+    d/dt (x_intent · axis) = K_i (target_felt_force_n - f_p),   K_i = regulation_gain_m_per_ns
+
+Gain choice. Quasi-statically the felt force is f = k_eff (x_intent - x_contact) with k_eff the
+hand stiffness in series with whatever the device renders, so k_eff <= k_h = 135 N/m for any
+passive device. The loop is L(s) = K_i k_eff B(s) e^{-s tau} / s, crossover w_c ~ K_i k_eff.
+With K_i = 0.01 m/(N·s) and the worst case k_eff = k_h: w_c = 1.35 rad/s, phase margin 57 deg,
+gain margin 8.8 dB (phase crossover 3.54 rad/s); for the 300 N/m toy wall of the tests
+(k_eff = 93 N/m) w_c = 0.93 rad/s, phase margin 67 deg, gain margin 12 dB.
+tests/sim/test_surgeon.py recomputes these margins, checks the closed-loop response to a
+felt-force disturbance against |C/(1+CP)|, and shows that a 6x larger gain goes unstable.
+The loop settles with a time constant of ~1 s, matching a human's ~1 Hz force bandwidth; the
+contact -> hold gate (at least ``settle_s`` = 3 s, then a steady 1 s mean) keeps the transient
+out of the hold window.
+
+Caveat: the bound k_eff <= k_h is quasi-static. A device with a lightly damped mode near
+1-4 rad/s (e.g. a heavy rendered master mass) raises |L| there and erodes the gain margin, so
+check the margin for the real plant and lower K_i if needed. The tests also close the loop
+through an idealised Table 1 teleoperator (master model (9) with m_m = 16 kg, slave model (8),
+300 N/m tissue): it is stable, with a felt-force std in hold of ~0.03 N on a still heart and
+~0.09 N on a beating one.
+
+Target: the surgeon aims to *feel* k_f × 1 N (``target_felt_force_n`` = 2 N for k_f = 2 in
+Tables 1-2), i.e. ~1 N on the tissue, the useful force of FACTS (perforation starts at 2.9 N).
+
+Tremor
+------
+Physiological tremor, ``tremor_rms_m`` RMS per axis (50 µm), band ``[tremor_low_hz,
+tremor_high_hz]`` (8-12 Hz), added to the intent on all three axes: for each axis a sum of
+``tremor_components`` sinusoids of equal amplitude ``rms * sqrt(2/N)``, one per equal sub-band,
+each frequency drawn uniformly in the middle half of its sub-band (so no two are closer than
+half a sub-band and the RMS over a few seconds is close to nominal) with a uniform random
+phase. Exactly in band, deterministic for a seed, and with an exact analytic velocity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+
+from common.errors import ConfigError
+
+__all__ = [
+    "SurgeonConfig",
+    "Surgeon",
+    "Tremor",
+    "ButterworthLowPass",
+    "min_jerk",
+    "PHASES",
+]
+
+PHASES: tuple[str, ...] = ("approach", "contact", "hold", "retract", "done")
+
+Vec3 = tuple[float, float, float]
+
+
+class SurgeonConfig(BaseModel):
+    """Hand impedance, human force loop, tremor and task script of the simulated surgeon."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    # Hand/arm passive impedance (van Beek et al. 2015).
+    hand_mass_kg: float = Field(
+        0.55, gt=0.0, le=5.0, description="Hand mass [kg]; for the scene's hand body only."
+    )
+    hand_damping_ns_per_m: float = Field(
+        6.5, ge=0.0, le=200.0, description="Hand damping c_h [N·s/m]."
+    )
+    hand_stiffness_n_per_m: float = Field(
+        135.0, gt=0.0, le=5000.0, description="Hand stiffness k_h about the intent [N/m]."
+    )
+    # Human force-regulation loop.
+    reaction_delay_s: float = Field(
+        0.2, ge=0.0, le=1.0, description="Delay of the perceived felt force [s]."
+    )
+    bandwidth_hz: float = Field(
+        1.0, gt=0.0, le=10.0, description="Cut-off of the perception low-pass [Hz]."
+    )
+    regulation_gain_m_per_ns: float = Field(
+        0.01, gt=0.0, le=0.2, description="Integral gain K_i of the force loop [m/(N·s)]."
+    )
+    target_felt_force_n: float = Field(
+        2.0, gt=0.0, le=10.0, description="Felt force aimed for in hold: k_f × 1 N [N]."
+    )
+    contact_threshold_n: float = Field(
+        0.2, gt=0.0, le=5.0, description="Perceived felt force that signals contact [N]."
+    )
+    # Tremor.
+    tremor_low_hz: float = Field(8.0, gt=0.0, le=100.0, description="Tremor band low edge [Hz].")
+    tremor_high_hz: float = Field(12.0, gt=0.0, le=100.0, description="Tremor band high edge [Hz].")
+    tremor_rms_m: float = Field(
+        50e-6, ge=0.0, le=1e-3, description="Tremor RMS of the intent, per axis [m]."
+    )
+    tremor_components: int = Field(8, ge=1, le=64, description="Sinusoids per axis [-].")
+    # Task script.
+    approach_axis: Vec3 = Field(
+        (1.0, 0.0, 0.0), description="Unit approach direction, world frame [-]."
+    )
+    start_delay_s: float = Field(1.0, ge=0.0, le=60.0, description="Still time at start [s].")
+    approach_s: float = Field(3.0, gt=0.0, le=60.0, description="Min-jerk approach time [s].")
+    approach_distance_m: float = Field(
+        0.06, gt=0.0, le=0.5, description="Approach distance along the axis [m]."
+    )
+    lateral_offset_m: Vec3 = Field(
+        (0.0, 0.01, 0.0), description="Extra offset of the approach move, world [m]."
+    )
+    creep_speed_m_s: float = Field(
+        0.005, gt=0.0, le=0.1, description="Speed along the axis after the approach [m/s]."
+    )
+    contact_timeout_s: float = Field(
+        15.0, gt=0.0, le=600.0, description="Time by which contact must occur, from t=0 [s]."
+    )
+    settle_s: float = Field(3.0, ge=0.0, le=60.0, description="Minimum contact duration [s].")
+    settle_window_s: float = Field(
+        1.0, gt=0.0, le=10.0, description="Averaging window of the steadiness judgement [s]."
+    )
+    settle_band_fraction: float = Field(
+        0.1, gt=0.0, le=1.0, description="Steady when the window mean is this close [-]."
+    )
+    settle_max_s: float = Field(
+        10.0, ge=0.0, le=120.0, description="Maximum contact duration before hold [s]."
+    )
+    hold_s: float = Field(20.0, gt=0.0, le=600.0, description="Hold (stapling) duration [s].")
+    retract_s: float = Field(3.0, gt=0.0, le=60.0, description="Min-jerk retract time [s].")
+    retract_distance_m: float = Field(
+        0.03, ge=0.0, le=0.5, description="Retract distance back along the axis [m]."
+    )
+
+    @field_validator("approach_axis")
+    @classmethod
+    def _unit_axis(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if abs(n - 1.0) > 1e-6:
+            raise ValueError(f"approach_axis must be a unit vector, got norm {n:.6g}")
+        return v
+
+    @field_validator("tremor_high_hz")
+    @classmethod
+    def _band_order(cls, v: float, info: ValidationInfo) -> float:
+        low = info.data.get("tremor_low_hz")
+        if low is not None and v <= low:
+            raise ValueError(f"tremor_high_hz ({v}) must exceed tremor_low_hz ({low})")
+        return v
+
+    @field_validator("contact_threshold_n")
+    @classmethod
+    def _threshold_below_target(cls, v: float, info: ValidationInfo) -> float:
+        target = info.data.get("target_felt_force_n")
+        if target is not None and v >= target:
+            raise ValueError(
+                f"contact_threshold_n ({v}) must be below target_felt_force_n ({target})"
+            )
+        return v
+
+    @field_validator("settle_max_s")
+    @classmethod
+    def _max_after_min(cls, v: float, info: ValidationInfo) -> float:
+        low = info.data.get("settle_s")
+        if low is not None and v < low:
+            raise ValueError(f"settle_max_s ({v}) must be at least settle_s ({low})")
+        return v
+
+    @field_validator("contact_timeout_s")
+    @classmethod
+    def _timeout_after_approach(cls, v: float, info: ValidationInfo) -> float:
+        end = info.data.get("start_delay_s", 0.0) + info.data.get("approach_s", 0.0)
+        if v <= end:
+            raise ValueError(
+                f"contact_timeout_s ({v}) must exceed start_delay_s + approach_s ({end})"
+            )
+        return v
+
+
+def min_jerk(tau: float) -> tuple[float, float]:
+    """Minimum-jerk (s, ds/dtau) with s = 10 tau^3 - 15 tau^4 + 6 tau^5; tau clipped to [0, 1]."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0
+    t2 = tau * tau
+    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+
+
+class ButterworthLowPass:
+    """2nd-order Butterworth low-pass, bilinear transform pre-warped at the cut-off (DF-II T)."""
+
+    def __init__(self, cutoff_hz: float, dt: float, initial: float = 0.0) -> None:
+        k = math.tan(math.pi * cutoff_hz * dt)
+        norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
+        self.b0 = k * k * norm
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (k * k - 1.0) * norm
+        self.a2 = (1.0 - math.sqrt(2.0) * k + k * k) * norm
+        # State for a steady input `initial` (unit DC gain).
+        self._z1 = initial * (1.0 - self.b0)
+        self._z2 = initial * (self.b2 - self.a2)
+        self.y = initial
+
+    def update(self, x: float) -> float:
+        """Filter one sample; returns the output."""
+        y = self.b0 * x + self._z1
+        self._z1 = self.b1 * x - self.a1 * y + self._z2
+        self._z2 = self.b2 * x - self.a2 * y
+        self.y = y
+        return y
+
+
+class Tremor:
+    """Band-limited tremor offset (3,) [m] of the intended hand position; see module doc."""
+
+    def __init__(self, config: SurgeonConfig, rng: np.random.Generator) -> None:
+        n = config.tremor_components
+        width = (config.tremor_high_hz - config.tremor_low_hz) / n
+        jitter = 0.25 + 0.5 * rng.random((3, n))
+        self.freqs_hz = config.tremor_low_hz + (np.arange(n) + jitter) * width  # (3, n)
+        self.phases = rng.uniform(0.0, 2.0 * math.pi, (3, n))  # (3, n)
+        self.amplitude_m = config.tremor_rms_m * math.sqrt(2.0 / n)
+        self._w = 2.0 * math.pi * self.freqs_hz
+        self._aw = self.amplitude_m * self._w
+
+    def offset(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,) [m], velocity (3,) [m/s]) of the tremor at time t [s]."""
+        arg = self._w * t + self.phases
+        return self.amplitude_m * np.sin(arg).sum(axis=1), (self._aw * np.cos(arg)).sum(axis=1)
+
+
+class Surgeon:
+    """Scripted surgeon's hand; call :meth:`step` once per ``dt`` with increasing ``t``.
+
+    ``rng`` is used only in the constructor (tremor draws). The delay line counts steps, so the
+    reaction delay is ``round(reaction_delay_s / dt)`` steps; the task script uses ``t``.
+    """
+
+    def __init__(
+        self,
+        config: SurgeonConfig,
+        rng: np.random.Generator,
+        dt: float,
+        start_position: np.ndarray,
+    ) -> None:
+        if not (0.0 < dt <= 0.01):
+            raise ConfigError(f"dt must be in (0, 0.01] s, got {dt!r}")
+        if config.tremor_high_hz >= 0.5 / dt:
+            raise ConfigError(
+                f"tremor_high_hz ({config.tremor_high_hz}) must be below the Nyquist "
+                f"frequency 0.5/dt ({0.5 / dt})"
+            )
+        start = np.asarray(start_position, dtype=float)
+        if start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise ConfigError(f"start_position must be a finite (3,) array, got {start_position!r}")
+        self.config = config
+        self.dt = dt
+        self._axis = np.asarray(config.approach_axis, dtype=float)  # (3,)
+        self._move = config.approach_distance_m * self._axis + np.asarray(config.lateral_offset_m)
+        self._tremor = Tremor(config, rng)
+        n_delay = int(round(config.reaction_delay_s / dt))
+        self._delay = [0.0] * n_delay  # ring buffer of f_felt, oldest at _head
+        self._head = 0
+        self._lpf = ButterworthLowPass(config.bandwidth_hz, dt)
+        self._window = [0.0] * max(1, int(round(config.settle_window_s / dt)))  # f_p history
+        self._w_head = 0
+        self._w_sum = 0.0
+        self._phase = "approach"
+        self._t_phase = 0.0  # when the current phase started [s]
+        self._anchor = start.copy()  # base intent at the start of the current phase (3,)
+        self._base = start.copy()  # intent without tremor (3,)
+        self._base_vel = np.zeros(3)
+        self._intent = start.copy()
+        self._hold_window: tuple[float, float] | None = None
+        self.felt_n = 0.0  # f_felt at the last step [N]
+        self.perceived_n = 0.0  # f_p at the last step [N]
+
+    # -- telemetry -----------------------------------------------------------------------
+    @property
+    def phase(self) -> str:
+        """Current task phase, one of PHASES."""
+        return self._phase
+
+    @property
+    def hold_window(self) -> tuple[float, float] | None:
+        """(t_start, t_end) [s] of the hold phase, known from its start; else None."""
+        return self._hold_window
+
+    @property
+    def intent(self) -> np.ndarray:
+        """Intended hand position (3,) [m], tremor included."""
+        return self._intent.copy()
+
+    # -- one step ------------------------------------------------------------------------
+    def step(
+        self, t: float, handle_pos: np.ndarray, handle_vel: np.ndarray, felt_force: np.ndarray
+    ) -> np.ndarray:
+        """Muscle force (3,) [N] on the handle at time t [s].
+
+        handle_pos, handle_vel: (3,) [m, m/s] world; felt_force: (3,) [N], force of the handle
+        on the hand (see module doc for the sign of the felt scalar).
+        """
+        cfg = self.config
+        f_felt = -float(np.dot(felt_force, self._axis))
+        f_delayed = self._delay_push(f_felt)
+        f_p = self._lpf.update(f_delayed)
+        self.felt_n, self.perceived_n = f_felt, f_p
+        self._w_sum += f_p - self._window[self._w_head]
+        self._window[self._w_head] = f_p
+        self._w_head = (self._w_head + 1) % len(self._window)
+        self._advance_phase(t, f_delayed)
+
+        ph = self._phase
+        if ph == "approach":
+            self._approach(t)
+        elif ph in ("contact", "hold"):
+            rate = cfg.regulation_gain_m_per_ns * (cfg.target_felt_force_n - f_p)
+            self._base_vel = rate * self._axis
+            self._base = self._base + self._base_vel * self.dt
+        elif ph == "retract":
+            s, ds = min_jerk((t - self._t_phase) / cfg.retract_s)
+            back = -cfg.retract_distance_m * self._axis
+            self._base = self._anchor + s * back
+            self._base_vel = (ds / cfg.retract_s) * back
+        else:
+            self._base_vel = np.zeros(3)
+
+        tremor_pos, tremor_vel = self._tremor.offset(t)
+        self._intent = self._base + tremor_pos
+        v_intent = self._base_vel + tremor_vel
+        return cfg.hand_stiffness_n_per_m * (self._intent - np.asarray(handle_pos)) + (
+            cfg.hand_damping_ns_per_m * (v_intent - np.asarray(handle_vel))
+        )
+
+    def _delay_push(self, f: float) -> float:
+        """Push f into the delay line; return the value from reaction_delay steps ago."""
+        if not self._delay:
+            return f
+        old = self._delay[self._head]
+        self._delay[self._head] = f
+        self._head = (self._head + 1) % len(self._delay)
+        return old
+
+    def _enter(self, phase: str, t: float) -> None:
+        self._phase = phase
+        self._t_phase = t
+        self._anchor = self._base.copy()
+
+    def _advance_phase(self, t: float, f_delayed: float) -> None:
+        cfg = self.config
+        ph = self._phase
+        if ph == "approach":
+            if f_delayed > cfg.contact_threshold_n:
+                self._enter("contact", t)
+            elif t >= cfg.contact_timeout_s:
+                self._enter("retract", t)
+        elif ph == "contact" and self._settled(t):
+            self._enter("hold", t)
+            self._hold_window = (t, t + cfg.hold_s)
+        elif ph == "hold" and self._hold_window is not None and t >= self._hold_window[1]:
+            self._enter("retract", t)
+        elif ph == "retract" and t >= self._t_phase + cfg.retract_s:
+            self._enter("done", t)
+
+    def _settled(self, t: float) -> bool:
+        """Contact -> hold gate: steady perceived force, within [settle_s, settle_max_s]."""
+        cfg = self.config
+        elapsed = t - self._t_phase
+        if elapsed >= cfg.settle_max_s:
+            return True
+        if elapsed < max(cfg.settle_s, cfg.settle_window_s):
+            return False
+        mean = self._w_sum / len(self._window)
+        return abs(mean - cfg.target_felt_force_n) <= cfg.settle_band_fraction * (
+            cfg.target_felt_force_n
+        )
+
+    def _approach(self, t: float) -> None:
+        cfg = self.config
+        t_move = t - cfg.start_delay_s
+        s, ds = min_jerk(t_move / cfg.approach_s)
+        self._base = self._anchor + s * self._move
+        self._base_vel = (ds / cfg.approach_s) * self._move
+        extra = t_move - cfg.approach_s
+        if extra > 0.0:  # creep on along the axis until contact or timeout
+            self._base = self._base + (cfg.creep_speed_m_s * extra) * self._axis
+            self._base_vel = cfg.creep_speed_m_s * self._axis
