@@ -24,8 +24,8 @@ MASTER (``master_phantom.xml``)
 SLAVE (``slave_planar.xml``)
     Quanser-like 2-DOF planar arm in the x-y plane (ASSUMED values: links 0.25 m / 0.20 m + a
     0.05 m stapler tool, masses 0.80 / 0.50 / 0.02 kg).  Gravity is perpendicular to the plane, so
-    G(q) = 0.  Body ``tool`` carries site ``ft_site`` (tool/link2 junction, sensors ``tip_force``
-    and ``tip_torque`` in its frame: minus the wrench applied to the tool), site ``tool_tip`` and
+    G(q) = 0.  Body ``tool`` ends in the 0.5 g jointless ``tip_body`` carrying site ``ft_site`` (the tip, sensors ``tip_force``
+    and ``tip_torque`` in its frame: minus the wrench applied to the tip), site ``tool_tip`` and
     the only colliding geom ``tip`` (contype = conaffinity = 1).  Home: shoulder -pi/4, elbow
     +pi/2, tip at (0.3536, 0, 0) m.  Task: world x, y.
 ARM6 / ARM7 (``arm6.xml``, ``arm7.xml``)
@@ -112,7 +112,7 @@ SLAVE = RobotSpec(
     force_sensor="tip_force",
     torque_sensor="tip_torque",
     sensor_site="ft_site",
-    tool_body="tool",
+    tool_body="tip_body",
     contact_geom="tip",
 )
 

@@ -12,12 +12,12 @@
 
   Names used by the scene files (keep stable):
     joints "shoulder", "elbow"; actuators "shoulder_motor", "elbow_motor" (gear 1, ctrl = N m);
-    body "tool" (jointless, welded to link2); site "ft_site" at the tool/link2 junction (origin of
-    the tool body, axes of the tool body: x along the tool); site "tool_tip" at the tip;
+    body "tool" (jointless, welded to link2) and its jointless tip body "tip_body" (0.5 g) carrying
+    site "ft_site" and site "tool_tip" at the tip (axes of the tool: x along the tool);
     geom "tip" (sphere r = 5 mm, the only geom that collides: contype = conaffinity = 1);
-    sensors "tip_force", "tip_torque" on ft_site: the force/torque that link2 exerts on the tool,
-    in the ft_site frame = minus the wrench applied to the tool (contact) plus the tool's own
-    inertia/weight (0.02 kg: <= 0.08 N at 4 m/s^2).
+    sensors "tip_force", "tip_torque" on ft_site: the force/torque that the tool exerts on the tip
+    body, in the ft_site frame = minus the contact wrench on the tip plus the tip body's own
+    inertia/weight (0.5 g: negligible).
   Home keyframe: shoulder -pi/4, elbow +pi/2: tip at (0.3536, 0, 0) m, elbow bent 90 degrees.
 
   Rules for the controller-side Pinocchio model: explicit <inertial> on every body, hinge joints
@@ -42,10 +42,15 @@
           <inertial pos="0.025 0 0" mass="0.02" diaginertia="1e-6 5e-6 5e-6"/>
           <geom type="capsule" fromto="0 0 0 0.045 0 0" size="0.004" contype="0" conaffinity="0"
                 rgba="0.8 0.8 0.8 1"/>
-          <geom name="tip" type="sphere" pos="0.05 0 0" size="0.005" contype="1" conaffinity="1"
+        </body>
+        <!-- The 6-axis F/T sensor sits at the tip (as on the paper's stapler): a light jointless
+             sensing body, so the sensor reads the contact force, not the tool's inertia. -->
+        <body name="tip_body" pos="0.25 0 0">
+          <inertial pos="0 0 0" mass="0.0005" diaginertia="1e-9 1e-9 1e-9"/>
+          <geom name="tip" type="sphere" pos="0 0 0" size="0.005" contype="1" conaffinity="1"
                 rgba="0.9 0.2 0.2 1"/>
           <site name="ft_site" pos="0 0 0" size="0.006"/>
-          <site name="tool_tip" pos="0.05 0 0" size="0.003"/>
+          <site name="tool_tip" pos="0 0 0" size="0.003"/>
         </body>
       </body>
     </body>

@@ -1,0 +1,137 @@
+"""The surgeon console station: master device, master impedance model (9), master BRAIC (14).
+
+One `step` per control period: read the master (q, q', f_sur), take the latest slave sample (f_env),
+advance Eq. (9), compute the BRAIC torque (or the DFR torque), and return the torque, the sample to
+publish and a telemetry row. No I/O, no clock: the caller (lockstep runner or real-time process)
+owns the device, the link and time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common import dfr
+from common.braic import Braic, BraicState
+from common.config import Bilateral, Impedance
+from common.devices import Reading
+from common.dynamics import RobotDynamics
+from common.impedance import ImpedanceOutput, MasterImpedance
+from common.messages import MasterSample, OperatingState, SlaveSample
+from common.telemetry import Layout
+
+# The master moves in 3-D; the paper's task lives in x-y. The out-of-plane axis z is held by its own
+# stiff impedance (Sec. 6: "the master (Phantom) robot is controlled to move in the same 2D space").
+PLANE_HOLD = Impedance(m=0.5, c=2 * 0.7 * (0.5 * 200.0) ** 0.5, k=200.0)
+
+LAYOUT = Layout(
+    [
+        ("t", 1),
+        ("x_m", 3),  # master handle position re home [m]
+        ("v_m", 3),
+        ("x_imp_m", 3),  # response of Eq. (9) [m]
+        ("f_sur", 3),  # [N]
+        ("f_env", 3),  # latest f_env received from the slave [N]
+        ("kf_f_env", 3),  # k_f f_env [N]
+        ("eps_m", 3),  # sliding surface (10) [m/s]
+        ("mu_m", 1),  # robust gain mu_hat_m [N]
+        ("tau_m", 3),  # joint torques [N m]
+        ("latency", 1),  # one-way latency of the latest slave sample [s] (NaN if none)
+        ("slave_age", 1),  # age of the latest slave sample [s]
+    ]
+)
+
+
+class ConsoleStation:
+    """Master side of the bilateral controller (BRAIC of Eq. 14, or DFR of Sec. 6.3)."""
+
+    layout = LAYOUT
+
+    def __init__(
+        self,
+        cfg: Bilateral,
+        dyn: RobotDynamics,
+        beta0: np.ndarray,
+        dt: float,
+        home: np.ndarray,
+        mode: str = "braic",
+        plane_hold: Impedance = PLANE_HOLD,
+    ) -> None:
+        if mode not in ("braic", "dfr"):
+            raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
+        if dyn.k != 3:
+            raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")
+        self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
+        self.home = np.asarray(home, dtype=float).copy()  # (3,) world position of the handle at home
+        m = cfg.master.impedance
+        imp3 = Impedance(
+            m=(m.m[0], m.m[-1], plane_hold.m[0]),
+            c=(m.c[0], m.c[-1], plane_hold.c[0]),
+            k=(m.k[0], m.k[-1], plane_hold.k[0]),
+        )
+        self.impedance = MasterImpedance(imp3, cfg.scaling.k_f, 3, dt)
+        self.braic = Braic(dyn, cfg.master.gains, dt, "master")
+        self.imp_state = self.impedance.initial_state()
+        self.ctrl_state: BraicState = self.braic.initial_state(beta0)
+        self.beta0 = np.asarray(beta0, dtype=float).copy()
+        self.imp_out = self.impedance.model.output(self.imp_state)
+        self.f_env = np.zeros(3)
+        self.seq = 0
+        self.state = OperatingState.ENGAGED
+        self.row = LAYOUT.row()
+        self._v_prev = np.zeros(3)
+        self._a_filt = np.zeros(3)
+        self._last_slave: SlaveSample | None = None
+        self._latency = float("nan")
+
+    def step(
+        self, t: float, reading: Reading, slave: SlaveSample | None
+    ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
+        """One control period at time t [s]; `slave` is the latest sample received (or None)."""
+        if slave is not None:
+            self._last_slave = slave
+            self._latency = t - slave.t_send
+            self.f_env = slave.f_env
+        f_sur = reading.force
+        self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, self.f_env)
+        if self.mode == "braic":
+            ref = ImpedanceOutput(
+                x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a
+            )
+            self.ctrl_state, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
+            tau, x, xd, eps = out.tau, out.x, out.x_dot, out.eps
+            a_est = self.imp_out.a
+        else:
+            x, xd, _, _ = self.dyn.kinematics(reading.q, reading.v)
+            tau = dfr.master_torque(
+                self.dyn, reading.q, reading.v, self.beta0, self.f_env, self.cfg.scaling.k_f
+            )
+            eps = np.zeros(3)
+            a_est = self._accel_estimate(xd)
+        self.seq += 1
+        sample = MasterSample(self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy())
+        self._telemetry(t, x - self.home, xd, f_sur, eps, tau)
+        return tau, sample, self.row
+
+    def _accel_estimate(self, xd: np.ndarray) -> np.ndarray:
+        """First-order filtered derivative of the handle velocity (30 Hz), for the DFR slave's x_ref''."""
+        alpha = self.dt / (self.dt + 1.0 / (2 * np.pi * 30.0))
+        raw = (xd - self._v_prev) / self.dt
+        self._v_prev = xd.copy()
+        self._a_filt = self._a_filt + alpha * (raw - self._a_filt)
+        return self._a_filt
+
+    def _telemetry(self, t, x, xd, f_sur, eps, tau) -> None:
+        L, r = LAYOUT, self.row
+        r[L.slices["t"]] = t
+        r[L.slices["x_m"]] = x
+        r[L.slices["v_m"]] = xd
+        r[L.slices["x_imp_m"]] = self.imp_out.x
+        r[L.slices["f_sur"]] = f_sur
+        r[L.slices["f_env"]] = self.f_env
+        r[L.slices["kf_f_env"]] = self.cfg.scaling.k_f * self.f_env
+        r[L.slices["eps_m"]] = eps
+        r[L.slices["mu_m"]] = self.ctrl_state.mu_hat
+        r[L.slices["tau_m"]] = tau
+        s = self._last_slave
+        r[L.slices["latency"]] = self._latency
+        r[L.slices["slave_age"]] = np.nan if s is None else t - s.t_send

@@ -1,0 +1,86 @@
+"""Lockstep runner: both stations and both simulated devices stepped together in one process.
+
+The console and slave station classes are the very ones the real-time processes run; here the
+link is an in-process queue with an optional delay of N control periods (at least one: a sample
+published at tick i is first seen at tick i + 1, as over a real link). Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+import numpy as np
+
+from console.station import LAYOUT as CONSOLE_LAYOUT
+from sim.scenario import ExperimentConfig, build_console, build_slave
+from slave_station.station import LAYOUT as SLAVE_LAYOUT
+
+T = TypeVar("T")
+
+TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
+
+
+class InProcessLink(Generic[T]):
+    """Delivers each message `delay` ticks after it was sent; the receiver sees only the newest."""
+
+    def __init__(self, delay_ticks: int) -> None:
+        self.delay = max(1, int(delay_ticks))
+        self._queue: deque[tuple[int, T]] = deque()
+
+    def send(self, tick: int, msg: T) -> None:
+        self._queue.append((tick + self.delay, msg))
+
+    def receive(self, tick: int) -> T | None:
+        latest = None
+        while self._queue and self._queue[0][0] <= tick:
+            latest = self._queue.popleft()[1]
+        return latest
+
+
+@dataclass
+class RunResult:
+    config: ExperimentConfig
+    console: np.ndarray  # (T, CONSOLE_LAYOUT.width)
+    slave: np.ndarray  # (T, SLAVE_LAYOUT.width)
+    truth: np.ndarray  # (T, len(TRUTH_FIELDS))
+    hold_window: tuple[float, float] | None
+    wall_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.config.duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks."""
+    console, mdev = build_console(cfg)
+    slave, sdev = build_slave(cfg)
+    n = int(round(cfg.duration_s / cfg.dt))
+    c_tab = np.empty((n, CONSOLE_LAYOUT.width))
+    s_tab = np.empty((n, SLAVE_LAYOUT.width))
+    truth = np.empty((n, len(TRUTH_FIELDS)))
+    delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
+    to_slave: InProcessLink = InProcessLink(delay)
+    to_console: InProcessLink = InProcessLink(delay)
+    t0 = time.perf_counter()
+    for i in range(n):
+        t = i * cfg.dt
+        rm, rs = mdev.read(), sdev.read()
+        tau_m, ms, row_m = console.step(t, rm, to_console.receive(i))
+        tau_s, ss, row_s = slave.step(t, rs, to_slave.receive(i))
+        to_slave.send(i, ms)
+        to_console.send(i, ss)
+        c_tab[i] = row_m
+        s_tab[i] = row_s
+        fc = sdev.contact_force()
+        truth[i] = (sdev.stage_position(), fc[0], fc[1], sdev.tissue_surface_x())
+        mdev.write(tau_m)
+        sdev.write(tau_s)
+        if progress is not None and (i + 1) % 500 == 0:
+            progress(i + 1, n)
+    wall = time.perf_counter() - t0
+    return RunResult(cfg, c_tab, s_tab, truth, mdev.hold_window, wall)

@@ -1,0 +1,260 @@
+"""Experiment configuration, the paper's scenarios, and builders for both stations with their devices.
+
+Scenarios (Sec. 6): `table1` (6.1, 70 bpm), `slave-sluggish` and `master-soft` (6.2), `dfr` (6.3,
+direct force reflection with table1's heart and surgeon), `table2` (6.4, 150 bpm). Each is an
+ExperimentConfig; any key can be overridden with `--set dotted.key=value`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, Field, ValidationError
+
+from common.config import (
+    PRESETS,
+    Bilateral,
+    Frozen,
+    Gains,
+    HeartBand,
+    Impedance,
+    Scaling,
+    Side,
+    describe_validation_error,
+)
+from common.dynamics import RobotDynamics
+from common.errors import ConfigError
+from console.station import PLANE_HOLD, ConsoleStation
+from sim.heart import HeartConfig, HeartMotion
+from sim.plant import SimMaster, SimSlave
+from sim.robots import MASTER, SLAVE
+from sim.surgeon import Surgeon, SurgeonConfig
+from slave_station.station import SlaveStation
+
+
+class Tissue(Frozen):
+    """Compliant tissue on the heart stage: a unilateral spring-damper (physical units)."""
+
+    stiffness: float = Field(default=300.0, gt=0.0, le=1e5, description="[N/m]")
+    damping: float = Field(default=3.0, ge=0.0, le=1e3, description="[N s/m]")
+    surface_offset_m: float = Field(
+        default=0.035, gt=0.0, le=0.2, description="rest surface ahead of the slave home along x [m]"
+    )
+
+
+class Plant(Frozen):
+    """What the controllers do not know about a simulated robot."""
+
+    param_error: float = Field(default=0.3, ge=0.0, lt=1.0, description="inertial error, relative")
+    friction_viscous: float = Field(default=0.02, ge=0.0, le=10.0, description="[N m s/rad]")
+    friction_coulomb: float = Field(default=0.01, ge=0.0, le=10.0, description="[N m]")
+    disturbance: float = Field(default=0.01, ge=0.0, le=10.0, description="amplitude [N m]")
+    force_noise: float = Field(default=0.005, ge=0.0, le=1.0, description="sensor noise std [N]")
+
+
+class MasterSide(Side):
+    plane_hold: Impedance = PLANE_HOLD
+    plant: Plant = Plant(friction_viscous=0.002, friction_coulomb=0.002, disturbance=0.005)
+
+
+class SlaveSide(Side):
+    plant: Plant = Plant(friction_viscous=0.03, friction_coulomb=0.02, disturbance=0.02)
+
+
+class Teleop(Frozen):
+    mode: Literal["braic", "dfr"] = "braic"
+    link_delay_ms: int = Field(default=0, ge=0, le=1000, description="one-way in-process delay")
+
+
+class ExperimentConfig(Frozen):
+    """One simulated experiment. Required keys of the issue: duration_s, seed, heart.rate_bpm,
+    heart.excursion_mm, tissue.stiffness, tissue.damping, master.impedance.m|c|k,
+    slave.impedance.m|c|k, scaling.k_p, scaling.k_f, teleop.mode."""
+
+    scenario: str = "custom"
+    description: str = ""
+    duration_s: float = Field(default=40.0, gt=0.0, le=3600.0)
+    seed: int = Field(default=0, ge=0)
+    dt: float = Field(default=0.001, gt=0.0, le=0.01, description="control period [s]")
+    heart: HeartConfig = HeartConfig()
+    tissue: Tissue = Tissue()
+    surgeon: SurgeonConfig = SurgeonConfig()
+    master: MasterSide
+    slave: SlaveSide
+    scaling: Scaling = Scaling()
+    heart_band: HeartBand = HeartBand()
+    teleop: Teleop = Teleop()
+
+    def bilateral(self) -> Bilateral:
+        return Bilateral(
+            name=self.scenario,
+            master=Side(impedance=self.master.impedance, gains=self.master.gains),
+            slave=Side(impedance=self.slave.impedance, gains=self.slave.gains),
+            scaling=self.scaling,
+            heart_band=self.heart_band,
+        )
+
+
+def _from_preset(name: str, rate_bpm: float, mode: str = "braic", description: str = "") -> dict:
+    p = PRESETS[name]
+    return {
+        "description": description or p.description,
+        "heart": {"rate_bpm": rate_bpm},
+        "master": {"impedance": p.master.impedance.model_dump(), "gains": p.master.gains.model_dump()},
+        "slave": {"impedance": p.slave.impedance.model_dump(), "gains": p.slave.gains.model_dump()},
+        "scaling": p.scaling.model_dump(),
+        "heart_band": p.heart_band.model_dump(),
+        "teleop": {"mode": mode},
+    }
+
+
+SCENARIOS: dict[str, dict] = {
+    "table1": _from_preset("table1", 70.0, description="Sec. 6.1: Table 1 tuning, 70 bpm"),
+    "slave-sluggish": _from_preset("slave-sluggish", 70.0,
+                                   description="Sec. 6.2: sluggish slave (omega_ns = 2 rad/s), 70 bpm"),
+    "master-soft": _from_preset("master-soft", 70.0,
+                                description="Sec. 6.2: soft master (k_m = 1 N/m), 70 bpm"),
+    "dfr": _from_preset("table1", 70.0, "dfr",
+                        description="Sec. 6.3: direct force reflection, table1's heart and surgeon"),
+    "table2": _from_preset("table2", 150.0, description="Sec. 6.4: Table 2 tuning, 150 bpm"),
+}
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _valid_keys(model: type[BaseModel], path: list[str]) -> tuple[type[BaseModel] | None, list[str]]:
+    """Walk a dotted path through pydantic fields; return the model at the failing level and its keys."""
+    current: type[BaseModel] = model
+    for i, part in enumerate(path):
+        fields = current.model_fields
+        if part not in fields:
+            return current, sorted(fields)
+        ann = fields[part].annotation
+        if i < len(path) - 1:
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                current = ann
+            else:
+                return None, []
+    return None, []
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """'a.b.c=value' -> (['a','b','c'], value parsed as TOML (number, bool, list, string))."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected dotted.key=value")
+    key, raw = item.split("=", 1)
+    path = [p for p in key.strip().split(".") if p]
+    if not path:
+        raise ConfigError(f"--set {item!r}: empty key")
+    bad_model, keys = _valid_keys(ExperimentConfig, path)
+    if bad_model is not None:
+        raise ConfigError(f"unknown key {key.strip()!r}; valid keys here: {', '.join(keys)}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def _check_keys(data: dict, model: type[BaseModel], prefix: str = "") -> None:
+    for k, v in data.items():
+        if k not in model.model_fields:
+            raise ConfigError(
+                f"unknown key {prefix + k!r}; valid keys here: {', '.join(sorted(model.model_fields))}"
+            )
+        ann = model.model_fields[k].annotation
+        if isinstance(v, dict) and isinstance(ann, type) and issubclass(ann, BaseModel):
+            _check_keys(v, ann, f"{prefix}{k}.")
+
+
+def load_config(name_or_path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
+    """A named scenario or a TOML file (e.g. from `bht tune --design`), plus dotted overrides."""
+    if name_or_path is None:
+        name_or_path = "table1"
+    if name_or_path in SCENARIOS:
+        data = _merge({"scenario": name_or_path}, SCENARIOS[name_or_path])
+    else:
+        p = Path(name_or_path)
+        if p.suffix != ".toml" and not p.exists():
+            raise ConfigError(
+                f"unknown scenario {name_or_path!r}; valid scenarios: {', '.join(SCENARIOS)} "
+                "(or a path to a .toml config)"
+            )
+        try:
+            file_data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {str(p)!r} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        _check_keys(file_data, ExperimentConfig)
+        base = _merge({"scenario": p.stem}, SCENARIOS["table1"])
+        data = _merge(base, file_data)
+    for item in overrides:
+        path, value = parse_override(item)
+        node = data
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: {part!r} is not a table")
+        node[path[-1]] = value
+    try:
+        return ExperimentConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(describe_validation_error(exc)) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# Builders: the same station classes the distributed processes run.
+# ---------------------------------------------------------------------------------------------
+def _rng(cfg: ExperimentConfig, stream: int) -> np.random.Generator:
+    return np.random.default_rng([cfg.seed, stream])
+
+
+def master_dynamics() -> RobotDynamics:
+    return RobotDynamics.from_mjcf(MASTER.mjcf, MASTER.ee_site, MASTER.task_axes, damping=0.05)
+
+
+def slave_dynamics() -> RobotDynamics:
+    return RobotDynamics.from_mjcf(SLAVE.mjcf, SLAVE.ee_site, SLAVE.task_axes, damping=0.05)
+
+
+def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster]:
+    rng = _rng(cfg, 1)
+    p = cfg.master.plant
+    device = SimMaster(
+        lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home),
+        cfg.dt, rng, fv=p.friction_viscous, fc=p.friction_coulomb, disturbance=p.disturbance,
+        noise_n=p.force_noise, hand_mass=cfg.surgeon.hand_mass_kg,
+    )
+    dyn = master_dynamics()
+    beta0 = dyn.with_parameter_error(_rng(cfg, 3), p.param_error)
+    station = ConsoleStation(cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode,
+                             cfg.master.plane_hold)
+    return station, device
+
+
+def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
+    rng = _rng(cfg, 4)
+    heart = HeartMotion(cfg.heart, _rng(cfg, 5))
+    t = cfg.tissue
+    p = cfg.slave.plant
+    device = SimSlave(heart, cfg.dt, rng, tissue_k=t.stiffness, tissue_c=t.damping,
+                      surface_offset=t.surface_offset_m,
+                      fv=p.friction_viscous, fc=p.friction_coulomb, disturbance=p.disturbance,
+                      noise_n=p.force_noise)
+    dyn = slave_dynamics()
+    beta0 = dyn.with_parameter_error(_rng(cfg, 6), p.param_error)
+    station = SlaveStation(cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode)
+    return station, device
+
+
+def gains_of(cfg: ExperimentConfig) -> tuple[Gains, Gains]:
+    return cfg.master.gains, cfg.slave.gains
