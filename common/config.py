@@ -135,7 +135,7 @@ class Adaptation(Frozen):
     )
     gamma: PositiveFloat = Field(default=2.0, description="robust-gain adaptation rate gamma [N s/m]")
     mu0: PositiveFloat = Field(default=0.05, description="initial robust gain mu_hat(0) [N]")
-    dead_zone: NonNegFloat = Field(default=2e-3, description="dead-zone on ||eps||_inf [m/s]")
+    dead_zone: NonNegFloat = Field(default=2e-4, description="dead-zone on ||eps||_inf [m/s]")
     beta_rel: NonNegFloat = Field(default=1.0, description="projection box, relative half-width")
     beta_abs: NonNegFloat = Field(default=0.05, description="projection box, absolute half-width")
     mu_max: PositiveFloat = Field(default=5.0, description="upper bound of mu_hat [N]")

@@ -125,7 +125,8 @@ class ConsoleStation:
         r[L.slices["t"]] = t
         r[L.slices["x_m"]] = x
         r[L.slices["v_m"]] = xd
-        r[L.slices["x_imp_m"]] = self.imp_out.x
+        # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
+        r[L.slices["x_imp_m"]] = self.imp_out.x if self.mode == "braic" else np.nan
         r[L.slices["f_sur"]] = f_sur
         r[L.slices["f_env"]] = self.f_env
         r[L.slices["kf_f_env"]] = self.cfg.scaling.k_f * self.f_env

@@ -1,0 +1,121 @@
+"""Metrics of one run (lockstep or live), from the two stations' telemetry tables.
+
+Definitions (README, "Metrics"):
+- tracking errors: |x - x_imp| (Euclidean over the robot's task axes) for t >= 1 s; max and RMS [mm].
+- f_env_peak_n: max |f_env| over the whole run; f_env_mean_n: mean f_env along the approach axis
+  (world x) over the hold window; contact_loss_fraction: share of the hold window with f_env_x below
+  0.05 N.
+- high-frequency (hf) part of a signal: over the hold window, the signal minus its linear trend,
+  keeping the Fourier components at or above half the heart frequency; hf RMS is its RMS.
+  f_env_hf_rms_n, f_sur_hf_rms_n: of f_env_x and f_sur_x; hf_attenuation_db =
+  20 log10(hf RMS of k_f f_env_x / hf RMS of f_sur_x); slave_deviation_hf_rms_mm: of
+  (x_s - (registration + k_p x_m))_x.
+- eps_*_rms_final: RMS of |eps| over the last 2 s; mu_*_final: mu_hat at the end.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from console.station import LAYOUT as CL
+from slave_station.station import LAYOUT as SL
+
+KEYS = (
+    "scenario", "heart_rate_bpm", "duration_s",
+    "tracking_error_master_max_mm", "tracking_error_master_rms_mm",
+    "tracking_error_slave_max_mm", "tracking_error_slave_rms_mm",
+    "f_env_peak_n", "f_env_mean_n", "contact_loss_fraction",
+    "f_env_hf_rms_n", "f_sur_hf_rms_n", "hf_attenuation_db", "slave_deviation_hf_rms_mm",
+    "eps_master_rms_final", "eps_slave_rms_final", "mu_master_final", "mu_slave_final",
+    "realtime_factor",
+)
+CONTACT_N = 0.05  # [N]
+FINAL_S = 2.0  # [s]
+
+
+def hf_part(x: np.ndarray, dt: float, f_cut: float) -> np.ndarray:
+    """Components of x at or above f_cut [Hz] (linear trend removed first)."""
+    n = x.size
+    if n < 4:
+        return np.zeros_like(x)
+    t = np.arange(n)
+    x = x - np.polyval(np.polyfit(t, x, 1), t)
+    X = np.fft.rfft(x)
+    f = np.fft.rfftfreq(n, dt)
+    X[f < f_cut] = 0.0
+    return np.fft.irfft(X, n)
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else float("nan")
+
+
+def _finite(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(round(v, 9))
+
+
+def compute_metrics(
+    scenario: str,
+    heart_rate_bpm: float,
+    k_f: float,
+    console: np.ndarray,
+    slave: np.ndarray,
+    hold_window: tuple[float, float] | None,
+    realtime_factor: float,
+    dt: float = 1e-3,
+) -> dict[str, object]:
+    """The metrics.json dictionary (keys in KEYS; non-finite values become null)."""
+    tc, ts = CL.get(console, "t")[:, 0], SL.get(slave, "t")[:, 0]
+    duration = float(max(tc[-1], ts[-1]) + dt) if tc.size else 0.0
+    em = np.linalg.norm(CL.get(console, "x_m") - CL.get(console, "x_imp_m"), axis=1)[tc >= 1.0]
+    es = np.linalg.norm(SL.get(slave, "x_s") - SL.get(slave, "x_imp_s"), axis=1)[ts >= 1.0]
+    f_env = SL.get(slave, "f_env")
+    out: dict[str, object] = {
+        "scenario": scenario,
+        "heart_rate_bpm": float(heart_rate_bpm),
+        "duration_s": round(duration, 6),
+        "tracking_error_master_max_mm": 1e3 * float(em.max()) if em.size else None,  # NaN in DFR
+        "tracking_error_master_rms_mm": 1e3 * rms(em),
+        "tracking_error_slave_max_mm": 1e3 * float(es.max()) if es.size else None,
+        "tracking_error_slave_rms_mm": 1e3 * rms(es),
+        "f_env_peak_n": float(np.max(np.linalg.norm(f_env, axis=1))) if f_env.size else None,
+    }
+    f_cut = 0.5 * heart_rate_bpm / 60.0
+    nan = float("nan")
+    if hold_window is not None:
+        hs = (ts >= hold_window[0]) & (ts < hold_window[1])
+        hc = (tc >= hold_window[0]) & (tc < hold_window[1])
+        fe_x = f_env[hs, 0]
+        fs_x = CL.get(console, "f_sur")[hc, 0]
+        dev = (SL.get(slave, "x_s") - SL.get(slave, "kp_x_m"))[hs, 0]
+        hf_env, hf_sur = rms(hf_part(fe_x, dt, f_cut)), rms(hf_part(fs_x, dt, f_cut))
+        out.update(
+            f_env_mean_n=float(fe_x.mean()) if fe_x.size else nan,
+            contact_loss_fraction=float(np.mean(fe_x < CONTACT_N)) if fe_x.size else nan,
+            f_env_hf_rms_n=hf_env,
+            f_sur_hf_rms_n=hf_sur,
+            hf_attenuation_db=20 * math.log10(k_f * hf_env / hf_sur) if hf_sur > 0 else nan,
+            slave_deviation_hf_rms_mm=1e3 * rms(hf_part(dev, dt, f_cut)),
+        )
+    else:
+        for k in ("f_env_mean_n", "contact_loss_fraction", "f_env_hf_rms_n", "f_sur_hf_rms_n",
+                  "hf_attenuation_db", "slave_deviation_hf_rms_mm"):
+            out[k] = nan
+    fin_c, fin_s = tc >= tc[-1] - FINAL_S, ts >= ts[-1] - FINAL_S
+    out.update(
+        eps_master_rms_final=rms(np.linalg.norm(CL.get(console, "eps_m")[fin_c], axis=1)),
+        eps_slave_rms_final=rms(np.linalg.norm(SL.get(slave, "eps_s")[fin_s], axis=1)),
+        mu_master_final=float(CL.get(console, "mu_m")[-1, 0]),
+        mu_slave_final=float(SL.get(slave, "mu_s")[-1, 0]),
+        realtime_factor=realtime_factor,
+    )
+    return {k: (_finite(out[k]) if isinstance(out[k], float) else out[k]) for k in KEYS}
+
+
+def eps_rms_window(table: np.ndarray, layout, name: str, t0: float, t1: float) -> float:
+    """RMS of |eps| over [t0, t1) (for convergence checks against the first second)."""
+    t = layout.get(table, "t")[:, 0]
+    sel = (t >= t0) & (t < t1)
+    return rms(np.linalg.norm(layout.get(table, name)[sel], axis=1))

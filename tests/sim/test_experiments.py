@@ -1,0 +1,166 @@
+"""The paper's experiments (Sec. 6.1-6.4, DFR) in lockstep simulation: the claims, measured.
+
+Each scenario runs once (module-scoped, 40 s of simulated time each) and several tests read it.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from console.station import LAYOUT as CL
+from sim.lockstep import run
+from sim.metrics import KEYS, compute_metrics, eps_rms_window
+from sim.scenario import load_config
+from slave_station.station import LAYOUT as SL
+
+pytestmark = pytest.mark.slow
+SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
+
+
+def _metrics(result):
+    cfg = result.config
+    return compute_metrics(cfg.scenario, cfg.heart.rate_bpm, cfg.scaling.k_f, result.console,
+                           result.slave, result.hold_window, 0.0, cfg.dt)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for name in SCENARIOS:
+        r = run(load_config(name))
+        out[name] = (r, _metrics(r))
+    return out
+
+
+@pytest.mark.parametrize("name", ["table1", "table2"])
+def test_bounds_of_the_paper_hold(runs, name):
+    """Sec. 6.1/6.4: tracking < 2 mm; heartbeat filtered at the hand; contact kept; safe force."""
+    _, m = runs[name]
+    assert m["tracking_error_master_max_mm"] < 2.0
+    assert m["tracking_error_slave_max_mm"] < 2.0
+    assert m["hf_attenuation_db"] >= 10.0
+    assert m["contact_loss_fraction"] <= 0.02
+    assert m["f_env_peak_n"] <= 3.0
+
+
+def test_sluggish_slave_presses_harder(runs):
+    """Fig. 9: omega_ns = 2 rad/s cannot comply with the heartbeat."""
+    assert runs["slave-sluggish"][1]["f_env_peak_n"] >= 1.5 * runs["table1"][1]["f_env_peak_n"]
+
+
+def test_soft_master_lets_the_heartbeat_reach_the_hand(runs):
+    """Fig. 10: k_m = 1 N/m does not filter k_f f_env,HF."""
+    assert runs["master-soft"][1]["hf_attenuation_db"] <= runs["table1"][1]["hf_attenuation_db"] - 6.0
+
+
+def test_dfr_fails_manual_compensation(runs):
+    """Fig. 11: with direct force reflection the hand feels the heartbeat and the force peaks rise."""
+    dfr, t1 = runs["dfr"][1], runs["table1"][1]
+    assert dfr["hf_attenuation_db"] <= t1["hf_attenuation_db"] - 10.0
+    assert dfr["f_env_peak_n"] > t1["f_env_peak_n"]
+    assert dfr["tracking_error_master_max_mm"] is None  # DFR has no master reference model
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_sliding_surfaces_converge_and_gains_stay_bounded(runs, name):
+    r, m = runs[name]
+    first_s = eps_rms_window(r.slave, SL, "eps_s", 0.0, 1.0)
+    assert m["eps_slave_rms_final"] <= first_s / 3.0  # see the issue note: tanh boundary layer
+    if name != "dfr":
+        first_m = eps_rms_window(r.console, CL, "eps_m", 0.0, 1.0)
+        assert m["eps_master_rms_final"] <= first_m / 3.0
+    mu = np.concatenate([CL.get(r.console, "mu_m")[:, 0], SL.get(r.slave, "mu_s")[:, 0]])
+    assert np.all(np.isfinite(mu)) and mu.max() <= 5.0
+    # control quantities never NaN (latency/age are NaN until a first sample arrives, by design)
+    skip = {"latency", "slave_age", "master_age"} | ({"x_imp_m"} if name == "dfr" else set())
+    for table, layout in ((r.console, CL), (r.slave, SL)):
+        for field in layout.names():
+            if field not in skip:
+                assert np.all(np.isfinite(layout.get(table, field))), field
+
+
+def test_metrics_have_exactly_the_issue_keys(runs):
+    m = runs["table1"][1]
+    assert tuple(m) == KEYS
+    assert m["scenario"] == "table1" and m["heart_rate_bpm"] == 70.0 and m["duration_s"] == 40.0
+
+
+def test_plant_contact_force_equals_sensor_and_stage_follows_heart(runs):
+    r, _ = runs["table1"]
+    contact = r.truth[:, 1]
+    sensor = SL.get(r.slave, "f_env")[:, 0]
+    # the sensor has 5 mN noise and the 0.5 g tip body's inertia; compare over the hold window
+    t = SL.get(r.slave, "t")[:, 0]
+    hw = (t > r.hold_window[0]) & (t < r.hold_window[1])
+    assert np.sqrt(np.mean((sensor[hw] - contact[hw]) ** 2)) < 0.01
+    from sim.heart import HeartMotion
+
+    heart = HeartMotion(r.config.heart, np.random.default_rng([r.config.seed, 5]))
+    x_ref, _, _ = heart.sample(t)
+    assert np.max(np.abs(r.truth[:, 0] - x_ref)) < 1e-5  # 0.01 mm
+
+
+def test_same_seed_is_byte_identical_and_other_seed_same_conclusions(tmp_path):
+    """Two CLI runs with one seed give identical metrics.json except the wall-clock realtime_factor."""
+    outs = []
+    for i, seed in enumerate((0, 0, 7)):
+        d = tmp_path / f"run{i}"
+        subprocess.run([sys.executable, "-m", "bht.cli", "experiment", "table1", "--out", str(d),
+                        "--no-plots", "--no-rrd", "--no-progress", "--set", "duration_s=30",
+                        "--set", f"seed={seed}"], check=True, capture_output=True, timeout=600)
+        text = (d / "metrics.json").read_text()
+        outs.append(text)
+    strip = [[ln for ln in t.splitlines() if "realtime_factor" not in ln] for t in outs]
+    assert strip[0] == strip[1]
+    assert strip[0] != strip[2]
+    m7 = json.loads(outs[2])
+    assert m7["tracking_error_slave_max_mm"] < 2.0 and m7["hf_attenuation_db"] >= 10.0
+    assert m7["contact_loss_fraction"] <= 0.02 and m7["f_env_peak_n"] <= 3.0
+    assert math.isfinite(json.loads(outs[0])["realtime_factor"])
+
+
+def test_cli_writes_metrics_figures_and_recording(tmp_path):
+    d = tmp_path / "t1"
+    r = subprocess.run([sys.executable, "-m", "bht.cli", "experiment", "table1", "--out", str(d),
+                        "--set", "duration_s=8", "--no-progress"], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    for f in ("metrics.json", "positions.png", "forces.png", "sliding_surfaces.png",
+              "robust_gains.png", "recording.rrd"):
+        assert (d / f).stat().st_size > 1000, f
+    rerun = Path(sys.executable).parent / "rerun"
+    v = subprocess.run([str(rerun), "rrd", "verify", str(d / "recording.rrd")], capture_output=True,
+                       text=True, timeout=120)
+    assert v.returncode == 0, v.stderr
+
+
+@pytest.mark.parametrize(
+    "args,expect",
+    [
+        (["nosuch", "--out", "x"], "unknown scenario 'nosuch'; valid scenarios: table1"),
+        (["table1", "--out", "x", "--set", "heart.rate_bmp=80"], "unknown key 'heart.rate_bmp'; valid keys"),
+        (["table1", "--out", "x", "--set", "heart.rate_bpm=-3"], "heart.rate_bpm"),
+        (["table1", "--out", "x", "--set", "teleop.mode=magic"], "teleop.mode"),
+        (["table1", "--out", "x", "--set", "tissue.stiffness=nan"], "tissue.stiffness"),
+    ],
+)
+def test_bad_config_is_one_line(args, expect):
+    r = subprocess.run([sys.executable, "-m", "bht.cli", "experiment", *args], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], r.stderr
+
+
+def test_design_file_is_accepted(tmp_path):
+    toml = tmp_path / "d.toml"
+    subprocess.run([sys.executable, "-m", "bht.cli", "tune", "--design", "--hr-min", "60", "--hr-max",
+                    "100", "--ks", "100", "--km", "4", "--out", str(toml)], check=True, timeout=120)
+    cfg = load_config(str(toml), ["duration_s=1"])
+    assert cfg.slave.impedance.k == (100.0,)
+    assert cfg.master.impedance.m[0] == pytest.approx(4.0 / (2 * math.pi * 60 / 60 / 10) ** 2)
