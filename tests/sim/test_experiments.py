@@ -130,9 +130,10 @@ def test_cli_writes_metrics_figures_and_recording(tmp_path):
                         "--set", "duration_s=8", "--no-progress"], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    for f in ("metrics.json", "positions.png", "forces.png", "sliding_surfaces.png",
-              "robust_gains.png", "recording.rrd"):
-        assert (d / f).stat().st_size > 1000, f
+    assert tuple(json.loads((d / "metrics.json").read_text())) == KEYS
+    for f in ("positions.png", "forces.png", "sliding_surfaces.png", "robust_gains.png",
+              "recording.rrd"):
+        assert (d / f).stat().st_size > 10000, f
     rerun = Path(sys.executable).parent / "rerun"
     v = subprocess.run([str(rerun), "rrd", "verify", str(d / "recording.rrd")], capture_output=True,
                        text=True, timeout=120)
