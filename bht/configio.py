@@ -72,6 +72,12 @@ def to_toml(data: dict[str, Any], header: str = "") -> str:
 
 def bilateral_to_toml(cfg: Bilateral, header: str = "") -> str:
     """The impedance part of a config: master/slave impedances, scaling and heart band."""
-    d = cfg.model_dump(include={"master": {"impedance"}, "slave": {"impedance"}, "scaling": True,
-                                "heart_band": True})
+    d = cfg.model_dump(
+        include={
+            "master": {"impedance"},
+            "slave": {"impedance"},
+            "scaling": True,
+            "heart_band": True,
+        }
+    )
     return to_toml(d, header)

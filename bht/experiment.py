@@ -21,9 +21,17 @@ from common.errors import ConfigError
 
 def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("name", nargs="?", help="scenario name (see --list)")
-    p.add_argument("--config", type=Path, help="a TOML experiment config (e.g. from bht tune --design)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set heart.rate_bpm=90 (repeatable)")
+    p.add_argument(
+        "--config", type=Path, help="a TOML experiment config (e.g. from bht tune --design)"
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set heart.rate_bpm=90 (repeatable)",
+    )
     p.add_argument("--out", type=Path, help="output directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
@@ -39,7 +47,9 @@ def write_recording(path: Path, result, app_id: str = "bht") -> None:
     from console.station import LAYOUT as CL
     from slave_station.station import LAYOUT as SL
 
-    rec = rr.RecordingStream(app_id, recording_id=f"{result.config.scenario}-seed{result.config.seed}")
+    rec = rr.RecordingStream(
+        app_id, recording_id=f"{result.config.scenario}-seed{result.config.seed}"
+    )
     rec.save(str(path))
     for station, layout, table in (("console", CL, result.console), ("slave", SL, result.slave)):
         t = layout.get(table, "t")[:, 0]
@@ -63,8 +73,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:15s} {data['description']}")
         return 0
     if (args.name is None) == (args.config is None):
-        raise ConfigError("give exactly one of a scenario NAME or --config FILE "
-                          f"(scenarios: {', '.join(SCENARIOS)})")
+        raise ConfigError(
+            "give exactly one of a scenario NAME or --config FILE "
+            f"(scenarios: {', '.join(SCENARIOS)})"
+        )
     if args.out is None:
         raise ConfigError("--out DIR is required")
     cfg = load_config(str(args.config) if args.config else args.name, args.overrides)
@@ -77,9 +89,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=round(cfg.duration_s, 3), unit="sim-s", desc=cfg.scenario, file=sys.stderr,
-                   disable=None, mininterval=0.5,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+        bar = tqdm(
+            total=round(cfg.duration_s, 3),
+            unit="sim-s",
+            desc=cfg.scenario,
+            file=sys.stderr,
+            disable=None,
+            mininterval=0.5,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]",
+        )
 
     def progress(done: int, total: int) -> None:
         if bar is not None:
@@ -89,8 +107,16 @@ def run(args: argparse.Namespace) -> int:
     result = run_lockstep(cfg, progress)
     if bar is not None:
         bar.close()
-    metrics = compute_metrics(cfg.scenario, cfg.heart.rate_bpm, cfg.scaling.k_f, result.console,
-                              result.slave, result.hold_window, round(result.realtime_factor, 2), cfg.dt)
+    metrics = compute_metrics(
+        cfg.scenario,
+        cfg.heart.rate_bpm,
+        cfg.scaling.k_f,
+        result.console,
+        result.slave,
+        result.hold_window,
+        round(result.realtime_factor, 2),
+        cfg.dt,
+    )
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     np.save(args.out / "console.npy", result.console)
     np.save(args.out / "slave.npy", result.slave)
@@ -114,12 +140,20 @@ def _print_summary(m: dict, out: Path) -> None:
         v = m[key]
         return "n/a" if v is None else f"{v:{fmt}}{unit}"
 
-    print(f"{m['scenario']} ({m['heart_rate_bpm']:g} bpm, {m['duration_s']:g} s, "
-          f"{f('realtime_factor', 'x real time', '.1f')})")
-    print(f"  tracking error max  master {f('tracking_error_master_max_mm', ' mm')}  "
-          f"slave {f('tracking_error_slave_max_mm', ' mm')}")
-    print(f"  f_env  peak {f('f_env_peak_n', ' N')}  mean in hold {f('f_env_mean_n', ' N')}  "
-          f"contact loss {f('contact_loss_fraction', '', '.3f')}")
-    print(f"  heartbeat at the hand: {f('hf_attenuation_db', ' dB', '.1f')} attenuation "
-          f"(hf rms k_f f_env vs f_sur)")
+    print(
+        f"{m['scenario']} ({m['heart_rate_bpm']:g} bpm, {m['duration_s']:g} s, "
+        f"{f('realtime_factor', 'x real time', '.1f')})"
+    )
+    print(
+        f"  tracking error max  master {f('tracking_error_master_max_mm', ' mm')}  "
+        f"slave {f('tracking_error_slave_max_mm', ' mm')}"
+    )
+    print(
+        f"  f_env  peak {f('f_env_peak_n', ' N')}  mean in hold {f('f_env_mean_n', ' N')}  "
+        f"contact loss {f('contact_loss_fraction', '', '.3f')}"
+    )
+    print(
+        f"  heartbeat at the hand: {f('hf_attenuation_db', ' dB', '.1f')} attenuation "
+        f"(hf rms k_f f_env vs f_sur)"
+    )
     print(f"  written to {out}/ (metrics.json, figures, recording.rrd)")

@@ -24,8 +24,9 @@ def _shade(ax, hold):
         ax.axvspan(hold[0], hold[1], color="0.9", zorder=0, label="hold window")
 
 
-def write_figures(out: Path, title: str, console: np.ndarray, slave: np.ndarray,
-                  registration: np.ndarray, hold) -> list[Path]:
+def write_figures(
+    out: Path, title: str, console: np.ndarray, slave: np.ndarray, registration: np.ndarray, hold
+) -> list[Path]:
     """positions.png (Fig. 5), forces.png (Fig. 6), sliding_surfaces.png (Fig. 7), robust_gains.png (Fig. 8)."""
     plt = _plt()
     tc, ts = CL.get(console, "t")[:, 0], SL.get(slave, "t")[:, 0]
@@ -35,12 +36,23 @@ def write_figures(out: Path, title: str, console: np.ndarray, slave: np.ndarray,
     for j, (ax, axis) in enumerate(zip(axes, "xy", strict=True)):
         _shade(ax, hold)
         ax.plot(tc, 1e3 * CL.get(console, "x_m")[:, j], label="master x_m")
-        ax.plot(tc, 1e3 * CL.get(console, "x_imp_m")[:, j], "--", label="master impedance x_imp_m (9)")
+        ax.plot(
+            tc, 1e3 * CL.get(console, "x_imp_m")[:, j], "--", label="master impedance x_imp_m (9)"
+        )
         ax.plot(ts, 1e3 * (SL.get(slave, "x_s")[:, j] - registration[j]), label="slave x_s")
-        ax.plot(ts, 1e3 * (SL.get(slave, "x_imp_s")[:, j] - registration[j]), ":",
-                label="slave impedance x_imp_s (8)")
-        ax.plot(ts, 1e3 * (SL.get(slave, "kp_x_m")[:, j] - registration[j]), lw=0.8, alpha=0.7,
-                label="k_p x_m")
+        ax.plot(
+            ts,
+            1e3 * (SL.get(slave, "x_imp_s")[:, j] - registration[j]),
+            ":",
+            label="slave impedance x_imp_s (8)",
+        )
+        ax.plot(
+            ts,
+            1e3 * (SL.get(slave, "kp_x_m")[:, j] - registration[j]),
+            lw=0.8,
+            alpha=0.7,
+            label="k_p x_m",
+        )
         ax.set_ylabel(f"{axis} position [mm]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, ncol=3, loc="lower right")
@@ -61,7 +73,10 @@ def write_figures(out: Path, title: str, console: np.ndarray, slave: np.ndarray,
     paths.append(_save(fig, out / "forces.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
-    for ax, tab, lay, name, t in ((axes[0], console, CL, "eps_m", tc), (axes[1], slave, SL, "eps_s", ts)):
+    for ax, tab, lay, name, t in (
+        (axes[0], console, CL, "eps_m", tc),
+        (axes[1], slave, SL, "eps_s", ts),
+    ):
         e = lay.get(tab, name)
         for j in range(e.shape[1]):
             ax.plot(t, e[:, j], lw=0.8, label=f"{name}[{'xyz'[j]}]")

@@ -1,7 +1,7 @@
 """`bht tune`: assess the impedance models of a preset against a heart band, or design new ones.
 
-    bht tune --preset table1 [--hr-min 60 --hr-max 100] [--json] [--plot bode.png]
-    bht tune --design --hr-min BPM --hr-max BPM --ks N_PER_M --km N_PER_M [--out FILE.toml]
+bht tune --preset table1 [--hr-min 60 --hr-max 100] [--json] [--plot bode.png]
+bht tune --design --hr-min BPM --hr-max BPM --ks N_PER_M --km N_PER_M [--out FILE.toml]
 """
 
 from __future__ import annotations
@@ -23,9 +23,13 @@ _FLAG = {"hr_min_bpm": "--hr-min", "hr_max_bpm": "--hr-max"}
 
 def add_arguments(p: argparse.ArgumentParser):
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--preset", default=None, help=f"one of: {', '.join(sorted(PRESETS))} (default table1)")
+    src.add_argument(
+        "--preset", default=None, help=f"one of: {', '.join(sorted(PRESETS))} (default table1)"
+    )
     src.add_argument("--config", type=Path, help="a TOML config (e.g. written by --design)")
-    src.add_argument("--design", action="store_true", help="design both models for the band (zeta 0.7)")
+    src.add_argument(
+        "--design", action="store_true", help="design both models for the band (zeta 0.7)"
+    )
     p.add_argument("--hr-min", type=float, help="lowest heart rate [bpm]")
     p.add_argument("--hr-max", type=float, help="highest heart rate [bpm]")
     p.add_argument("--ks", type=float, help="slave stiffness k_s [N/m] (with --design)")
@@ -120,9 +124,16 @@ def plot_bode(cfg: Bilateral, path: Path) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
     for col, (side, title, static) in enumerate(
         [
-            ("slave", "Slave model (8): x~_imp_s / f_env (cf. Fig. 2)", 1.0 / cfg.slave.impedance.k[0]),
-            ("master", "Master model (9): x_imp_m / f_env (cf. Fig. 3)",
-             cfg.scaling.k_f / cfg.master.impedance.k[0]),
+            (
+                "slave",
+                "Slave model (8): x~_imp_s / f_env (cf. Fig. 2)",
+                1.0 / cfg.slave.impedance.k[0],
+            ),
+            (
+                "master",
+                "Master model (9): x_imp_m / f_env (cf. Fig. 3)",
+                cfg.scaling.k_f / cfg.master.impedance.k[0],
+            ),
         ]
     ):
         g = resp[side]
@@ -131,8 +142,13 @@ def plot_bode(cfg: Bilateral, path: Path) -> None:
         mag.semilogx(w, 20 * np.log10(np.abs(g) / static))
         ph.semilogx(w, np.degrees(np.unwrap(np.angle(-g))))
         for ax in (mag, ph):
-            ax.axvspan(b.omega_min, b.omega_max, color="tab:red", alpha=0.15,
-                       label=f"heart band {b.hr_min_bpm:g}-{b.hr_max_bpm:g} bpm")
+            ax.axvspan(
+                b.omega_min,
+                b.omega_max,
+                color="tab:red",
+                alpha=0.15,
+                label=f"heart band {b.hr_min_bpm:g}-{b.hr_max_bpm:g} bpm",
+            )
             ax.grid(True, which="both", alpha=0.3)
         mag.set_title(title, fontsize=10)
         mag.set_ylabel("magnitude re static [dB]")
@@ -160,8 +176,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"Bode diagrams written to {args.plot}")
     if args.design and args.out is not None:
-        header = (f"designed by bht tune --design --hr-min {cfg.heart_band.hr_min_bpm:g} "
-                  f"--hr-max {cfg.heart_band.hr_max_bpm:g} --ks {args.ks:g} --km {args.km:g}")
+        header = (
+            f"designed by bht tune --design --hr-min {cfg.heart_band.hr_min_bpm:g} "
+            f"--hr-max {cfg.heart_band.hr_max_bpm:g} --ks {args.ks:g} --km {args.km:g}"
+        )
         args.out.write_text(bilateral_to_toml(cfg, header))
         if not args.json:
             print(f"config written to {args.out}")

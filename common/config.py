@@ -61,7 +61,9 @@ class Impedance(Frozen):
     def _same_length(self) -> Impedance:
         sizes = {len(v) for v in (self.m, self.c, self.k) if len(v) > 1}
         if len(sizes) > 1:
-            raise ValueError(f"m, c and k given per axis must have the same length, got {sorted(sizes)}")
+            raise ValueError(
+                f"m, c and k given per axis must have the same length, got {sorted(sizes)}"
+            )
         return self
 
     def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,22 +124,33 @@ class HeartBand(Frozen):
 class Adaptation(Frozen):
     """Adaptation laws (22) for beta_hat and (24) for mu_hat, with optional robustness modifications.
 
-    law = "pure": exactly (22) and (24). law = "robust": the same laws with
-    - a dead-zone: no adaptation while ||eps||_inf < dead_zone [m/s] (noise and the tanh boundary
-      layer cannot drive slow drift), and
-    - projection: beta_hat kept in the box beta_hat(0) +/- (beta_rel |beta_hat(0)| + beta_abs), and
-      mu_hat in [0, mu_max]. A box projection with a diagonal H keeps V of Eq. (19) non-increasing.
+    law = "pure": exactly (22) and (24) with H = diag(H).
+    law = "robust": the same laws, normalised and bounded:
+    - H is scaled per parameter by its physical size s_j^2 (s = body mass m_b for the mass,
+      m_b * length_scale for the first moments, m_b * length_scale^2 for the inertias,
+      friction_scale for the friction coefficients), i.e. the gradient law (22) in normalised
+      parameters beta_j / s_j, so light links adapt as fast, relatively, as heavy ones;
+    - a dead-zone: no adaptation while ||eps||_inf < dead_zone [m/s];
+    - projection: beta_hat kept in the box beta_hat(0) +/- beta_rel * max(|beta_hat(0)|, s), and
+      mu_hat in [0, mu_max]. A box projection with a diagonal H keeps V of Eq. (19)
+      non-increasing whenever the true parameters lie in the box (beta_rel = 0.5 covers a +/-30 %
+      initial error: truth in [0.77, 1.43] beta_hat(0)).
     """
 
     law: Literal["pure", "robust"] = "robust"
     H: PerAxis = Field(
-        default=(0.05,), description="adaptation gain matrix H (diagonal; scalar = same on all)"
+        default=(50.0,),
+        description="adaptation gain matrix H (diagonal; scalar = same on all); with law = "
+        "'robust' it multiplies the per-parameter scale s_j^2",
     )
-    gamma: PositiveFloat = Field(default=2.0, description="robust-gain adaptation rate gamma [N s/m]")
+    gamma: PositiveFloat = Field(
+        default=2.0, description="robust-gain adaptation rate gamma [N s/m]"
+    )
     mu0: PositiveFloat = Field(default=0.05, description="initial robust gain mu_hat(0) [N]")
     dead_zone: NonNegFloat = Field(default=2e-4, description="dead-zone on ||eps||_inf [m/s]")
-    beta_rel: NonNegFloat = Field(default=1.0, description="projection box, relative half-width")
-    beta_abs: NonNegFloat = Field(default=0.05, description="projection box, absolute half-width")
+    beta_rel: NonNegFloat = Field(default=0.5, description="projection box, relative half-width")
+    length_scale: PositiveFloat = Field(default=0.05, description="body length scale [m]")
+    friction_scale: PositiveFloat = Field(default=0.02, description="friction scale [N m (s/rad)]")
     mu_max: PositiveFloat = Field(default=5.0, description="upper bound of mu_hat [N]")
 
 
@@ -149,6 +162,11 @@ class Gains(Frozen):
     eta3: PositiveFloat = Field(default=40.0, description="eta_3 of Eqs. (12)-(13) [1/s]")
     tanh_slope: PositiveFloat = Field(
         default=150.0, description="sgn(eps) replaced by tanh(slope eps) (paper: 150) [s/m]"
+    )
+    robust_gain_max: PositiveFloat | None = Field(
+        default=None,
+        description="cap on slope * mu_hat, the small-signal damping of the robust term [N s/m]; "
+        "None = the paper's fixed slope",
     )
     adaptation: Adaptation = Adaptation()
 
@@ -174,8 +192,11 @@ class Bilateral(Frozen):
 # ---------------------------------------------------------------------------------------------
 # Presets. Impedances are the paper's; gains are ours (docs/gains.md).
 # ---------------------------------------------------------------------------------------------
-MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0)
-SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0)
+# robust_gain_max keeps the boundary layer of tanh discrete-time stable on the light arm alone
+# (a damper c on mass m sampled at dt needs c dt < 2 m): the master handle weighs ~13 g along x
+# without the hand (no motor armature modelled), the slave tip ~0.3 kg. See docs/gains.md.
+MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=5.0)
+SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0, robust_gain_max=100.0)
 
 _TABLE1_MASTER = Impedance(m=16.0, c=11.2, k=4.0)
 _TABLE1_SLAVE = Impedance(m=0.04, c=2.8, k=100.0)
@@ -233,4 +254,3 @@ def describe_validation_error(err: ValidationError) -> str:
     if not e["loc"] or isinstance(e.get("input"), dict):
         return f"{loc}: {msg}{accepted}"
     return f"{loc}: {msg}{accepted}; got {e.get('input')!r}"
-

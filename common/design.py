@@ -174,7 +174,9 @@ def assess_master(
             f"x_imp_m oscillates {1e3 * hf * cr.hf_force_n:.1f} mm per {cr.hf_force_n:g} N of heart "
             f"force at {band.hr_min_bpm:g} bpm (limit {1e3 * cr.max_hf_m_per_n * cr.hf_force_n:g} mm; "
             f"static k_f F / k_m = {1e3 * k_f * cr.hf_force_n / k:.0f} mm)"
-            + ("" if hf <= cr.max_hf_m_per_n else "; k_m too small: the heartbeat reaches the hand"),
+            + (
+                "" if hf <= cr.max_hf_m_per_n else "; k_m too small: the heartbeat reaches the hand"
+            ),
         ),
         Rule(
             "master_force_reflection",
@@ -187,7 +189,9 @@ def assess_master(
     return Assessment(m, c, k, wn, zeta, rules)
 
 
-def assess(cfg: Bilateral, band: HeartBand | None = None, cr: Criteria | None = None) -> dict[str, Assessment]:
+def assess(
+    cfg: Bilateral, band: HeartBand | None = None, cr: Criteria | None = None
+) -> dict[str, Assessment]:
     """Both sides against a band (default: the config's own)."""
     band = band or cfg.heart_band
     return {

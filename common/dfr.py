@@ -16,9 +16,13 @@ from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
 
 
-def slave_reference(x_m: np.ndarray, v_m: np.ndarray, a_m: np.ndarray, k_p: float) -> ImpedanceOutput:
+def slave_reference(
+    x_m: np.ndarray, v_m: np.ndarray, a_m: np.ndarray, k_p: float
+) -> ImpedanceOutput:
     """The rigid DFR slave reference k_p x_m and its derivatives (k,)."""
-    return ImpedanceOutput(x=k_p * np.asarray(x_m), v=k_p * np.asarray(v_m), a=k_p * np.asarray(a_m))
+    return ImpedanceOutput(
+        x=k_p * np.asarray(x_m), v=k_p * np.asarray(v_m), a=k_p * np.asarray(a_m)
+    )
 
 
 def master_torque(

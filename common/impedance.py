@@ -69,7 +69,10 @@ class ImpedanceModel:
         self.n = n_axes
         self.m, self.c, self.k = params.arrays(n_axes)
         coef = np.stack(
-            [_coefficients(mj, cj, kj, dt) for mj, cj, kj in zip(self.m, self.c, self.k, strict=True)]
+            [
+                _coefficients(mj, cj, kj, dt)
+                for mj, cj, kj in zip(self.m, self.c, self.k, strict=True)
+            ]
         )  # (k, 2, 5)
         # Quadratic through s = -1, 0, 1: u(s) = u_k + (u_{k+1}-u_{k-1})/2 s + (u_{k+1}-2u_k+u_{k-1})/2 s^2.
         # Fold that into weights on (e, e', u_{k-1}, u_k, u_{k+1}) for position and velocity.
@@ -81,7 +84,9 @@ class ImpedanceModel:
             [coef[:, :, :2], w_prev[:, :, None], w_curr[:, :, None], w_next[:, :, None]], axis=2
         )  # (k, 2, 5): row 0 -> e, row 1 -> e'
 
-    def initial_state(self, u0: np.ndarray | None = None, e0: np.ndarray | None = None) -> ImpedanceState:
+    def initial_state(
+        self, u0: np.ndarray | None = None, e0: np.ndarray | None = None
+    ) -> ImpedanceState:
         """At rest at e0 (default 0) with input history u0 (default 0) on every past sample."""
         z = np.zeros(self.n)
         u = z if u0 is None else np.asarray(u0, dtype=float).reshape(self.n)
@@ -93,13 +98,27 @@ class ImpedanceModel:
         a = (state.u_curr - self.c * state.e_dot - self.k * state.e) / self.m
         return ImpedanceOutput(x=state.e, v=state.e_dot, a=a)
 
-    def step(self, state: ImpedanceState, u_next: np.ndarray) -> tuple[ImpedanceState, ImpedanceOutput]:
+    def step(
+        self, state: ImpedanceState, u_next: np.ndarray
+    ) -> tuple[ImpedanceState, ImpedanceOutput]:
         """Advance one period to the sample where the input u_next (k,) was measured."""
         u_next = np.asarray(u_next, dtype=float)
         w = self._w
         e, ed, up, uc = state.e, state.e_dot, state.u_prev, state.u_curr
-        e_new = w[:, 0, 0] * e + w[:, 0, 1] * ed + w[:, 0, 2] * up + w[:, 0, 3] * uc + w[:, 0, 4] * u_next
-        ed_new = w[:, 1, 0] * e + w[:, 1, 1] * ed + w[:, 1, 2] * up + w[:, 1, 3] * uc + w[:, 1, 4] * u_next
+        e_new = (
+            w[:, 0, 0] * e
+            + w[:, 0, 1] * ed
+            + w[:, 0, 2] * up
+            + w[:, 0, 3] * uc
+            + w[:, 0, 4] * u_next
+        )
+        ed_new = (
+            w[:, 1, 0] * e
+            + w[:, 1, 1] * ed
+            + w[:, 1, 2] * up
+            + w[:, 1, 3] * uc
+            + w[:, 1, 4] * u_next
+        )
         new = ImpedanceState(e=e_new, e_dot=ed_new, u_prev=uc, u_curr=u_next)
         return new, self.output(new)
 
@@ -136,7 +155,9 @@ class SlaveImpedance:
         self.k_p = k_p
 
     def initial_state(self, f_env0: np.ndarray | None = None) -> ImpedanceState:
-        return self.model.initial_state(None if f_env0 is None else -np.asarray(f_env0, dtype=float))
+        return self.model.initial_state(
+            None if f_env0 is None else -np.asarray(f_env0, dtype=float)
+        )
 
     def step(
         self,

@@ -61,7 +61,9 @@ class ConsoleStation:
         if dyn.k != 3:
             raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
-        self.home = np.asarray(home, dtype=float).copy()  # (3,) world position of the handle at home
+        self.home = np.asarray(
+            home, dtype=float
+        ).copy()  # (3,) world position of the handle at home
         m = cfg.master.impedance
         imp3 = Impedance(
             m=(m.m[0], m.m[-1], plane_hold.m[0]),
@@ -94,10 +96,10 @@ class ConsoleStation:
         f_sur = reading.force
         self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, self.f_env)
         if self.mode == "braic":
-            ref = ImpedanceOutput(
-                x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a
+            ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
+            self.ctrl_state, out = self.braic.step(
+                self.ctrl_state, reading.q, reading.v, ref, f_sur
             )
-            self.ctrl_state, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
             tau, x, xd, eps = out.tau, out.x, out.x_dot, out.eps
             a_est = self.imp_out.a
         else:

@@ -20,9 +20,9 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
+from console.station import ConsoleStation
 from sim.robots import ARM6, ARM7, MASTER, SLAVE
 from sim.scenario import load_config, master_dynamics, slave_dynamics
-from console.station import ConsoleStation
 from slave_station.station import SlaveStation
 
 N = 20000
@@ -30,7 +30,10 @@ N = 20000
 
 def _stats(samples: np.ndarray) -> dict[str, float]:
     us = 1e6 * samples
-    return {"p50_us": round(float(np.percentile(us, 50)), 1), "p99_us": round(float(np.percentile(us, 99)), 1)}
+    return {
+        "p50_us": round(float(np.percentile(us, 50)), 1),
+        "p99_us": round(float(np.percentile(us, 99)), 1),
+    }
 
 
 def bench_stations() -> dict[str, dict[str, float]]:
@@ -43,15 +46,38 @@ def bench_stations() -> dict[str, dict[str, float]]:
     qm, qs = np.array(MASTER.home_qpos), np.array(SLAVE.home_qpos)
     out = {}
     for name, station, q, n, msg in (
-        ("console", console, qm, 3, lambda i: SlaveSample(i, i * 1e-3, OperatingState.ENGAGED,
-                                                          np.array([1.0, 0, 0]), np.zeros(3), np.zeros(3))),
-        ("slave", slave, qs, 2, lambda i: MasterSample(i, i * 1e-3, OperatingState.ENGAGED,
-                                                       np.array([0.01, 0, 0]), np.zeros(3), np.zeros(3))),
+        (
+            "console",
+            console,
+            qm,
+            3,
+            lambda i: SlaveSample(
+                i, i * 1e-3, OperatingState.ENGAGED, np.array([1.0, 0, 0]), np.zeros(3), np.zeros(3)
+            ),
+        ),
+        (
+            "slave",
+            slave,
+            qs,
+            2,
+            lambda i: MasterSample(
+                i,
+                i * 1e-3,
+                OperatingState.ENGAGED,
+                np.array([0.01, 0, 0]),
+                np.zeros(3),
+                np.zeros(3),
+            ),
+        ),
     ):
         times = np.empty(N)
         for i in range(N):
-            r = Reading(i * 1e-3, q + 1e-3 * rng.standard_normal(n), 1e-2 * rng.standard_normal(n),
-                        0.1 * rng.standard_normal(n))
+            r = Reading(
+                i * 1e-3,
+                q + 1e-3 * rng.standard_normal(n),
+                1e-2 * rng.standard_normal(n),
+                0.1 * rng.standard_normal(n),
+            )
             m = msg(i)
             t0 = time.perf_counter()
             station.step(i * 1e-3, r, m)
@@ -80,8 +106,11 @@ def bench_dof() -> dict[str, dict[str, float]]:
 
 
 def main() -> int:
-    res = {"machine": f"{platform.machine()} {platform.processor() or ''} python {sys.version.split()[0]}",
-           "station_step": bench_stations(), "braic_step_by_dof": bench_dof()}
+    res = {
+        "machine": f"{platform.machine()} {platform.processor() or ''} python {sys.version.split()[0]}",
+        "station_step": bench_stations(),
+        "braic_step_by_dof": bench_dof(),
+    }
     print(json.dumps(res, indent=2))
     return 0
 

@@ -23,12 +23,24 @@ from console.station import LAYOUT as CL
 from slave_station.station import LAYOUT as SL
 
 KEYS = (
-    "scenario", "heart_rate_bpm", "duration_s",
-    "tracking_error_master_max_mm", "tracking_error_master_rms_mm",
-    "tracking_error_slave_max_mm", "tracking_error_slave_rms_mm",
-    "f_env_peak_n", "f_env_mean_n", "contact_loss_fraction",
-    "f_env_hf_rms_n", "f_sur_hf_rms_n", "hf_attenuation_db", "slave_deviation_hf_rms_mm",
-    "eps_master_rms_final", "eps_slave_rms_final", "mu_master_final", "mu_slave_final",
+    "scenario",
+    "heart_rate_bpm",
+    "duration_s",
+    "tracking_error_master_max_mm",
+    "tracking_error_master_rms_mm",
+    "tracking_error_slave_max_mm",
+    "tracking_error_slave_rms_mm",
+    "f_env_peak_n",
+    "f_env_mean_n",
+    "contact_loss_fraction",
+    "f_env_hf_rms_n",
+    "f_sur_hf_rms_n",
+    "hf_attenuation_db",
+    "slave_deviation_hf_rms_mm",
+    "eps_master_rms_final",
+    "eps_slave_rms_final",
+    "mu_master_final",
+    "mu_slave_final",
     "realtime_factor",
 )
 CONTACT_N = 0.05  # [N]
@@ -100,8 +112,14 @@ def compute_metrics(
             slave_deviation_hf_rms_mm=1e3 * rms(hf_part(dev, dt, f_cut)),
         )
     else:
-        for k in ("f_env_mean_n", "contact_loss_fraction", "f_env_hf_rms_n", "f_sur_hf_rms_n",
-                  "hf_attenuation_db", "slave_deviation_hf_rms_mm"):
+        for k in (
+            "f_env_mean_n",
+            "contact_loss_fraction",
+            "f_env_hf_rms_n",
+            "f_sur_hf_rms_n",
+            "hf_attenuation_db",
+            "slave_deviation_hf_rms_mm",
+        ):
             out[k] = nan
     fin_c, fin_s = tc >= tc[-1] - FINAL_S, ts >= ts[-1] - FINAL_S
     out.update(

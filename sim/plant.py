@@ -46,8 +46,17 @@ class Disturbance:
 class _Plant:
     """Shared MuJoCo stepping: torques + friction + disturbance on the robot joints."""
 
-    def __init__(self, model: mujoco.MjModel, n: int, dt: float, fv: float, fc: float,
-                 dist: Disturbance, noise_n: float, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        n: int,
+        dt: float,
+        fv: float,
+        fc: float,
+        dist: Disturbance,
+        noise_n: float,
+        rng: np.random.Generator,
+    ) -> None:
         if abs(model.opt.timestep - dt) > 1e-12:
             raise ValueError(f"MuJoCo timestep {model.opt.timestep} != control period {dt}")
         self.model, self.data = model, mujoco.MjData(model)
@@ -75,16 +84,34 @@ class SimMaster(_Plant):
 
     GRIP_SITE, GRIP_SENSOR, HAND = "grip", "grip_force", "hand"
 
-    def __init__(self, surgeon_factory, dt: float, rng: np.random.Generator, fv: float = 0.002,
-                 fc: float = 0.002, disturbance: float = 0.005, noise_n: float = 0.005,
-                 hand_mass: float = 0.55) -> None:
+    def __init__(
+        self,
+        surgeon_factory,
+        dt: float,
+        rng: np.random.Generator,
+        fv: float = 0.002,
+        fc: float = 0.002,
+        disturbance: float = 0.005,
+        noise_n: float = 0.005,
+        hand_mass: float = 0.55,
+    ) -> None:
         spec = mujoco.MjSpec.from_file(str(MASTER.mjcf))
         hand = spec.body("stylus").add_body(name=self.HAND, pos=[0, 0, 0])
-        hand.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0], contype=0,
-                      conaffinity=0, rgba=[0.9, 0.75, 0.6, 0.6], mass=hand_mass)
+        hand.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.02, 0, 0],
+            contype=0,
+            conaffinity=0,
+            rgba=[0.9, 0.75, 0.6, 0.6],
+            mass=hand_mass,
+        )
         hand.add_site(name=self.GRIP_SITE, pos=[0, 0, 0])
-        spec.add_sensor(name=self.GRIP_SENSOR, type=mujoco.mjtSensor.mjSENS_FORCE,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=self.GRIP_SITE)
+        spec.add_sensor(
+            name=self.GRIP_SENSOR,
+            type=mujoco.mjtSensor.mjSENS_FORCE,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=self.GRIP_SITE,
+        )
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         model = spec.compile()
         n = 3
@@ -140,10 +167,19 @@ class SimSlave(_Plant):
 
     STAGE = "heart_stage"
 
-    def __init__(self, heart: HeartMotion, dt: float, rng: np.random.Generator,
-                 tissue_k: float = 300.0, tissue_c: float = 3.0,
-                 surface_offset: float = 0.035, fv: float = 0.03, fc: float = 0.02,
-                 disturbance: float = 0.02, noise_n: float = 0.005) -> None:
+    def __init__(
+        self,
+        heart: HeartMotion,
+        dt: float,
+        rng: np.random.Generator,
+        tissue_k: float = 300.0,
+        tissue_c: float = 3.0,
+        surface_offset: float = 0.035,
+        fv: float = 0.03,
+        fc: float = 0.02,
+        disturbance: float = 0.02,
+        noise_n: float = 0.005,
+    ) -> None:
         spec = mujoco.MjSpec.from_file(str(SLAVE.mjcf))
         self.tip_r = float(spec.geom("tip").size[0])
         probe = mujoco.MjData(spec.compile())
@@ -152,12 +188,21 @@ class SimSlave(_Plant):
         home = probe.site(SLAVE.ee_site).xpos.copy()
         self.surface_rest_x = float(home[0] + surface_offset)
         half = 0.005
-        stage = spec.worldbody.add_body(name=self.STAGE, pos=[self.surface_rest_x + half, home[1], 0])
-        stage.add_joint(name="heart_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0],
-                        armature=10.0)
-        stage.add_geom(name="tissue_surface", type=mujoco.mjtGeom.mjGEOM_BOX,
-                       size=[half, 0.04, 0.04], contype=0, conaffinity=0, mass=1.0,
-                       rgba=[0.9, 0.4, 0.4, 0.8])
+        stage = spec.worldbody.add_body(
+            name=self.STAGE, pos=[self.surface_rest_x + half, home[1], 0]
+        )
+        stage.add_joint(
+            name="heart_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0], armature=10.0
+        )
+        stage.add_geom(
+            name="tissue_surface",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[half, 0.04, 0.04],
+            contype=0,
+            conaffinity=0,
+            mass=1.0,
+            rgba=[0.9, 0.4, 0.4, 0.8],
+        )
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         model = spec.compile()
         n = 2

@@ -41,7 +41,10 @@ class Tissue(Frozen):
     stiffness: float = Field(default=300.0, gt=0.0, le=1e5, description="[N/m]")
     damping: float = Field(default=3.0, ge=0.0, le=1e3, description="[N s/m]")
     surface_offset_m: float = Field(
-        default=0.035, gt=0.0, le=0.2, description="rest surface ahead of the slave home along x [m]"
+        default=0.035,
+        gt=0.0,
+        le=0.2,
+        description="rest surface ahead of the slave home along x [m]",
     )
 
 
@@ -103,7 +106,10 @@ def _from_preset(name: str, rate_bpm: float, mode: str = "braic", description: s
     return {
         "description": description or p.description,
         "heart": {"rate_bpm": rate_bpm},
-        "master": {"impedance": p.master.impedance.model_dump(), "gains": p.master.gains.model_dump()},
+        "master": {
+            "impedance": p.master.impedance.model_dump(),
+            "gains": p.master.gains.model_dump(),
+        },
         "slave": {"impedance": p.slave.impedance.model_dump(), "gains": p.slave.gains.model_dump()},
         "scaling": p.scaling.model_dump(),
         "heart_band": p.heart_band.model_dump(),
@@ -115,12 +121,18 @@ def _from_preset(name: str, rate_bpm: float, mode: str = "braic", description: s
 
 SCENARIOS: dict[str, dict] = {
     "table1": _from_preset("table1", 70.0, description="Sec. 6.1: Table 1 tuning, 70 bpm"),
-    "slave-sluggish": _from_preset("slave-sluggish", 70.0,
-                                   description="Sec. 6.2: sluggish slave (omega_ns = 2 rad/s), 70 bpm"),
-    "master-soft": _from_preset("master-soft", 70.0,
-                                description="Sec. 6.2: soft master (k_m = 1 N/m), 70 bpm"),
-    "dfr": _from_preset("table1", 70.0, "dfr",
-                        description="Sec. 6.3: direct force reflection, table1's heart and surgeon"),
+    "slave-sluggish": _from_preset(
+        "slave-sluggish", 70.0, description="Sec. 6.2: sluggish slave (omega_ns = 2 rad/s), 70 bpm"
+    ),
+    "master-soft": _from_preset(
+        "master-soft", 70.0, description="Sec. 6.2: soft master (k_m = 1 N/m), 70 bpm"
+    ),
+    "dfr": _from_preset(
+        "table1",
+        70.0,
+        "dfr",
+        description="Sec. 6.3: direct force reflection, table1's heart and surgeon",
+    ),
     "table2": _from_preset("table2", 150.0, description="Sec. 6.4: Table 2 tuning, 150 bpm"),
 }
 
@@ -132,7 +144,9 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
-def _valid_keys(model: type[BaseModel], path: list[str]) -> tuple[type[BaseModel] | None, list[str]]:
+def _valid_keys(
+    model: type[BaseModel], path: list[str]
+) -> tuple[type[BaseModel] | None, list[str]]:
     """Walk a dotted path through pydantic fields; return the model at the failing level and its keys."""
     current: type[BaseModel] = model
     for i, part in enumerate(path):
@@ -177,7 +191,9 @@ def _check_keys(data: dict, model: type[BaseModel], prefix: str = "") -> None:
             _check_keys(v, ann, f"{prefix}{k}.")
 
 
-def load_config(name_or_path: str | None, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
+def load_config(
+    name_or_path: str | None, overrides: list[str] | tuple[str, ...] = ()
+) -> ExperimentConfig:
     """A named scenario or a TOML file (e.g. from `bht tune --design`), plus dotted overrides."""
     if name_or_path is None:
         name_or_path = "table1"
@@ -233,13 +249,19 @@ def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster]:
     p = cfg.master.plant
     device = SimMaster(
         lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home),
-        cfg.dt, rng, fv=p.friction_viscous, fc=p.friction_coulomb, disturbance=p.disturbance,
-        noise_n=p.force_noise, hand_mass=cfg.surgeon.hand_mass_kg,
+        cfg.dt,
+        rng,
+        fv=p.friction_viscous,
+        fc=p.friction_coulomb,
+        disturbance=p.disturbance,
+        noise_n=p.force_noise,
+        hand_mass=cfg.surgeon.hand_mass_kg,
     )
     dyn = master_dynamics()
     beta0 = dyn.with_parameter_error(_rng(cfg, 3), p.param_error)
-    station = ConsoleStation(cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode,
-                             cfg.master.plane_hold)
+    station = ConsoleStation(
+        cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.master.plane_hold
+    )
     return station, device
 
 
@@ -248,10 +270,18 @@ def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
     heart = HeartMotion(cfg.heart, _rng(cfg, 5))
     t = cfg.tissue
     p = cfg.slave.plant
-    device = SimSlave(heart, cfg.dt, rng, tissue_k=t.stiffness, tissue_c=t.damping,
-                      surface_offset=t.surface_offset_m,
-                      fv=p.friction_viscous, fc=p.friction_coulomb, disturbance=p.disturbance,
-                      noise_n=p.force_noise)
+    device = SimSlave(
+        heart,
+        cfg.dt,
+        rng,
+        tissue_k=t.stiffness,
+        tissue_c=t.damping,
+        surface_offset=t.surface_offset_m,
+        fv=p.friction_viscous,
+        fc=p.friction_coulomb,
+        disturbance=p.disturbance,
+        noise_n=p.force_noise,
+    )
     dyn = slave_dynamics()
     beta0 = dyn.with_parameter_error(_rng(cfg, 6), p.param_error)
     station = SlaveStation(cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode)

@@ -13,7 +13,9 @@ BHT = shutil.which("bht") or str(Path(sys.executable).parent / "bht")
 
 
 def run(*args, check=False):
-    return subprocess.run([BHT, "tune", *args], capture_output=True, text=True, timeout=120, check=check)
+    return subprocess.run(
+        [BHT, "tune", *args], capture_output=True, text=True, timeout=120, check=check
+    )
 
 
 def test_json_output_for_table1():
@@ -37,8 +39,20 @@ def test_text_output_and_plot(tmp_path):
 
 def test_design_writes_a_config_that_tune_reads_back(tmp_path):
     out = tmp_path / "design.toml"
-    run("--design", "--hr-min", "100", "--hr-max", "180", "--ks", "100", "--km", "4", "--out", str(out),
-        check=True)
+    run(
+        "--design",
+        "--hr-min",
+        "100",
+        "--hr-max",
+        "180",
+        "--ks",
+        "100",
+        "--km",
+        "4",
+        "--out",
+        str(out),
+        check=True,
+    )
     cfg = tomllib.loads(out.read_text())
     assert cfg["slave"]["impedance"]["k"] == 100.0
     r = run("--config", str(out), "--json", check=True)
@@ -54,7 +68,10 @@ def test_design_writes_a_config_that_tune_reads_back(tmp_path):
         (["--hr-min", "120", "--hr-max", "60"], "--hr-min"),
         (["--hr-min", "nan"], "--hr-min (hr_min_bpm): Input should be a finite number"),
         (["--hr-max", "-5"], "--hr-max (hr_max_bpm): Input should be greater than 10"),
-        (["--design", "--hr-min", "60", "--hr-max", "100", "--ks", "-1", "--km", "4"], "--ks must be"),
+        (
+            ["--design", "--hr-min", "60", "--hr-max", "100", "--ks", "-1", "--km", "4"],
+            "--ks must be",
+        ),
         (["--design", "--hr-min", "60", "--hr-max", "100", "--ks", "100"], "--km is required"),
         (["--hr-min", "abc"], "argument --hr-min: invalid float value: 'abc'"),
         (["--config", "/nonexistent.toml"], "does not exist"),
@@ -71,7 +88,9 @@ def test_bad_input_is_one_line_without_traceback(args, expect):
 
 def test_config_with_negative_mass(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[master.impedance]\nm = -16.0\nc = 11.2\nk = 4.0\n[slave.impedance]\nm = 0.04\nc = 2.8\nk = 100.0\n")
+    bad.write_text(
+        "[master.impedance]\nm = -16.0\nc = 11.2\nk = 4.0\n[slave.impedance]\nm = 0.04\nc = 2.8\nk = 100.0\n"
+    )
     r = run("--config", str(bad))
     assert r.returncode != 0
     assert "master.impedance.m" in r.stderr and "greater than 0" in r.stderr

@@ -69,12 +69,24 @@ def test_per_axis_lengths_must_agree():
 
 def test_presets_hold_the_papers_values():
     t1 = preset("table1")
-    assert (t1.master.impedance.k, t1.master.impedance.c, t1.master.impedance.m) == ((4.0,), (11.2,), (16.0,))
-    assert (t1.slave.impedance.k, t1.slave.impedance.c, t1.slave.impedance.m) == ((100.0,), (2.8,), (0.04,))
+    assert (t1.master.impedance.k, t1.master.impedance.c, t1.master.impedance.m) == (
+        (4.0,),
+        (11.2,),
+        (16.0,),
+    )
+    assert (t1.slave.impedance.k, t1.slave.impedance.c, t1.slave.impedance.m) == (
+        (100.0,),
+        (2.8,),
+        (0.04,),
+    )
     assert (t1.scaling.k_f, t1.scaling.k_p) == (2.0, 0.7)
     t2 = preset("table2")
-    assert (t2.master.impedance.m, t2.master.impedance.c, t2.slave.impedance.m, t2.slave.impedance.c) == (
-        (4.0,), (5.6,), (0.011,), (0.467,))
+    assert (
+        t2.master.impedance.m,
+        t2.master.impedance.c,
+        t2.slave.impedance.m,
+        t2.slave.impedance.c,
+    ) == ((4.0,), (5.6,), (0.011,), (0.467,))
     s = preset("slave-sluggish").slave.impedance
     assert (s.m, s.c, s.k) == ((25.0,), (70.0,), (100.0,))
     m = preset("master-soft").master.impedance

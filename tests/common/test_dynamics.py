@@ -350,7 +350,9 @@ def test_parameters_layout_and_mass() -> None:
     dyn = _dyn(SLAVE)
     beta = dyn.parameters(fv=[1.0, 2.0], fc=[3.0, 4.0])
     assert beta.shape == (dyn.n_params,) == (24,)
-    np.testing.assert_allclose(beta[[0, 10]], [0.80, 0.50 + 0.02 + 0.0005])  # tool + tip merge into link2
+    np.testing.assert_allclose(
+        beta[[0, 10]], [0.80, 0.50 + 0.02 + 0.0005]
+    )  # tool + tip merge into link2
     np.testing.assert_allclose(beta[20:], [1.0, 2.0, 3.0, 4.0])
 
 

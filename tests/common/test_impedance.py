@@ -55,8 +55,12 @@ def test_frequency_response_at_heart_rate(m, c, k, bpm):
     s = mod.initial_state(u0=np.array([0.0]))
     # start the model in its exact sinusoidal steady state so no transient has to decay
     H = 1.0 / (k - m * w * w + 1j * c * w)
-    s = type(s)(e=np.array([np.imag(H)]), e_dot=np.array([w * np.real(H)]),
-                u_prev=np.array([np.sin(-w * DT)]), u_curr=np.array([0.0]))
+    s = type(s)(
+        e=np.array([np.imag(H)]),
+        e_dot=np.array([w * np.real(H)]),
+        u_prev=np.array([np.sin(-w * DT)]),
+        u_curr=np.array([0.0]),
+    )
     y = np.empty(t.size - 1)
     for i in range(1, t.size):
         s, o = mod.step(s, np.array([u[i]]))

@@ -24,8 +24,16 @@ SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
 
 def _metrics(result):
     cfg = result.config
-    return compute_metrics(cfg.scenario, cfg.heart.rate_bpm, cfg.scaling.k_f, result.console,
-                           result.slave, result.hold_window, 0.0, cfg.dt)
+    return compute_metrics(
+        cfg.scenario,
+        cfg.heart.rate_bpm,
+        cfg.scaling.k_f,
+        result.console,
+        result.slave,
+        result.hold_window,
+        0.0,
+        cfg.dt,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +63,9 @@ def test_sluggish_slave_presses_harder(runs):
 
 def test_soft_master_lets_the_heartbeat_reach_the_hand(runs):
     """Fig. 10: k_m = 1 N/m does not filter k_f f_env,HF."""
-    assert runs["master-soft"][1]["hf_attenuation_db"] <= runs["table1"][1]["hf_attenuation_db"] - 6.0
+    assert (
+        runs["master-soft"][1]["hf_attenuation_db"] <= runs["table1"][1]["hf_attenuation_db"] - 6.0
+    )
 
 
 def test_dfr_fails_manual_compensation(runs):
@@ -110,9 +120,27 @@ def test_same_seed_is_byte_identical_and_other_seed_same_conclusions(tmp_path):
     outs = []
     for i, seed in enumerate((0, 0, 7)):
         d = tmp_path / f"run{i}"
-        subprocess.run([sys.executable, "-m", "bht.cli", "experiment", "table1", "--out", str(d),
-                        "--no-plots", "--no-rrd", "--no-progress", "--set", "duration_s=30",
-                        "--set", f"seed={seed}"], check=True, capture_output=True, timeout=600)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "bht.cli",
+                "experiment",
+                "table1",
+                "--out",
+                str(d),
+                "--no-plots",
+                "--no-rrd",
+                "--no-progress",
+                "--set",
+                "duration_s=30",
+                "--set",
+                f"seed={seed}",
+            ],
+            check=True,
+            capture_output=True,
+            timeout=600,
+        )
         text = (d / "metrics.json").read_text()
         outs.append(text)
     strip = [[ln for ln in t.splitlines() if "realtime_factor" not in ln] for t in outs]
@@ -126,17 +154,40 @@ def test_same_seed_is_byte_identical_and_other_seed_same_conclusions(tmp_path):
 
 def test_cli_writes_metrics_figures_and_recording(tmp_path):
     d = tmp_path / "t1"
-    r = subprocess.run([sys.executable, "-m", "bht.cli", "experiment", "table1", "--out", str(d),
-                        "--set", "duration_s=8", "--no-progress"], capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bht.cli",
+            "experiment",
+            "table1",
+            "--out",
+            str(d),
+            "--set",
+            "duration_s=8",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     assert tuple(json.loads((d / "metrics.json").read_text())) == KEYS
-    for f in ("positions.png", "forces.png", "sliding_surfaces.png", "robust_gains.png",
-              "recording.rrd"):
+    for f in (
+        "positions.png",
+        "forces.png",
+        "sliding_surfaces.png",
+        "robust_gains.png",
+        "recording.rrd",
+    ):
         assert (d / f).stat().st_size > 10000, f
     rerun = Path(sys.executable).parent / "rerun"
-    v = subprocess.run([str(rerun), "rrd", "verify", str(d / "recording.rrd")], capture_output=True,
-                       text=True, timeout=120)
+    v = subprocess.run(
+        [str(rerun), "rrd", "verify", str(d / "recording.rrd")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert v.returncode == 0, v.stderr
 
 
@@ -144,15 +195,22 @@ def test_cli_writes_metrics_figures_and_recording(tmp_path):
     "args,expect",
     [
         (["nosuch", "--out", "x"], "unknown scenario 'nosuch'; valid scenarios: table1"),
-        (["table1", "--out", "x", "--set", "heart.rate_bmp=80"], "unknown key 'heart.rate_bmp'; valid keys"),
+        (
+            ["table1", "--out", "x", "--set", "heart.rate_bmp=80"],
+            "unknown key 'heart.rate_bmp'; valid keys",
+        ),
         (["table1", "--out", "x", "--set", "heart.rate_bpm=-3"], "heart.rate_bpm"),
         (["table1", "--out", "x", "--set", "teleop.mode=magic"], "teleop.mode"),
         (["table1", "--out", "x", "--set", "tissue.stiffness=nan"], "tissue.stiffness"),
     ],
 )
 def test_bad_config_is_one_line(args, expect):
-    r = subprocess.run([sys.executable, "-m", "bht.cli", "experiment", *args], capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "bht.cli", "experiment", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode != 0
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], r.stderr
@@ -160,8 +218,27 @@ def test_bad_config_is_one_line(args, expect):
 
 def test_design_file_is_accepted(tmp_path):
     toml = tmp_path / "d.toml"
-    subprocess.run([sys.executable, "-m", "bht.cli", "tune", "--design", "--hr-min", "60", "--hr-max",
-                    "100", "--ks", "100", "--km", "4", "--out", str(toml)], check=True, timeout=120)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bht.cli",
+            "tune",
+            "--design",
+            "--hr-min",
+            "60",
+            "--hr-max",
+            "100",
+            "--ks",
+            "100",
+            "--km",
+            "4",
+            "--out",
+            str(toml),
+        ],
+        check=True,
+        timeout=120,
+    )
     cfg = load_config(str(toml), ["duration_s=1"])
     assert cfg.slave.impedance.k == (100.0,)
     assert cfg.master.impedance.m[0] == pytest.approx(4.0 / (2 * math.pi * 60 / 60 / 10) ** 2)

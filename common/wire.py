@@ -1,0 +1,256 @@
+"""Wire protocol between the stations: key expressions and a fixed binary layout (docs/protocol.md).
+
+Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 32-byte
+header (magic, schema version, message kind, station id, operating state, seq, monotonic send
+time) followed by a payload of float64 values in SI units. Nothing is pickled or serialised as
+text. Decoding validates everything before a value reaches a controller and raises `WireError`
+with a short machine-readable `reason` (so telemetry can count rejections by reason).
+
+Key expressions (CRTK-style names, `<session>` is one path segment):
+
+    bht/<session>/console/measured_cp       MasterSample  (kind 1)
+    bht/<session>/slave/measured_cf         SlaveSample   (kind 2)
+    bht/<session>/<role>/operating_state    StateMessage  (kind 3)
+    bht/<session>/alive/<role>              liveliness token (no payload)
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from common.errors import BhtError
+from common.messages import MasterSample, OperatingState, SlaveSample
+
+MAGIC = b"BHTW"
+SCHEMA_VERSION = 1
+ROLES = ("console", "slave")
+
+# Header: magic 4s | version u8 | kind u8 | station_id u16 | state u8 | reserved 7x | seq u64
+# | t_send f64
+HEADER = struct.Struct("<4sBBHB7xQd")
+MASTER = struct.Struct("<4sBBHB7xQd9d")  # header + x(3) v(3) a(3)
+SLAVE = struct.Struct("<4sBBHB7xQd9d")  # header + f_env(3) x(3) v(3)
+STATE = HEADER  # header only
+assert HEADER.size == 32 and MASTER.size == SLAVE.size == 104
+
+_SEQ_MAX = 2**64 - 1
+_SESSION = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+class Kind(IntEnum):
+    """Message kinds (header byte 5)."""
+
+    MASTER = 1  # console -> slave, measured_cp
+    SLAVE = 2  # slave -> console, measured_cf
+    STATE = 3  # either way, operating_state
+
+
+class WireError(BhtError, ValueError):
+    """A received message is malformed or implausible; `reason` names the check that failed."""
+
+    REASONS = (
+        "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
+        "position", "velocity", "acceleration", "force", "duplicate", "out_of_order", "key",
+    )  # fmt: skip
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Plausibility limits applied on receipt (per component, SI units).
+
+    Positions are in a station's task frame (master: re home; slave: world); the defaults are
+    generous for a desk-sized workspace and far inside what float64 or a controller would choke on.
+    """
+
+    position_m: float = 1.0  # |x_i| <= this [m]
+    velocity_m_s: float = 5.0  # |v_i| [m/s]
+    acceleration_m_s2: float = 1000.0  # |a_i| [m/s^2]
+    force_n: float = 50.0  # |f_i| [N]
+
+
+DEFAULT_BOUNDS = Bounds()
+
+
+@dataclass(frozen=True)
+class StateMessage:
+    """An operating-state announcement (kind 3)."""
+
+    seq: int
+    t_send: float  # [s] sender's monotonic clock
+    state: OperatingState
+    role: str  # "console" or "slave", from the key it was published on
+
+
+def validate_session(session: str) -> str:
+    """A session name is one key segment: 1-64 of [A-Za-z0-9_-] (no '/', '*', '$', '?', '#')."""
+    if not _SESSION.match(session):
+        raise WireError("key", f"session {session!r} must be 1-64 characters of [A-Za-z0-9_-]")
+    return session
+
+
+def key_master(session: str) -> str:
+    """Key of the console's MasterSample stream (CRTK measured_cp of the master)."""
+    return f"bht/{validate_session(session)}/console/measured_cp"
+
+
+def key_slave(session: str) -> str:
+    """Key of the slave's SlaveSample stream (CRTK measured_cf of the slave)."""
+    return f"bht/{validate_session(session)}/slave/measured_cf"
+
+
+def key_state(session: str, role: str) -> str:
+    """Key of a station's operating_state."""
+    return f"bht/{validate_session(session)}/{_role(role)}/operating_state"
+
+
+def key_alive(session: str, role: str) -> str:
+    """Liveliness token key of a station."""
+    return f"bht/{validate_session(session)}/alive/{_role(role)}"
+
+
+def _role(role: str) -> str:
+    if role not in ROLES:
+        raise WireError("key", f"role {role!r} must be one of {ROLES}")
+    return role
+
+
+# ---------------------------------------------------------------------------------------- encode
+
+
+def _check_out(seq: int, t_send: float, station_id: int) -> None:
+    if not 1 <= seq <= _SEQ_MAX:
+        raise WireError("seq", f"seq {seq} must be in [1, 2^64-1]")
+    if not 1 <= station_id <= 0xFFFF:
+        raise WireError("station", f"station id {station_id} must be in [1, 65535]")
+    if not (math.isfinite(t_send) and t_send > 0.0):
+        raise WireError("time", f"t_send {t_send} must be finite and > 0")
+
+
+def encode_master(sample: MasterSample, station_id: int) -> bytes:
+    """MasterSample -> 104 bytes (kind 1)."""
+    _check_out(sample.seq, sample.t_send, station_id)
+    return MASTER.pack(
+        MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
+        sample.t_send, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
+    )  # fmt: skip
+
+
+def encode_slave(sample: SlaveSample, station_id: int) -> bytes:
+    """SlaveSample -> 104 bytes (kind 2)."""
+    _check_out(sample.seq, sample.t_send, station_id)
+    return SLAVE.pack(
+        MAGIC, SCHEMA_VERSION, Kind.SLAVE, station_id, int(sample.state), sample.seq,
+        sample.t_send, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
+    )  # fmt: skip
+
+
+def encode_state(seq: int, t_send: float, state: OperatingState, station_id: int) -> bytes:
+    """Operating state -> 32 bytes (kind 3, header only)."""
+    _check_out(seq, t_send, station_id)
+    return STATE.pack(MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send)
+
+
+def _vec3(v: np.ndarray) -> list[float]:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.size != 3:
+        raise WireError("length", f"payload vectors have 3 components, got {a.size}")
+    return a.tolist()
+
+
+# ---------------------------------------------------------------------------------------- decode
+
+
+def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None) -> tuple:
+    if len(buf) != layout.size:
+        raise WireError("length", f"{kind.name} message is {layout.size} bytes, got {len(buf)}")
+    f = layout.unpack(buf)
+    magic, version, got_kind, sid, state, seq, t_send = f[:7]
+    if magic != MAGIC:
+        raise WireError("magic", f"magic must be {MAGIC!r}, got {magic!r}")
+    if version != SCHEMA_VERSION:
+        raise WireError("version", f"schema version must be {SCHEMA_VERSION}, got {version}")
+    if got_kind != kind:
+        raise WireError("kind", f"message kind must be {int(kind)} ({kind.name}), got {got_kind}")
+    if sid == 0 or (station_id is not None and sid != station_id):
+        want = "non-zero" if station_id is None else str(station_id)
+        raise WireError("station", f"station id must be {want}, got {sid}")
+    if state not in _STATES:
+        raise WireError("state", f"operating state must be one of {sorted(_STATES)}, got {state}")
+    if seq == 0:
+        raise WireError("seq", "seq must be >= 1 (0 marks an invalid message)")
+    if not (math.isfinite(t_send) and t_send > 0.0):
+        raise WireError("time", f"t_send must be finite and > 0, got {t_send}")
+    values = f[7:]
+    for x in values:
+        if not math.isfinite(x):
+            raise WireError("nonfinite", "payload holds NaN or Inf")
+    return OperatingState(state), seq, t_send, values
+
+
+_STATES = frozenset(int(s) for s in OperatingState)
+
+
+def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
+    for x in values:
+        if abs(x) > limit:
+            raise WireError(reason, f"|{reason} component| {abs(x):.6g} exceeds {limit:g}")
+    return np.array(values)
+
+
+def decode_master(
+    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+) -> MasterSample:
+    """104 bytes -> MasterSample; `station_id`, if given, is the only sender accepted."""
+    state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id)
+    x = _bounded(p[0:3], bounds.position_m, "position")
+    v = _bounded(p[3:6], bounds.velocity_m_s, "velocity")
+    a = _bounded(p[6:9], bounds.acceleration_m_s2, "acceleration")
+    return MasterSample(seq, t, state, x, v, a)
+
+
+def decode_slave(
+    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+) -> SlaveSample:
+    """104 bytes -> SlaveSample; `station_id`, if given, is the only sender accepted."""
+    state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id)
+    f = _bounded(p[0:3], bounds.force_n, "force")
+    x = _bounded(p[3:6], bounds.position_m, "position")
+    v = _bounded(p[6:9], bounds.velocity_m_s, "velocity")
+    return SlaveSample(seq, t, state, f, x, v)
+
+
+def decode_state(buf: bytes, role: str, station_id: int | None = None) -> StateMessage:
+    """32 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
+    state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id)
+    return StateMessage(seq, t, state, _role(role))
+
+
+class SequenceFilter:
+    """Rejects a message whose seq is not newer than the last accepted one.
+
+    seq == last accepted: reason "duplicate"; seq < last: "out_of_order". Gaps are allowed
+    (latest value wins: a newer sample supersedes any lost ones) and counted in `gaps`.
+    """
+
+    def __init__(self) -> None:
+        self.last = 0
+        self.gaps = 0  # messages skipped between accepted ones
+
+    def check(self, seq: int) -> None:
+        if seq == self.last:
+            raise WireError("duplicate", f"seq {seq} already accepted")
+        if seq < self.last:
+            raise WireError("out_of_order", f"seq {seq} older than last accepted {self.last}")
+        if self.last:
+            self.gaps += seq - self.last - 1
+        self.last = seq
