@@ -114,8 +114,8 @@ def _from_preset(name: str, rate_bpm: float, mode: str = "braic", description: s
         "scaling": p.scaling.model_dump(),
         "heart_band": p.heart_band.model_dump(),
         "teleop": {"mode": mode},
-        # retract far enough that the tool leaves the beating tissue before the run ends
-        "surgeon": {"retract_distance_m": 0.06},
+        # approach to 30 mm short of contact then creep; retract far enough to leave the tissue
+        "surgeon": {"approach_distance_m": 0.03, "retract_distance_m": 0.06},
     }
 
 

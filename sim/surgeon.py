@@ -24,8 +24,9 @@ Task script (phases, exposed as :attr:`Surgeon.phase`)
 ``approach``  intent still for ``start_delay_s``, then a minimum-jerk move of
               ``approach_distance_m`` along ``approach_axis`` plus ``lateral_offset_m`` (so x and
               y both move, as in Fig. 5) over ``approach_s``; then it creeps on along the axis at
-              ``creep_speed_m_s``. Ends when the *perceived* (delayed) felt force exceeds
-              ``contact_threshold_n``; if that has not happened by ``contact_timeout_s`` the
+              ``creep_speed_m_s``. From ``CREEP_ARM_S`` (1 s) after the move it ends when the
+              *perceived* (delayed, filtered) felt force rises by ``contact_threshold_n`` over its
+              value at that moment (the free-motion feel of the device); if that has not happened by ``contact_timeout_s`` the
               surgeon gives up and retracts (``hold_window`` stays ``None``).
 ``contact``   force regulation (below) has started. Ends when the surgeon judges the force
               steady: at least ``settle_s`` after contact, the perceived force averaged over
@@ -103,6 +104,7 @@ __all__ = [
 ]
 
 PHASES: tuple[str, ...] = ("approach", "contact", "hold", "retract", "done")
+CREEP_ARM_S = 1.0  # [s] after the approach move, before contact sensing is armed
 
 Vec3 = tuple[float, float, float]
 
@@ -321,6 +323,7 @@ class Surgeon:
         self._base_vel = np.zeros(3)
         self._intent = start.copy()
         self._hold_window: tuple[float, float] | None = None
+        self._baseline: float | None = None  # perceived force when contact sensing is armed [N]
         self.felt_n = 0.0  # f_felt at the last step [N]
         self.perceived_n = 0.0  # f_p at the last step [N]
 
@@ -399,7 +402,16 @@ class Surgeon:
         cfg = self.config
         ph = self._phase
         if ph == "approach":
-            if f_delayed > cfg.contact_threshold_n:
+            # Contact is sensed only while creeping, from 1 s after the approach move: during the
+            # still start, the move and its settling (the percept lags by the reaction delay and
+            # the 1 Hz filter) the surgeon expects to feel the device (start-up transient,
+            # inertia of a heavy rendered master) and does not mistake it for tissue.
+            # The threshold is on the rise over the free-motion feel at arming (the rendered
+            # spring and damper of the master are felt while creeping too).
+            creeping = t >= cfg.start_delay_s + cfg.approach_s + CREEP_ARM_S
+            if creeping and self._baseline is None:
+                self._baseline = self.perceived_n
+            if creeping and self.perceived_n - self._baseline > cfg.contact_threshold_n:
                 self._enter("contact", t)
             elif t >= cfg.contact_timeout_s:
                 self._enter("retract", t)

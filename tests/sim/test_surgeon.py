@@ -14,7 +14,15 @@ from scipy.optimize import brentq
 
 from common.errors import ConfigError
 from sim.heart import HeartConfig, HeartMotion
-from sim.surgeon import PHASES, ButterworthLowPass, Surgeon, SurgeonConfig, Tremor, min_jerk
+from sim.surgeon import (
+    CREEP_ARM_S,
+    PHASES,
+    ButterworthLowPass,
+    Surgeon,
+    SurgeonConfig,
+    Tremor,
+    min_jerk,
+)
 
 DT = 1e-3
 WALL_X = 0.04  # m, toy wall position along the approach axis (+x)
@@ -88,17 +96,46 @@ def test_phase_sequence_in_order(default_run: Run) -> None:
     assert default_run.t[i_hold] == pytest.approx(window[0])
     assert default_run.phase[-1] == "done"
     i_contact = default_run.phase.index("contact")
-    # Contact is declared only after the perceived (0.2 s delayed) force crosses 0.2 N.
-    first_touch = int(np.argmax(default_run.felt > cfg.contact_threshold_n))
-    assert (i_contact - first_touch) * DT == pytest.approx(cfg.reaction_delay_s, abs=2 * DT)
+    # Contact is declared when the perceived force (0.2 s delayed, 1 Hz filtered), rebuilt here
+    # from the felt force, first rises by the threshold over its value when sensing is armed
+    # (1 s after the approach move).
+    perceived = _perceived(default_run, cfg)
+    i_arm = int(round((cfg.start_delay_s + cfg.approach_s + CREEP_ARM_S) / DT))
+    rise = perceived[i_arm:] - perceived[i_arm]
+    expected = i_arm + int(np.argmax(rise > cfg.contact_threshold_n))
+    assert abs(i_contact - expected) <= 2
 
 
 def test_approach_moves_x_and_y(default_run: Run) -> None:
     i_contact = default_run.phase.index("contact")
     moved = default_run.pos[i_contact] - default_run.pos[0]
     assert moved[0] > 0.03 and moved[1] > 0.003  # both axes show motion (Fig. 5)
-    # Free space: the surgeon feels nothing before contact.
-    assert np.all(default_run.felt[: i_contact - 250] == 0.0)
+    # Free space: the surgeon feels nothing before the wall is touched, and contact is declared
+    # only after the touch (never in free space).
+    first_touch = int(np.argmax(default_run.felt > 0.0))
+    assert first_touch > 0 and np.all(default_run.felt[:first_touch] == 0.0)
+    assert i_contact > first_touch
+
+
+def test_free_motion_feel_is_not_mistaken_for_contact() -> None:
+    """A device that pushes back steadily in free space (a rendered spring) does not trigger
+    contact: the threshold is on the rise over the feel when sensing is armed."""
+    cfg = SurgeonConfig(contact_timeout_s=12.0)
+    s = Surgeon(cfg, np.random.default_rng(0), DT, np.zeros(3))
+    x, v = np.zeros(3), np.zeros(3)
+    for i in range(int(11.0 / DT)):
+        felt = np.array([-4.0 * x[0] - 0.4, 0.0, 0.0])  # 0.4 N bias + 4 N/m spring, as a master
+        f = s.step(i * DT, x, v, felt)
+        v = v + (f + felt - 2.0 * v) / 0.6 * DT
+        x = x + v * DT
+    assert s.phase == "approach"
+
+
+def _perceived(run: Run, cfg: SurgeonConfig) -> np.ndarray:
+    n_delay = int(round(cfg.reaction_delay_s / DT))
+    lpf = ButterworthLowPass(cfg.bandwidth_hz, DT)
+    delayed = np.concatenate([np.zeros(n_delay), run.felt])[: run.felt.size]
+    return np.array([lpf.update(float(f)) for f in delayed])
 
 
 def test_retract_leaves_tissue(default_run: Run) -> None:
