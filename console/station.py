@@ -4,6 +4,12 @@ One `step` per control period: read the master (q, q', f_sur), take the latest s
 advance Eq. (9), compute the BRAIC torque (or the DFR torque), and return the torque, the sample to
 publish and a telemetry row. No I/O, no clock: the caller (lockstep runner or real-time process)
 owns the device, the link and time.
+
+Safety (common.safety): the reflected force k_f f_env is multiplied by a factor that ramps (over
+force_ramp_s) to 1 while ENGAGED with fresh slave samples and to 0 otherwise, so the surgeon's hand
+never feels a force step. A slave sample older than link_timeout_s pauses the console (PAUSED);
+clutch() pauses it on purpose (the master moves freely, the slave holds); engage() resumes. Non-
+finite inputs or torques -> FAULT (zero torque) until reset().
 """
 
 from __future__ import annotations
@@ -17,7 +23,10 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
+from common.safety import SafetyConfig, finite, ramp, saturate_torque
 from common.telemetry import Layout
+
+S = OperatingState
 
 # The master moves in 3-D; the paper's task lives in x-y. The out-of-plane axis z is held by its own
 # stiff impedance (Sec. 6: "the master (Phantom) robot is controlled to move in the same 2D space").
@@ -36,7 +45,10 @@ LAYOUT = Layout(
         ("mu_m", 1),  # robust gain mu_hat_m [N]
         ("tau_m", 3),  # joint torques [N m]
         ("latency", 1),  # one-way latency of the latest slave sample [s] (NaN if none)
-        ("slave_age", 1),  # age of the latest slave sample [s]
+        ("slave_age", 1),  # time since the latest slave sample arrived [s]
+        ("state", 1),  # OperatingState
+        ("link_ok", 1),  # 1 while slave samples are fresh
+        ("reflection", 1),  # ramp factor on k_f f_env in [0, 1]
     ]
 )
 
@@ -55,12 +67,14 @@ class ConsoleStation:
         home: np.ndarray,
         mode: str = "braic",
         plane_hold: Impedance = PLANE_HOLD,
+        safety: SafetyConfig | None = None,
     ) -> None:
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
         if dyn.k != 3:
             raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
+        self.safety = safety or SafetyConfig(tau_max=1.0, f_max=8.5)  # PHANToM peak ~8.5 N
         self.home = np.asarray(
             home, dtype=float
         ).copy()  # (3,) world position of the handle at home
@@ -78,23 +92,54 @@ class ConsoleStation:
         self.imp_out = self.impedance.model.output(self.imp_state)
         self.f_env = np.zeros(3)
         self.seq = 0
-        self.state = OperatingState.ENGAGED
+        self.state = S.ENGAGED
         self.row = LAYOUT.row()
+        self.reflection = 0.0  # ramps to 1 once the slave is heard
+        self._t_rx = -np.inf
+        self.link_losses = 0
         self._v_prev = np.zeros(3)
         self._a_filt = np.zeros(3)
         self._last_slave: SlaveSample | None = None
         self._latency = float("nan")
+
+    # ---- operator commands (pedal / buttons) ----------------------------------------------
+    def clutch(self) -> None:
+        """Pause following: the master moves freely, the slave holds, reflection ramps out."""
+        if self.state == S.ENGAGED:
+            self.state = S.PAUSED
+
+    def engage(self) -> None:
+        """(Re-)engage following; the slave re-indexes its mapping, so nothing jumps."""
+        if self.state in (S.PAUSED, S.ENABLED):
+            self.state = S.ENGAGED
+
+    def reset(self) -> None:
+        """Leave FAULT explicitly: ENABLED, controller integrals cleared."""
+        if self.state == S.FAULT:
+            self.state = S.ENABLED
+            self.ctrl_state = BraicState(
+                np.zeros(3), self.ctrl_state.beta_hat, self.ctrl_state.mu_hat
+            )
 
     def step(
         self, t: float, reading: Reading, slave: SlaveSample | None
     ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
         """One control period at time t [s]; `slave` is the latest sample received (or None)."""
         if slave is not None:
-            self._last_slave = slave
+            self._last_slave, self._t_rx = slave, t
             self._latency = t - slave.t_send
             self.f_env = slave.f_env
+        fresh = (t - self._t_rx) <= self.safety.link_timeout_s
+        if self.state == S.ENGAGED and not fresh and np.isfinite(self._t_rx):
+            self.state = S.PAUSED  # link lost: stop reflecting, wait for an explicit engage
+            self.link_losses += 1
         f_sur = reading.force
-        self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, self.f_env)
+        if self.state == S.FAULT or not finite(reading.q, reading.v, f_sur, self.f_env):
+            return self._fault(t, reading)
+        target = 1.0 if (self.state == S.ENGAGED and fresh) else 0.0
+        self.reflection = ramp(self.reflection, target, 1.0 / self.safety.force_ramp_s, self.dt)
+        f_reflect = self.reflection * self.f_env
+        self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, f_reflect)
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
             self.ctrl_state, out = self.braic.step(
@@ -105,13 +150,28 @@ class ConsoleStation:
         else:
             x, xd, _, _ = self.dyn.kinematics(reading.q, reading.v)
             tau = dfr.master_torque(
-                self.dyn, reading.q, reading.v, self.beta0, self.f_env, self.cfg.scaling.k_f
+                self.dyn, reading.q, reading.v, self.beta0, f_reflect, self.cfg.scaling.k_f
             )
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
+        tau = saturate_torque(
+            tau, self.dyn.jacobian(reading.q), self.safety.tau_max, self.safety.f_max
+        )
+        if not finite(tau):
+            return self._fault(t, reading)
         self.seq += 1
         sample = MasterSample(self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy())
-        self._telemetry(t, x - self.home, xd, f_sur, eps, tau)
+        self._telemetry(t, x - self.home, xd, f_sur, eps, tau, fresh)
+        return tau, sample, self.row
+
+    def _fault(self, t: float, reading: Reading) -> tuple[np.ndarray, MasterSample, np.ndarray]:
+        self.state = S.FAULT
+        self.reflection = 0.0
+        tau = np.zeros(self.dyn.n)
+        self.seq += 1
+        z = np.zeros(3)
+        sample = MasterSample(self.seq, t, self.state, z, z, z)
+        self._telemetry(t, np.full(3, np.nan), np.full(3, np.nan), z, z, tau, False)
         return tau, sample, self.row
 
     def _accel_estimate(self, xd: np.ndarray) -> np.ndarray:
@@ -122,7 +182,7 @@ class ConsoleStation:
         self._a_filt = self._a_filt + alpha * (raw - self._a_filt)
         return self._a_filt
 
-    def _telemetry(self, t, x, xd, f_sur, eps, tau) -> None:
+    def _telemetry(self, t, x, xd, f_sur, eps, tau, fresh) -> None:
         L, r = LAYOUT, self.row
         r[L.slices["t"]] = t
         r[L.slices["x_m"]] = x
@@ -131,10 +191,12 @@ class ConsoleStation:
         r[L.slices["x_imp_m"]] = self.imp_out.x if self.mode == "braic" else np.nan
         r[L.slices["f_sur"]] = f_sur
         r[L.slices["f_env"]] = self.f_env
-        r[L.slices["kf_f_env"]] = self.cfg.scaling.k_f * self.f_env
+        r[L.slices["kf_f_env"]] = self.cfg.scaling.k_f * self.f_env  # as measured, before the ramp
         r[L.slices["eps_m"]] = eps
         r[L.slices["mu_m"]] = self.ctrl_state.mu_hat
         r[L.slices["tau_m"]] = tau
-        s = self._last_slave
         r[L.slices["latency"]] = self._latency
-        r[L.slices["slave_age"]] = np.nan if s is None else t - s.t_send
+        r[L.slices["slave_age"]] = t - self._t_rx if np.isfinite(self._t_rx) else np.nan
+        r[L.slices["state"]] = int(self.state)
+        r[L.slices["link_ok"]] = float(fresh)
+        r[L.slices["reflection"]] = self.reflection

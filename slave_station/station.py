@@ -1,23 +1,32 @@
-"""The slave station: slave device, slave impedance model (8), slave BRAIC (15).
+"""The slave station: slave device, slave impedance model (8), slave BRAIC (15), safety layer.
 
 One `step` per control period: read the slave (q, q', f_env), take the latest master sample (x_m),
 advance Eq. (8) around the registered, scaled master position, compute the BRAIC torque, and
 return the torque, the sample to publish and a telemetry row. In DFR mode the reference is the
-rigid k_p x_m (Sec. 6.3). No I/O, no clock.
+rigid k_p x_m (Sec. 6.3). No I/O, no clock: `t` is the caller's time.
+
+Safety (common.safety): the slave follows only while ENGAGED with fresh master samples. Without a
+fresh sample for link_timeout_s, or when the console is not ENGAGED, it holds its last reference
+(PAUSED) with Eq. (8) still active, so the contact stays compliant while the heart beats; after
+retract_after_s of link loss it retracts from the tissue at bounded speed. It re-engages only after
+the console has left ENGAGED and come back (an explicit re-engage), re-indexing the mapping so the
+reference does not jump. Non-finite inputs or torques -> FAULT (zero torque) until reset().
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from common import dfr
 from common.braic import Braic, BraicState
 from common.config import Bilateral
 from common.devices import Reading
 from common.dynamics import RobotDynamics
-from common.impedance import ImpedanceOutput, SlaveImpedance
+from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
+from common.safety import SafetyConfig, finite, rate_limit, saturate_torque
 from common.telemetry import Layout
+
+S = OperatingState
 
 LAYOUT = Layout(
     [
@@ -25,13 +34,16 @@ LAYOUT = Layout(
         ("x_s", 2),  # slave tip position, world [m]
         ("v_s", 2),
         ("x_imp_s", 2),  # response of Eq. (8), world [m]
-        ("kp_x_m", 2),  # registration + k_p x_m, world [m]
+        ("kp_x_m", 2),  # registration + k_p x_m (held while PAUSED), world [m]
         ("f_env", 2),  # [N]
         ("eps_s", 2),  # sliding surface (10) [m/s]
         ("mu_s", 1),  # robust gain mu_hat_s [N]
         ("tau_s", 2),  # [N m]
         ("latency", 1),  # one-way latency of the latest master sample [s]
-        ("master_age", 1),  # age of the latest master sample [s]
+        ("master_age", 1),  # time since the latest master sample arrived [s]
+        ("state", 1),  # OperatingState
+        ("link_ok", 1),  # 1 while master samples are fresh
+        ("alarm", 1),  # 1 while |f_env| exceeds the alarm threshold
     ]
 )
 
@@ -49,64 +61,164 @@ class SlaveStation:
         dt: float,
         registration: np.ndarray,
         mode: str = "braic",
+        safety: SafetyConfig | None = None,
     ) -> None:
         """registration: world position (k,) the master's home maps to (x = registration + k_p x_m)."""
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
-        self.k = dyn.k
-        self.registration = np.asarray(registration, dtype=float).reshape(self.k).copy()
-        self.impedance = SlaveImpedance(cfg.slave.impedance, cfg.scaling.k_p, self.k, dt)
+        self.safety = safety or SafetyConfig()
+        self.k = k = dyn.k
+        self.home = np.asarray(registration, dtype=float).reshape(k).copy()
+        self.registration = self.home.copy()
+        self.impedance = ImpedanceModel(cfg.slave.impedance, k, dt)  # Eq. (8) in x~
         self.braic = Braic(dyn, cfg.slave.gains, dt, "slave")
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
+        self._beta0 = np.asarray(beta0, dtype=float).copy()
         self.seq = 0
-        self.state = OperatingState.ENGAGED
+        self.state = S.ENABLED
         self.row = LAYOUT.row()
-        self._zero = np.zeros(self.k)
+        self._zero = np.zeros(k)
         self._master: MasterSample | None = None
+        self._t_rx = -np.inf  # local time the latest master sample arrived [s]
         self._latency = float("nan")
+        self._armed = True  # may engage on the next ENGAGED master sample
+        self._target = self.home.copy()  # reference before Eq. (8), world (k,)
+        self._held = self.home.copy()
+        self._t_paused = 0.0
+        self._link_lost = False
+        axis = np.asarray(self.safety.approach_axis, dtype=float)[:k]
+        self._retract_dir = -axis / max(float(np.linalg.norm(axis)), 1e-12)
+        self.alarm = False
+        self.alarm_events = 0
+        self.link_losses = 0
 
-    def _master_ref(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Master position, velocity, acceleration on the slave's task axes (zeros before any sample)."""
-        m = self._master
-        if m is None:
-            return self._zero, self._zero, self._zero
-        k = self.k
-        return m.x[:k], m.v[:k], m.a[:k]
+    # ---- operator commands -------------------------------------------------------------
+    def reset(self) -> None:
+        """Leave FAULT (explicitly): back to ENABLED, controller memory cleared, needs re-engage."""
+        if self.state == S.FAULT:
+            self.state = S.ENABLED
+            self.imp_state = self.impedance.initial_state()
+            self.ctrl_state = BraicState(
+                np.zeros(self.k), self.ctrl_state.beta_hat, self.ctrl_state.mu_hat
+            )
+            self._armed = False
 
+    # ---- one control period ------------------------------------------------------------
     def step(
         self, t: float, reading: Reading, master: MasterSample | None
     ) -> tuple[np.ndarray, SlaveSample, np.ndarray]:
-        """One control period at time t [s]; `master` is the latest sample received (or None)."""
+        """One control period at time t [s]; `master` is the newest sample received (or None)."""
         if master is not None:
-            self._master = master
+            self._master, self._t_rx = master, t
             self._latency = t - master.t_send
-        x_m, v_m, a_m = self._master_ref()
+        fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         f_env = reading.force
-        kp = self.cfg.scaling.k_p
+        if self.state == S.FAULT or not finite(reading.q, reading.v, f_env):
+            return self._fault(t, reading)
+        self._supervise(t, fresh)
+        target, v_t, a_t = self._reference(t)
         if self.mode == "braic":
-            self.imp_state, o = self.impedance.step(self.imp_state, f_env, x_m, v_m, a_m)
-            ref = ImpedanceOutput(x=self.registration + o.x, v=o.v, a=o.a)
+            self.imp_state, o = self.impedance.step(self.imp_state, -f_env)  # Eq. (8)
+            ref_x, ref_v, ref_a = target + o.x, v_t + o.v, a_t + o.a
         else:
-            r = dfr.slave_reference(x_m, v_m, a_m, kp)
-            ref = ImpedanceOutput(x=self.registration + r.x, v=r.v, a=r.a)
+            ref_x, ref_v, ref_a = target, v_t, a_t
+        ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
         self.ctrl_state, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
+        tau = saturate_torque(
+            out.tau, self.dyn.jacobian(reading.q), self.safety.tau_max, self.safety.f_max
+        )
+        if not finite(tau):
+            return self._fault(t, reading)
+        self._update_alarm(f_env)
+        return (
+            tau,
+            self._publish(t, f_env, out.x, out.x_dot),
+            self._telemetry(t, out.x, out.x_dot, ref_x, f_env, out.eps, tau, fresh),
+        )
+
+    def _supervise(self, t: float, fresh: bool) -> None:
+        """State transitions from link freshness and the console's state."""
+        m = self._master
+        peer_engaged = fresh and m is not None and m.state == S.ENGAGED
+        if fresh and m is not None and m.state != S.ENGAGED:
+            self._armed = True  # the console left ENGAGED: a later ENGAGED is a re-engage
+        if self.state == S.ENGAGED and not peer_engaged:
+            self.state = S.PAUSED
+            self._held, self._t_paused = self._target.copy(), t
+            self._link_lost = not fresh
+            self.link_losses += int(not fresh)
+            self._armed = False
+        elif self.state in (S.ENABLED, S.PAUSED) and peer_engaged and self._armed:
+            # re-index: the current reference is where the master is now
+            self.registration = self._target - self.cfg.scaling.k_p * m.x[: self.k]
+            self.state = S.ENGAGED
+        if self.state == S.PAUSED and not fresh:
+            self._link_lost = True
+        elif self.state == S.PAUSED and self._link_lost:  # link back: stop retracting, hold here
+            self._held, self._link_lost = self._target.copy(), False
+
+    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference before Eq. (8) (world), its rate and acceleration, limited and boxed."""
+        sc, dt = self.safety, self.dt
+        kp = self.cfg.scaling.k_p
+        m = self._master
+        if self.state == S.ENGAGED and m is not None:
+            raw = self.registration + kp * m.x[: self.k]
+            v_raw, a_raw = kp * m.v[: self.k], kp * m.a[: self.k]
+        else:
+            raw, v_raw, a_raw = self._held.copy(), self._zero, self._zero
+            if self.state == S.PAUSED and self._link_lost:
+                t_r = t - self._t_paused - sc.link_timeout_s - sc.retract_after_s
+                d = min(sc.retract_distance, sc.retract_speed * max(0.0, t_r))
+                raw = self._held + d * self._retract_dir
+                if 0.0 < d < sc.retract_distance:
+                    v_raw = sc.retract_speed * self._retract_dir
+        lo, hi = self.home - sc.workspace_half, self.home + sc.workspace_half
+        raw = np.clip(raw, lo, hi)
+        new = rate_limit(self._target, raw, sc.v_ref_max, dt)
+        if not np.array_equal(new, raw):  # limited: its own rate, no feed-forward acceleration
+            v_raw, a_raw = (new - self._target) / dt, self._zero
+        self._target = new
+        return new, v_raw, a_raw
+
+    def _update_alarm(self, f_env: np.ndarray) -> None:
+        on = float(np.linalg.norm(f_env)) > self.safety.f_env_alarm_n
+        self.alarm_events += int(on and not self.alarm)
+        self.alarm = on
+
+    def _fault(self, t: float, reading: Reading) -> tuple[np.ndarray, SlaveSample, np.ndarray]:
+        self.state = S.FAULT
+        tau = np.zeros(self.dyn.n)
+        nan = np.full(self.k, np.nan)
+        sample = self._publish(t, self._zero, self._target, self._zero)
+        return (
+            tau,
+            sample,
+            self._telemetry(t, nan, nan, self._target, self._zero, self._zero, tau, False),
+        )
+
+    def _publish(self, t, f_env, x, xd) -> SlaveSample:
         self.seq += 1
-        pad = np.zeros(3)
-        f3, x3, v3 = pad.copy(), pad.copy(), pad.copy()
-        f3[: self.k], x3[: self.k], v3[: self.k] = f_env, out.x, out.x_dot
-        sample = SlaveSample(self.seq, t, self.state, f3, x3, v3)
+        f3, x3, v3 = np.zeros(3), np.zeros(3), np.zeros(3)
+        f3[: self.k], x3[: self.k], v3[: self.k] = f_env, x, xd
+        return SlaveSample(self.seq, t, self.state, f3, x3, v3)
+
+    def _telemetry(self, t, x, xd, ref_x, f_env, eps, tau, fresh) -> np.ndarray:
         L, row = LAYOUT, self.row
         row[L.slices["t"]] = t
-        row[L.slices["x_s"]] = out.x
-        row[L.slices["v_s"]] = out.x_dot
-        row[L.slices["x_imp_s"]] = ref.x
-        row[L.slices["kp_x_m"]] = self.registration + kp * x_m
+        row[L.slices["x_s"]] = x
+        row[L.slices["v_s"]] = xd
+        row[L.slices["x_imp_s"]] = ref_x
+        row[L.slices["kp_x_m"]] = self._target
         row[L.slices["f_env"]] = f_env
-        row[L.slices["eps_s"]] = out.eps
+        row[L.slices["eps_s"]] = eps
         row[L.slices["mu_s"]] = self.ctrl_state.mu_hat
-        row[L.slices["tau_s"]] = out.tau
+        row[L.slices["tau_s"]] = tau
         row[L.slices["latency"]] = self._latency
-        row[L.slices["master_age"]] = np.nan if self._master is None else t - self._master.t_send
-        return out.tau, sample, row
+        row[L.slices["master_age"]] = t - self._t_rx if np.isfinite(self._t_rx) else np.nan
+        row[L.slices["state"]] = int(self.state)
+        row[L.slices["link_ok"]] = float(fresh)
+        row[L.slices["alarm"]] = float(self.alarm)
+        return row

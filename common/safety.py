@@ -1,0 +1,92 @@
+"""Safety layer of both stations: operating states, link supervision, limits (pure, no clock).
+
+CRTK-style states (common.messages.OperatingState):
+- ENGAGED: following (the slave tracks the registered, scaled master; the console reflects f_env).
+- PAUSED: the slave holds its last reference with its compliant impedance (8) still active; the
+  console's master moves freely and the reflected force ramps to zero. Entered by a clutch at the
+  console, by a link timeout, or when the peer is not ENGAGED.
+- FAULT: an input or output was not finite; torques are zero; only an explicit reset leaves it.
+- ENABLED: powered and ready, not following (after a reset).
+
+Link loss at the slave: no fresh master sample for `link_timeout_s` -> PAUSED (hold); after a
+further `retract_after_s` the held reference retracts from the tissue (along -approach axis) at
+`retract_speed` up to `retract_distance`. When the link returns nothing moves until the console
+re-engages (the slave needs to see the console leave ENGAGED and come back: an explicit re-engage).
+Re-engaging re-indexes the master-slave mapping (as after a dVRK clutch), so the slave's reference
+does not jump; it is also rate limited to `v_ref_max`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from common.config import Frozen
+
+
+class SafetyConfig(Frozen):
+    """Limits and timeouts of one station (SI units)."""
+
+    link_timeout_s: float = Field(default=0.05, gt=0.0, le=5.0, description="peer sample timeout")
+    retract_after_s: float = Field(default=1.0, ge=0.0, le=60.0, description="hold before retract")
+    retract_speed: float = Field(default=0.005, gt=0.0, le=0.1, description="[m/s]")
+    retract_distance: float = Field(default=0.02, ge=0.0, le=0.2, description="[m]")
+    approach_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    force_ramp_s: float = Field(default=0.5, gt=0.0, le=10.0, description="reflection ramp time")
+    v_ref_max: float = Field(
+        default=0.25, gt=0.0, le=5.0, description="reference speed limit [m/s]"
+    )
+    tau_max: float = Field(default=5.0, gt=0.0, le=500.0, description="joint torque limit [N m]")
+    f_max: float = Field(default=10.0, gt=0.0, le=1000.0, description="Cartesian force limit [N]")
+    f_env_alarm_n: float = Field(default=3.0, gt=0.0, le=100.0, description="f_env alarm [N]")
+    workspace_half: float = Field(
+        default=0.15, gt=0.0, le=2.0, description="half-width of the workspace box about home [m]"
+    )
+
+
+def ramp(value: float, target: float, rate: float, dt: float) -> float:
+    """Move value toward target by at most rate * dt."""
+    step = rate * dt
+    if value < target:
+        return min(target, value + step)
+    return max(target, value - step)
+
+
+def rate_limit(prev: np.ndarray, target: np.ndarray, v_max: float, dt: float) -> np.ndarray:
+    """Move prev toward target with speed at most v_max (Euclidean), shape (k,)."""
+    d = target - prev
+    n = float(np.linalg.norm(d))
+    lim = v_max * dt
+    return target.copy() if n <= lim else prev + d * (lim / n)
+
+
+def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
+    """Clip joint torques to |tau_i| <= tau_max and the Cartesian force J^-T tau to |f| <= f_max.
+
+    Both by uniform scaling, so the direction of the command is kept.
+    """
+    scale = 1.0
+    peak = float(np.max(np.abs(tau)))
+    if peak > tau_max:
+        scale = tau_max / peak
+    try:
+        f = np.linalg.lstsq(J.T, tau, rcond=None)[0]  # J^T f = tau
+        fn = float(np.linalg.norm(f)) * scale
+        if fn > f_max:
+            scale *= f_max / fn
+    except np.linalg.LinAlgError:
+        pass
+    return tau * scale if scale < 1.0 else tau
+
+
+def finite(*arrays: np.ndarray | float) -> bool:
+    """True when every value is finite."""
+    for a in arrays:
+        if isinstance(a, float):
+            if not math.isfinite(a):
+                return False
+        elif not np.all(np.isfinite(a)):
+            return False
+    return True

@@ -1,0 +1,188 @@
+"""Safety of the stations in lockstep: link loss, clutch, re-engage, garbage input, stiff/fast heart.
+
+A fault-injection loop drives the very station classes the processes run, with an in-process link
+that can be cut in either direction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from common.devices import Reading
+from common.messages import OperatingState as S
+from console.station import LAYOUT as CL
+from sim.lockstep import InProcessLink
+from sim.scenario import build_console, build_slave, load_config
+from slave_station.station import LAYOUT as SL
+
+pytestmark = pytest.mark.slow
+DT = 1e-3
+
+
+def run_faults(
+    overrides,
+    duration,
+    cut_to_slave=None,
+    cut_to_console=None,
+    events: dict[float, Callable] | None = None,
+    corrupt_slave_at: float | None = None,
+):
+    """Lockstep run; cut_*: (t0, t1) during which messages in that direction are dropped."""
+    cfg = load_config("table1", [f"duration_s={duration}", *overrides])
+    console, mdev = build_console(cfg)
+    slave, sdev = build_slave(cfg)
+    to_s, to_c = InProcessLink(1), InProcessLink(1)
+    n = int(round(duration / DT))
+    c_tab, s_tab = np.empty((n, CL.width)), np.empty((n, SL.width))
+    truth = np.empty(n)
+    pending = dict(sorted((events or {}).items()))
+    for i in range(n):
+        t = i * DT
+        for te in [te for te in pending if te <= t]:
+            pending.pop(te)(console, slave)
+        rm, rs = mdev.read(), sdev.read()
+        if corrupt_slave_at is not None and abs(t - corrupt_slave_at) < DT / 2:
+            rs = Reading(rs.t, rs.q, rs.v, np.array([np.nan, 0.0]))
+        tau_m, ms, row_m = console.step(t, rm, to_c.receive(i))
+        tau_s, ss, row_s = slave.step(t, rs, to_s.receive(i))
+        if not (cut_to_slave and cut_to_slave[0] <= t < cut_to_slave[1]):
+            to_s.send(i, ms)
+        if not (cut_to_console and cut_to_console[0] <= t < cut_to_console[1]):
+            to_c.send(i, ss)
+        c_tab[i], s_tab[i] = row_m, row_s
+        truth[i] = sdev.contact_force()[0]
+        mdev.write(tau_m)
+        sdev.write(tau_s)
+    return cfg, console, slave, c_tab, s_tab, truth
+
+
+def _first(mask: np.ndarray) -> int:
+    assert mask.any()
+    return int(np.argmax(mask))
+
+
+@pytest.fixture(scope="module")
+def link_cut():
+    """Cut both directions at 20 s for 4 s, during the hold; re-engage at 27 s."""
+    return run_faults(
+        [],
+        32.0,
+        cut_to_slave=(20.0, 24.0),
+        cut_to_console=(20.0, 24.0),
+        events={27.0: lambda c, s: c.engage()},
+    )
+
+
+def test_link_loss_is_detected_within_the_timeout(link_cut):
+    _, console, slave, c, s, _ = link_cut
+    t = SL.get(s, "t")[:, 0]
+    state_s = SL.get(s, "state")[:, 0]
+    assert state_s[(t > 15) & (t < 20)].min() == S.ENGAGED  # following before the cut
+    i_pause = _first((t >= 20.0) & (state_s == S.PAUSED))
+    detect = t[i_pause] - 20.0
+    assert detect <= 0.050 + 2 * DT, detect  # last sample sent at 20 - dt, timeout 50 ms
+    tc = CL.get(c, "t")[:, 0]
+    i_cp = _first((tc >= 20.0) & (CL.get(c, "state")[:, 0] == S.PAUSED))
+    assert tc[i_cp] - 20.0 <= 0.050 + 2 * DT
+    assert slave.link_losses == 1 and console.link_losses == 1
+
+
+def test_contact_force_stays_bounded_and_tool_retracts_during_loss(link_cut):
+    _, _, _, _, s, truth = link_cut
+    t = SL.get(s, "t")[:, 0]
+    cut = (t >= 20.0) & (t < 24.0)
+    assert truth[cut].max() < 3.0  # the heart keeps beating; Eq. (8) stays compliant
+    target_x = SL.get(s, "kp_x_m")[:, 0]
+    i0 = _first(t >= 20.0)
+    held = target_x[i0 + 60]
+    # retraction starts after link_timeout + retract_after (1 s) at 5 mm/s, bounded speed
+    assert target_x[_first(t >= 23.99)] < held - 0.010
+    assert np.max(np.abs(np.diff(target_x[cut]))) <= 0.005 * DT + 1e-12
+    assert truth[(t > 23.0) & (t < 24.0)].max() < truth[(t > 19.0) & (t < 20.0)].max()
+
+
+def test_nothing_moves_after_the_link_returns_until_reengage(link_cut):
+    _, _, _, _, s, _ = link_cut
+    t = SL.get(s, "t")[:, 0]
+    state = SL.get(s, "state")[:, 0]
+    target = SL.get(s, "kp_x_m")
+    waiting = (t > 24.1) & (t < 27.0)
+    assert np.all(state[waiting] == S.PAUSED)
+    assert np.ptp(target[waiting], axis=0).max() < 1e-9  # the reference holds still
+    i_eng = _first((t >= 27.0) & (state == S.ENGAGED))
+    assert t[i_eng] - 27.0 < 0.01
+    step = np.abs(np.diff(target, axis=0)).max(axis=1)
+    assert step[i_eng - 5 : i_eng + 5].max() < 1e-3  # no reference step above 1 mm
+
+
+def test_console_reflection_ramps_without_a_force_step(link_cut):
+    _, console, _, c, _, _ = link_cut
+    refl = CL.get(c, "reflection")[:, 0]
+    tc = CL.get(c, "t")[:, 0]
+    assert refl[(tc > 15) & (tc < 20)].min() == 1.0
+    assert refl[(tc > 21) & (tc < 27)].max() == 0.0
+    assert np.max(np.abs(np.diff(refl))) <= DT / console.safety.force_ramp_s + 1e-12
+    assert refl[-1] == 1.0  # re-engaged
+
+
+def test_clutch_holds_the_slave_and_reengages_without_a_jump():
+    _, _, slave, _, s, truth = run_faults(
+        [], 26.0, events={18.0: lambda c, s: c.clutch(), 22.0: lambda c, s: c.engage()}
+    )
+    t = SL.get(s, "t")[:, 0]
+    state = SL.get(s, "state")[:, 0]
+    target = SL.get(s, "kp_x_m")
+    clutched = (t > 18.01) & (t < 22.0)
+    assert np.all(state[clutched] == S.PAUSED)
+    assert np.ptp(target[clutched], axis=0).max() < 1e-9  # holds (link fine: no retraction)
+    assert truth[clutched].max() < 3.0
+    assert np.abs(np.diff(target, axis=0)).max() < 1e-3
+    assert state[-1] == S.ENGAGED
+
+
+def test_console_silence_like_a_crash_retracts_the_slave():
+    """The console stops sending for good (crash): detection, hold, then retraction."""
+    _, _, slave, _, s, truth = run_faults([], 26.0, cut_to_slave=(20.0, 99.0))
+    t = SL.get(s, "t")[:, 0]
+    assert SL.get(s, "state")[-1, 0] == S.PAUSED
+    target_x = SL.get(s, "kp_x_m")[:, 0]
+    assert target_x[-1] <= target_x[_first(t >= 20.0)] - 0.019  # full 20 mm retraction
+    assert truth[t > 20.0].max() < 3.0
+
+
+def test_garbage_reading_faults_until_reset():
+    _, console, slave, _, s, _ = run_faults(
+        [], 16.0, corrupt_slave_at=14.0, events={15.0: lambda c, s: s.reset()}
+    )
+    t = SL.get(s, "t")[:, 0]
+    state = SL.get(s, "state")[:, 0]
+    tau = SL.get(s, "tau_s")
+    faulted = (t >= 14.0) & (t < 15.0)
+    assert np.all(state[faulted] == S.FAULT) and np.all(tau[faulted] == 0.0)
+    # after reset: ENABLED and waiting for an explicit re-engage from the console
+    assert np.all(state[(t > 15.01)] == S.ENABLED)
+
+
+@pytest.mark.parametrize(
+    "override,must_alarm",
+    [
+        (["tissue.stiffness=1000"], False),  # measured peak 1.4 N
+        (["heart.rate_bpm=180"], False),  # measured peak 1.4 N
+        (["tissue.stiffness=1000", "surgeon.target_felt_force_n=7"], True),  # pushes for ~3.5 N
+    ],
+)
+def test_stiffer_or_faster_heart_stays_bounded_with_alarm(override, must_alarm):
+    _, _, slave, c, s, truth = run_faults(override, 30.0)
+    for table, layout in ((c, CL), (s, SL)):
+        for name in ("x_m", "eps_m", "tau_m") if layout is CL else ("x_s", "eps_s", "tau_s"):
+            assert np.all(np.isfinite(layout.get(table, name))), name
+    f = np.linalg.norm(SL.get(s, "f_env"), axis=1)
+    assert f.max() < 10.0
+    alarm = SL.get(s, "alarm")[:, 0]
+    np.testing.assert_array_equal(alarm == 1.0, f > slave.safety.f_env_alarm_n)
+    assert slave.alarm_events == int(np.sum(np.diff(np.r_[0.0, alarm]) > 0))
+    assert np.max(np.abs(SL.get(s, "tau_s"))) <= slave.safety.tau_max + 1e-12
+    assert (slave.alarm_events >= 1) == must_alarm
