@@ -1,0 +1,88 @@
+"""Helpers for the distributed tests: free ports, process trees, bounded waits."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+PY = sys.executable
+
+
+def free_ports(n: int) -> list[int]:
+    socks = []
+    for _ in range(n):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def bht(*args: str, **kw) -> subprocess.Popen:
+    """`python -m bht.cli ARGS` as a child process (stdout/stderr to pipes unless given)."""
+    kw.setdefault("stdout", subprocess.PIPE)
+    kw.setdefault("stderr", subprocess.PIPE)
+    kw.setdefault("text", True)
+    return subprocess.Popen([PY, "-m", "bht.cli", *args], cwd=REPO, stdin=subprocess.DEVNULL, **kw)
+
+
+def descendants(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def alive(procs: list[psutil.Process]) -> list[psutil.Process]:
+    out = []
+    for p in procs:
+        try:
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                out.append(p)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def wait_gone(procs: list[psutil.Process], timeout_s: float) -> list[psutil.Process]:
+    end = time.monotonic() + timeout_s
+    left = alive(procs)
+    while left and time.monotonic() < end:
+        time.sleep(0.1)
+        left = alive(left)
+    return left
+
+
+def kill_all(procs) -> None:
+    for p in alive(list(procs)):
+        try:
+            p.send_signal(signal.SIGKILL)
+        except psutil.NoSuchProcess:
+            pass
+
+
+@pytest.fixture
+def reaper():
+    """Processes registered here are SIGKILLed (with their trees) at teardown if still alive."""
+    procs: list[psutil.Process] = []
+    yield procs
+    tree = []
+    for p in procs:
+        tree.append(p)
+        tree.extend(descendants(p.pid))
+    kill_all(tree)
+
+
+def has_display_tools() -> bool:
+    return any(
+        os.access(os.path.join(d, "xvfb-run"), os.X_OK) for d in os.environ["PATH"].split(":")
+    )

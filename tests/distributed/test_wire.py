@@ -1,0 +1,220 @@
+"""common.wire: round trips, every rejection reason, and decoding arbitrary bytes."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common import wire
+from common.errors import BhtError
+from common.messages import MasterSample, OperatingState, SlaveSample
+
+X = np.array([0.01, -0.002, 0.003])
+V = np.array([0.1, 0.2, -0.3])
+A = np.array([1.0, -2.0, 3.0])
+
+
+def master(seq=7, t=12.5, state=OperatingState.ENGAGED, x=X, v=V, a=A):
+    return MasterSample(
+        seq, t, state, np.asarray(x, float), np.asarray(v, float), np.asarray(a, float)
+    )
+
+
+def slave(seq=3, t=1.25, f=(1.0, -0.5, 0.0), x=(0.35, 0.01, 0.0), v=(0.01, 0.0, 0.0)):
+    return SlaveSample(seq, t, OperatingState.ENABLED, np.array(f), np.array(x), np.array(v))
+
+
+def test_master_round_trip():
+    buf = wire.encode_master(master(), 1)
+    assert len(buf) == 104
+    got = wire.decode_master(buf, 1)
+    assert (got.seq, got.t_send, got.state) == (7, 12.5, OperatingState.ENGAGED)
+    np.testing.assert_array_equal(got.x, X)
+    np.testing.assert_array_equal(got.v, V)
+    np.testing.assert_array_equal(got.a, A)
+
+
+def test_slave_round_trip():
+    got = wire.decode_slave(wire.encode_slave(slave(), 2), 2)
+    assert (got.seq, got.t_send, got.state) == (3, 1.25, OperatingState.ENABLED)
+    np.testing.assert_array_equal(got.f_env, [1.0, -0.5, 0.0])
+    np.testing.assert_array_equal(got.x, [0.35, 0.01, 0.0])
+
+
+def test_state_round_trip():
+    buf = wire.encode_state(5, 2.0, OperatingState.PAUSED, 2)
+    assert len(buf) == 32
+    got = wire.decode_state(buf, "slave", 2)
+    assert (got.seq, got.t_send, got.state, got.role) == (5, 2.0, OperatingState.PAUSED, "slave")
+
+
+def test_layout_matches_the_documented_offsets():
+    """Independent of the encoder's Struct: read fields at the offsets of docs/protocol.md."""
+    buf = wire.encode_master(master(), 513)
+    assert buf[0:4] == b"BHTW"
+    assert buf[4] == 1 and buf[5] == 1
+    assert int.from_bytes(buf[6:8], "little") == 513
+    assert buf[8] == 2 and buf[9:16] == bytes(7)
+    assert int.from_bytes(buf[16:24], "little") == 7
+    assert struct.unpack("<d", buf[24:32])[0] == 12.5
+    assert struct.unpack("<3d", buf[32:56]) == tuple(X)
+    assert struct.unpack("<3d", buf[56:80]) == tuple(V)
+    assert struct.unpack("<3d", buf[80:104]) == tuple(A)
+
+
+def test_documented_example_bytes():
+    m = master(x=(0.01, -0.002, 0.0), v=(0, 0, 0), a=(0, 0, 0))
+    buf = wire.encode_master(m, 1)
+    assert buf[:32].hex(" ") == (
+        "42 48 54 57 01 01 01 00 02 00 00 00 00 00 00 00 "
+        "07 00 00 00 00 00 00 00 00 00 00 00 00 00 29 40"
+    )
+    assert buf[32:40].hex(" ") == "7b 14 ae 47 e1 7a 84 3f"
+
+
+def test_keys():
+    assert wire.key_master("s1") == "bht/s1/console/measured_cp"
+    assert wire.key_slave("s1") == "bht/s1/slave/measured_cf"
+    assert wire.key_state("s1", "slave") == "bht/s1/slave/operating_state"
+    assert wire.key_alive("s1", "console") == "bht/s1/alive/console"
+    for bad in ("", "a/b", "a*", "$x", "x" * 65):
+        with pytest.raises(wire.WireError) as e:
+            wire.key_master(bad)
+        assert e.value.reason == "key"
+    with pytest.raises(wire.WireError):
+        wire.key_alive("s", "router")
+
+
+def _patch(buf: bytes, offset: int, fmt: str, value) -> bytes:
+    b = bytearray(buf)
+    struct.pack_into(fmt, b, offset, value)
+    return bytes(b)
+
+
+GOOD_M = wire.encode_master(master(), 1)
+GOOD_S = wire.encode_slave(slave(), 2)
+
+REJECTIONS = [
+    ("length", lambda: wire.decode_master(GOOD_M[:-1])),
+    ("length", lambda: wire.decode_master(GOOD_M + b"\0")),
+    ("length", lambda: wire.decode_state(GOOD_M, "console")),
+    ("magic", lambda: wire.decode_master(b"XHTW" + GOOD_M[4:])),
+    ("version", lambda: wire.decode_master(_patch(GOOD_M, 4, "<B", 2))),
+    ("kind", lambda: wire.decode_master(GOOD_S)),
+    ("kind", lambda: wire.decode_slave(GOOD_M)),
+    ("station", lambda: wire.decode_master(_patch(GOOD_M, 6, "<H", 0))),
+    ("station", lambda: wire.decode_master(GOOD_M, station_id=9)),
+    ("state", lambda: wire.decode_master(_patch(GOOD_M, 8, "<B", 5))),
+    ("seq", lambda: wire.decode_master(_patch(GOOD_M, 16, "<Q", 0))),
+    ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", 0.0))),
+    ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", math.nan))),
+    ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", -1.0))),
+    ("nonfinite", lambda: wire.decode_master(_patch(GOOD_M, 40, "<d", math.inf))),
+    ("nonfinite", lambda: wire.decode_slave(_patch(GOOD_S, 96, "<d", math.nan))),
+    ("position", lambda: wire.decode_master(_patch(GOOD_M, 32, "<d", 1.5))),
+    ("position", lambda: wire.decode_slave(_patch(GOOD_S, 64, "<d", -2.0))),
+    ("velocity", lambda: wire.decode_master(_patch(GOOD_M, 64, "<d", 6.0))),
+    ("velocity", lambda: wire.decode_slave(_patch(GOOD_S, 80, "<d", -9.0))),
+    ("acceleration", lambda: wire.decode_master(_patch(GOOD_M, 88, "<d", 2000.0))),
+    ("force", lambda: wire.decode_slave(_patch(GOOD_S, 32, "<d", 51.0))),
+]
+
+
+@pytest.mark.parametrize(("reason", "call"), REJECTIONS, ids=[r for r, _ in REJECTIONS])
+def test_rejection_reasons(reason, call):
+    with pytest.raises(wire.WireError) as e:
+        call()
+    assert e.value.reason == reason
+    assert isinstance(e.value, BhtError)
+    assert reason in wire.WireError.REASONS
+
+
+def test_every_reason_is_exercised():
+    covered = {r for r, _ in REJECTIONS} | {"duplicate", "out_of_order", "key"}
+    assert covered == set(wire.WireError.REASONS)
+
+
+def test_reserved_bytes_are_ignored():
+    b = bytearray(GOOD_M)
+    b[9:16] = b"\xff" * 7
+    assert wire.decode_master(bytes(b)).seq == 7
+
+
+def test_custom_bounds():
+    tight = wire.Bounds(position_m=0.005)
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_master(GOOD_M, bounds=tight)
+    assert e.value.reason == "position"
+
+
+def test_encoder_refuses_invalid_samples():
+    for kw, reason in ((dict(seq=0), "seq"), (dict(t=0.0), "time"), (dict(x=(0, 0)), "length")):
+        with pytest.raises(wire.WireError) as e:
+            wire.encode_master(master(**kw), 1)
+        assert e.value.reason == reason
+    with pytest.raises(wire.WireError) as e:
+        wire.encode_master(master(), 0)
+    assert e.value.reason == "station"
+
+
+def test_sequence_filter():
+    f = wire.SequenceFilter()
+    f.check(1)
+    f.check(2)
+    f.check(5)
+    assert f.gaps == 2
+    for seq, reason in ((5, "duplicate"), (4, "out_of_order"), (1, "out_of_order")):
+        with pytest.raises(wire.WireError) as e:
+            f.check(seq)
+        assert e.value.reason == reason
+    f.check(6)
+    assert f.last == 6
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(min_size=0, max_size=140))
+def test_arbitrary_bytes_only_raise_wire_error(data):
+    for decode in (wire.decode_master, wire.decode_slave):
+        try:
+            decode(data)
+        except wire.WireError as e:
+            assert e.reason in wire.WireError.REASONS
+    try:
+        wire.decode_state(data, "console")
+    except wire.WireError:
+        pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.binary(min_size=72, max_size=72),
+    st.sampled_from([1, 2]),
+    st.integers(0, 5),
+    st.integers(0, 2**64 - 1),
+)
+def test_valid_header_random_payload(payload, kind, state, seq):
+    """A valid header with random payload bytes: decoded values are always finite and bounded."""
+    buf = wire.HEADER.pack(b"BHTW", 1, kind, 1, state, seq, 1.0) + payload
+    decode = wire.decode_master if kind == 1 else wire.decode_slave
+    try:
+        s = decode(buf)
+    except wire.WireError:
+        return
+    vals = np.concatenate([s.x, s.v]) if kind == 1 else np.concatenate([s.f_env, s.x, s.v])
+    assert np.all(np.isfinite(vals)) and np.all(np.abs(vals) <= 1000.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-0.99, 0.99), min_size=9, max_size=9),
+    st.integers(1, 2**64 - 1),
+    st.floats(1e-9, 1e9),
+)
+def test_round_trip_property(vals, seq, t):
+    m = master(seq=seq, t=t, x=vals[0:3], v=vals[3:6], a=vals[6:9])
+    got = wire.decode_master(wire.encode_master(m, 1))
+    assert got.seq == seq and got.t_send == t
+    np.testing.assert_array_equal(np.concatenate([got.x, got.v, got.a]), vals)
