@@ -1,0 +1,203 @@
+"""Zenoh edge of a station: session config, publishers, latest-value subscribers, liveliness.
+
+Defaults (measured, see FACTS.md and docs/protocol.md): peer-to-peer on loopback with multicast
+scouting off and explicit endpoints (the console listens on tcp/127.0.0.1:7450, the slave listens
+on :7451 and connects to the console), `transport/unicast/lowlatency: true` with QoS off,
+express puts, a 1 s link lease so a hung peer is noticed in about 0.75 s.
+
+A subscriber's callback runs on Zenoh's receive thread: it only stores the raw payload with its
+receive time (`Mailbox`); the control thread takes the latest one each tick and decodes it there.
+A newer message overwrites an unread older one (latest value wins; the overwritten ones are
+counted, never queued).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from common import wire
+from common.errors import ConfigError
+
+DEFAULT_PORTS = {"console": 7450, "slave": 7451}
+PEER_OF = {"console": "slave", "slave": "console"}
+
+
+def default_config_dict(role: str, ports: dict[str, int] | None = None) -> dict:
+    """The built-in peer config of a station (the same as deploy/zenoh/peer-<role>.json5)."""
+    ports = ports or DEFAULT_PORTS
+    listen = [f"tcp/127.0.0.1:{ports[role]}"]
+    connect = [f"tcp/127.0.0.1:{ports['console']}"] if role == "slave" else []
+    return {
+        "mode": "peer",
+        "listen": {"endpoints": listen},
+        "connect": {"endpoints": connect},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+        "transport": {
+            "unicast": {"lowlatency": True, "qos": {"enabled": False}},
+            "link": {"tx": {"lease": 1000, "keep_alive": 4}},
+        },
+    }
+
+
+def make_config(
+    role: str,
+    path: Path | str | None = None,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+) -> zenoh.Config:
+    """A station's Zenoh config: a JSON5 file if given, else the built-in peer default.
+
+    `listen` / `connect` replace the file's endpoint lists (used by `bht demo` to pick free ports).
+    """
+    if role not in PEER_OF and role != "router":
+        raise ConfigError(f"role must be one of console, slave, router; got {role!r}")
+    try:
+        if path is not None:
+            cfg = zenoh.Config.from_file(str(path))
+        else:
+            cfg = zenoh.Config.from_json5(json.dumps(default_config_dict(role)))
+        if listen is not None:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect is not None:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh config {path or '(built-in)'}: {exc}") from None
+    return cfg
+
+
+class Mailbox:
+    """Latest raw payload of one key, written by Zenoh's receive thread, read by the control thread.
+
+    The callback publishes one tuple (payload, t_recv, n) by a single attribute store (atomic
+    under the GIL); the reader compares n with the last one it took. No lock, no queue.
+    """
+
+    __slots__ = ("_latest", "_taken", "received", "taken", "clock")
+
+    def __init__(self, clock=time.monotonic) -> None:
+        self._latest: tuple[bytes, float, int] | None = None
+        self._taken = 0
+        self.received = 0  # messages delivered by Zenoh
+        self.taken = 0  # messages handed to the control thread
+        self.clock = clock
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        n = self.received + 1
+        self.received = n
+        self._latest = (sample.payload.to_bytes(), self.clock(), n)
+
+    def put(self, payload: bytes, t_recv: float) -> None:
+        """Store a payload directly (tests, in-process transports)."""
+        n = self.received + 1
+        self.received = n
+        self._latest = (payload, t_recv, n)
+
+    def take(self) -> tuple[bytes, float] | None:
+        """The newest payload and its receive time if one arrived since the last take, else None."""
+        v = self._latest
+        if v is None or v[2] == self._taken:
+            return None
+        self._taken = v[2]
+        self.taken += 1
+        return v[0], v[1]
+
+    @property
+    def overwritten(self) -> int:
+        """Messages replaced by a newer one before the control thread took them."""
+        return self._latest[2] - self.taken if self._latest else 0
+
+
+class PeerWatch:
+    """Liveliness of the peer station: alive while its token exists (Zenoh sends DELETE on loss)."""
+
+    def __init__(self, clock=time.monotonic) -> None:
+        self.alive = False
+        self.seen = threading.Event()
+        self.changes = 0  # alive <-> lost transitions
+        self.t_change = float("nan")
+        self.clock = clock
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        alive = sample.kind == zenoh.SampleKind.PUT
+        if alive != self.alive:
+            self.changes += 1
+            self.t_change = self.clock()
+        self.alive = alive
+        if alive:
+            self.seen.set()
+
+
+class StationTransport:
+    """Zenoh session of one station: its publishers, the peer's mailboxes, liveliness both ways.
+
+    Use as a context manager: the session is closed on every exit path (a process with callback
+    subscribers whose session is never closed does not exit).
+    """
+
+    def __init__(self, role: str, session: str, config: zenoh.Config) -> None:
+        if role not in PEER_OF:
+            raise ConfigError(f"role must be 'console' or 'slave', got {role!r}")
+        self.role, self.peer, self.name = role, PEER_OF[role], wire.validate_session(session)
+        self.config = config
+        self.sample_in = Mailbox()
+        self.state_in = Mailbox()
+        self.watch = PeerWatch()
+        self.sent = 0
+        self._session: zenoh.Session | None = None
+        self._keep: list = []
+
+    def open(self) -> StationTransport:
+        s = self._session = zenoh.open(self.config)
+        own, peer = self.role, self.peer
+        sample_key = {"console": wire.key_master, "slave": wire.key_slave}
+        self._pub = s.declare_publisher(sample_key[own](self.name), express=True)
+        self._state_pub = s.declare_publisher(wire.key_state(self.name, own), express=True)
+        cb = zenoh.handlers.Callback
+        self._keep = [
+            s.declare_subscriber(
+                sample_key[peer](self.name), cb(self.sample_in.callback, indirect=False)
+            ),
+            s.declare_subscriber(
+                wire.key_state(self.name, peer), cb(self.state_in.callback, indirect=False)
+            ),
+            s.liveliness().declare_token(wire.key_alive(self.name, own)),
+            s.liveliness().declare_subscriber(
+                wire.key_alive(self.name, peer), cb(self.watch.callback, indirect=False),
+                history=True,
+            ),
+        ]  # fmt: skip
+        return self
+
+    def publish(self, payload: bytes) -> None:
+        """Put this station's sample (measured_cp or measured_cf)."""
+        self._pub.put(payload)
+        self.sent += 1
+
+    def publish_state(self, payload: bytes) -> None:
+        self._state_pub.put(payload)
+
+    def wait_for_peer(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Block until the peer's liveliness token is seen, the timeout passes or `stop` is set."""
+        end = time.monotonic() + timeout_s
+        while not self.watch.seen.wait(0.05):
+            if (stop is not None and stop.is_set()) or time.monotonic() >= end:
+                return False
+        return True
+
+    def close(self) -> None:
+        s, self._session = self._session, None
+        if s is not None and not s.is_closed():
+            self._keep.clear()
+            s.close()
+
+    def __enter__(self) -> StationTransport:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
