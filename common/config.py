@@ -195,7 +195,7 @@ class Bilateral(Frozen):
 # robust_gain_max keeps the boundary layer of tanh discrete-time stable on the light arm alone
 # (a damper c on mass m sampled at dt needs c dt < 2 m): the master handle weighs ~13 g along x
 # without the hand (no motor armature modelled), the slave tip ~0.3 kg. See docs/gains.md.
-MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=5.0)
+MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=15.0)
 SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0, robust_gain_max=100.0)
 
 _TABLE1_MASTER = Impedance(m=16.0, c=11.2, k=4.0)

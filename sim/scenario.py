@@ -133,8 +133,18 @@ SCENARIOS: dict[str, dict] = {
         "dfr",
         description="Sec. 6.3: direct force reflection, table1's heart and surgeon",
     ),
-    "table2": _from_preset("table2", 150.0, description="Sec. 6.4: Table 2 tuning, 150 bpm"),
+    "table2": _from_preset(
+        "table2",
+        150.0,
+        description="Sec. 6.4: Table 2 tuning, 150 bpm (c_s = 1.468: zeta_s = 0.7 as Sec. 6.4 says; "
+        "Table 2 prints 0.467)",
+    ),
 }
+# Table 2 prints c_s = 0.467 N s/m, i.e. zeta_s = 0.22, while Sec. 6.4 says the models follow the
+# procedure of Sec. 3.2 (zeta = 0.7), which gives c_s = 2 * 0.7 * sqrt(0.011 * 100) = 1.468: a
+# dropped digit. The scenario uses 1.468; `--set slave.impedance.c=0.467` runs the printed value
+# (measured: slave tracking error 2.7 mm at contact onset, 0.16 mm during the hold).
+SCENARIOS["table2"]["slave"]["impedance"]["c"] = 2 * 0.7 * (0.011 * 100.0) ** 0.5
 
 
 def _merge(base: dict, extra: dict) -> dict:
