@@ -25,6 +25,19 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
     table: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]] = {
         "tune": ("assess or design the impedance models (Sec. 3.2-3.3)", tune.add_arguments),
     }
+    from bht import demo, stations
+
+    table["console"] = (
+        "run the surgeon console station (1 kHz, Zenoh)",
+        stations.add_arguments_for("console"),
+    )
+    table["slave"] = ("run the slave station (1 kHz, Zenoh)", stations.add_arguments_for("slave"))
+    table["demo"] = (
+        "run console + slave as two processes, write metrics and a recording",
+        demo.add_demo_arguments,
+    )
+    table["viewer"] = ("start the Rerun viewer on loopback", demo.add_viewer_arguments)
+    table["router"] = ("run a Zenoh router session (multi-host)", demo.add_router_arguments)
     try:
         from bht import experiment
 

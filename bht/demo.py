@@ -1,0 +1,559 @@
+"""`bht demo` (the main job), `bht viewer` and `bht router`.
+
+    bht demo [--duration S] [--out DIR] [--viewer] [--config table1] [--set k=v ...] [--lockstep]
+    bht viewer [--port 9876]
+    bht router [--zenoh-config FILE] [--listen ENDPOINT]
+
+`bht demo` starts the console and the slave station as two processes (`python -m bht.cli console`
+and `... slave`, separate PIDs) on free loopback ports, with one Rerun recording id for both; with
+--viewer (and a display) it first starts the Rerun viewer on loopback and both stations stream to
+it. It waits for both, stops them cleanly (SIGTERM, bounded waits, SIGKILL as a last resort) on
+SIGINT/SIGTERM or when one fails, merges the two stations' .rrd files into DIR/recording.rrd
+(`rerun rrd optimize`: merges and compacts), aligns the two telemetry tables on the shared
+monotonic clock (`align_tables`), computes the experiment metrics (sim.metrics) from the live run
+and writes DIR/summary.json:
+
+    {<metrics of sim.metrics.compute_metrics>, "console": {loop + link stats}, "slave": {...},
+     "recording": {...}, "lockstep": {...} (with --lockstep)}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from common.errors import BhtError
+
+ROLES = ("console", "slave")
+LOOP_KEYS = ("cycles", "deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us")
+LINK_KEYS = ("latency_p50_us", "latency_p99_us", "messages_sent", "messages_received")
+STOP_GRACE_S = 15.0  # a station gets this long to flush and exit after SIGTERM
+
+
+def rerun_exe() -> str:
+    """The `rerun` CLI of this environment (next to the Python executable), else on PATH."""
+    local = Path(sys.executable).parent / "rerun"
+    if local.exists():
+        return str(local)
+    found = shutil.which("rerun")
+    if not found:
+        raise BhtError("the `rerun` command was not found (install rerun-sdk)")
+    return found
+
+
+def free_ports(n: int) -> list[int]:
+    """n distinct free TCP ports on 127.0.0.1 (bound briefly, then released)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+# ----------------------------------------------------------------------------------------- demo
+
+
+def add_demo_arguments(p: argparse.ArgumentParser):
+    p.add_argument("--duration", type=float, default=40.0, help="run time [s] (default 40)")
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    p.add_argument("--viewer", action="store_true", help="start the Rerun viewer (needs a display)")
+    p.add_argument(
+        "--connect",
+        default=None,
+        metavar="URL",
+        help="stream to a Rerun viewer already running at URL",
+    )
+    p.add_argument(
+        "--config",
+        "--scenario",
+        dest="config",
+        default="table1",
+        help="scenario name or TOML config (default table1)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="dotted config override, repeatable",
+    )
+    p.add_argument("--session", default=None, help="Zenoh session name (default demo<pid>)")
+    p.add_argument(
+        "--ports",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("CONSOLE", "SLAVE"),
+        help="loopback TCP ports the stations listen on (default: two free ones)",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="also run the lockstep simulation and report both sets of metrics",
+    )
+    p.add_argument("--json", action="store_true", help="print summary.json instead of text")
+    return run_demo
+
+
+class _Children:
+    """The station processes of a demo, stopped on every exit path."""
+
+    def __init__(self) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, role: str, cmd: list[str]) -> subprocess.Popen:
+        self.procs[role] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+        return self.procs[role]
+
+    def running(self) -> list[str]:
+        return [r for r, p in self.procs.items() if p.poll() is None]
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> None:
+        for role in self.running():
+            self.procs[role].send_signal(signal.SIGTERM)
+        end = time.monotonic() + grace_s
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise BhtError(f"--duration must be > 0 s, got {args.duration}")
+    from sim.scenario import load_config
+
+    load_config(args.config, args.overrides)  # a bad key or value fails here, in one line
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("console.rrd", "slave.rrd", "recording.rrd", "summary.json"):
+        (out / stale).unlink(missing_ok=True)
+    session = args.session or f"demo{os.getpid()}"
+    recording_id = str(uuid.uuid4())
+    stop = threading.Event()
+    got_signal: list[int] = []
+
+    def on_signal(signum, _frame):
+        got_signal.append(signum)
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    children, viewer = _Children(), None
+    connect = args.connect
+    try:
+        if args.viewer:
+            viewer, connect = _start_viewer_if_display(connect)
+        pc, ps = args.ports or free_ports(2)
+        common = [
+            "--duration",
+            str(args.duration),
+            "--session",
+            session,
+            "--config",
+            args.config,
+            "--recording-id",
+            recording_id,
+            "--out",
+            str(out),
+            "--wait-peer",
+            "60",
+        ]
+        for item in args.overrides:
+            common += ["--set", item]
+        if connect:
+            common += ["--connect", connect]
+        endpoints = {
+            "console": ["--zenoh-listen", f"tcp/127.0.0.1:{pc}"],
+            "slave": ["--zenoh-listen", f"tcp/127.0.0.1:{ps}",
+                      "--zenoh-connect", f"tcp/127.0.0.1:{pc}"],
+        }  # fmt: skip
+        for role in ROLES:
+            cmd = [
+                sys.executable,
+                "-m",
+                "bht.cli",
+                role,
+                *common,
+                *endpoints[role],
+                "--save",
+                str(out / f"{role}.rrd"),
+            ]
+            proc = children.start(role, cmd)
+            print(f"bht demo: started {role} (pid {proc.pid})", file=sys.stderr, flush=True)
+        deadline = time.monotonic() + args.duration + 120.0
+        failed = _wait(children, stop, deadline)
+        if failed or stop.is_set():
+            children.stop()
+    finally:
+        children.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    codes = {r: p.returncode for r, p in children.procs.items()}
+    summary = _summarise(args, out, session, recording_id, codes, viewer is not None)
+    if viewer is not None:
+        print(f"bht demo: the viewer (pid {viewer.pid}) stays open", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
+    if got_signal:
+        return 128 + got_signal[0]
+    bad = {r: c for r, c in codes.items() if c != 0}
+    if bad:
+        raise BhtError(f"station(s) failed: {bad} (see their messages above)")
+    return 0
+
+
+def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
+    """Wait for both stations; True if one failed (then the other is stopped)."""
+    while children.running():
+        if stop.wait(0.1):
+            return False
+        for role, p in children.procs.items():
+            if p.poll() not in (None, 0):
+                print(
+                    f"bht demo: {role} exited with {p.returncode}; stopping the other",
+                    file=sys.stderr,
+                )
+                return True
+        if time.monotonic() > deadline:
+            print("bht demo: stations overran their time; stopping them", file=sys.stderr)
+            return True
+    return False
+
+
+def _start_viewer_if_display(connect: str | None):
+    if connect:
+        return None, connect
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print(
+            "bht demo: no display; not starting a viewer (open DIR/recording.rrd later with "
+            "`rerun DIR/recording.rrd`)",
+            file=sys.stderr,
+        )
+        return None, None
+    (port,) = free_ports(1)
+    viewer = subprocess.Popen(
+        [rerun_exe(), "--bind", "127.0.0.1", "--port", str(port)],
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    _wait_port(port, 20.0)
+    return viewer, url
+
+
+def _wait_port(port: int, timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+
+
+def merge_recordings(parts: list[Path], dst: Path) -> dict:
+    """Merge the stations' files into one with `rerun rrd optimize` (a merge that also compacts
+    ~10 000 small chunks into ~100, so the viewer loads the file quickly); then verify it."""
+    parts = [p for p in parts if p.exists()]
+    info: dict = {"path": str(dst), "parts": [str(p) for p in parts]}
+    if not parts:
+        info["error"] = "no station wrote a recording"
+        return info
+    r = subprocess.run(
+        [rerun_exe(), "rrd", "optimize", *map(str, parts), "-o", str(dst)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if r.returncode != 0:
+        info["error"] = f"rrd optimize (merge) failed: {r.stderr.strip()[-500:]}"
+        return info
+    v = subprocess.run(
+        [rerun_exe(), "rrd", "verify", str(dst)], capture_output=True, text=True, timeout=300
+    )
+    info["verified"] = v.returncode == 0
+    if v.returncode == 0:
+        for p in parts:
+            p.unlink()
+        info["parts"] = []
+    return info
+
+
+def align_tables(
+    console: np.ndarray, console_epoch: float, slave: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Put the slave's rows on the console's ticks, in the console device's time.
+
+    Both tables' column 0 is the stations' monotonic clock (one clock on one host). The console's
+    tick k is at device time k*dt; for each console row in the stretch where both ran, the slave row
+    taken is the newest one at or before it. Returns (console, slave) with equal lengths and column
+    0 rewritten: console k*dt (its device time, the time of the surgeon's hold window), slave its
+    own clock minus the console epoch.
+    """
+    tc, ts = console[:, 0], slave[:, 0]
+    if len(tc) == 0 or len(ts) == 0:
+        raise BhtError("a station recorded no ticks; nothing to align")
+    keep = (tc >= ts[0]) & (tc <= ts[-1] + dt)
+    idx = np.searchsorted(ts, tc[keep], side="right") - 1
+    c = console[keep].copy()
+    c[:, 0] = np.flatnonzero(keep) * dt
+    s = slave[idx].copy()
+    s[:, 0] = ts[idx] - console_epoch
+    return c, s
+
+
+def _summarise(
+    args, out: Path, session: str, recording_id: str, codes: dict, live_viewer: bool
+) -> dict:
+    summary: dict = {}
+    infos = {}
+    for role in ROLES:
+        f = out / f"{role}.json"
+        infos[role] = json.loads(f.read_text()) if f.exists() else {}
+    try:
+        summary.update(_live_metrics(args, out, infos))
+    except (BhtError, FileNotFoundError, ImportError, ValueError) as exc:
+        summary["metrics_error"] = str(exc)
+    for role in ROLES:
+        info = infos[role]
+        block = {k: info.get("loop", {}).get(k) for k in LOOP_KEYS}
+        block.update({k: info.get("link", {}).get(k) for k in LINK_KEYS})
+        block.update(
+            {
+                "pid": info.get("pid"),
+                "exit_code": codes.get(role),
+                "stopped_by": info.get("stopped_by"),
+                "deadline_miss_fraction": _frac(info.get("loop", {})),
+                "loop": info.get("loop"),
+                "link": info.get("link"),
+                "rerun": info.get("rerun"),
+                "station": info.get("station"),
+                "rt_policy": info.get("rt_policy"),
+            }
+        )
+        summary[role] = block
+    summary["recording"] = merge_recordings(
+        [out / "console.rrd", out / "slave.rrd"], out / "recording.rrd"
+    )
+    summary["recording"].update({"recording_id": recording_id, "live_viewer": live_viewer})
+    summary["session"] = session
+    summary["duration_s"] = args.duration
+    if args.lockstep:
+        summary["lockstep"] = lockstep_metrics(args.config, args.overrides, args.duration)
+    (out / "summary.json").write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    return _clean(summary)
+
+
+def _frac(loop: dict) -> float | None:
+    if not loop.get("cycles"):
+        return None
+    return loop["deadline_misses"] / loop["cycles"]
+
+
+def _live_metrics(args, out: Path, infos: dict) -> dict:
+    from sim.metrics import compute_metrics
+    from sim.scenario import load_config
+
+    cfg = load_config(args.config, [*args.overrides, f"duration_s={args.duration}"])
+    for role in ROLES:
+        if "epoch" not in infos[role]:
+            raise BhtError(
+                f"the {role} did not run its loop ({infos[role].get('error', 'no stats')})"
+            )
+    console = np.load(out / "console.npy")
+    slave = np.load(out / "slave.npy")
+    c, s = align_tables(console, infos["console"]["epoch"], slave, cfg.dt)
+    hw = infos["console"].get("hold_window")
+    hold = None if hw is None else (float(hw[0]), float(hw[1]))
+    wall = float(console[-1, 0] - console[0, 0]) + cfg.dt  # the loop's own clock
+    rtf = round(len(console) * cfg.dt / wall, 3) if wall > 0 else None
+    return compute_metrics(
+        cfg.scenario, cfg.heart.rate_bpm, cfg.scaling.k_f, c, s, hold, rtf, cfg.dt
+    )
+
+
+def lockstep_metrics(config: str, overrides: list[str], duration: float) -> dict:
+    """The same scenario and duration in the lockstep runner (one process, no network)."""
+    from sim import lockstep
+    from sim.metrics import compute_metrics
+    from sim.scenario import load_config
+
+    cfg = load_config(config, [*overrides, f"duration_s={duration}"])
+    r = lockstep.run(cfg)
+    return compute_metrics(
+        cfg.scenario,
+        cfg.heart.rate_bpm,
+        cfg.scaling.k_f,
+        r.console,
+        r.slave,
+        r.hold_window,
+        round(r.realtime_factor, 2),
+        cfg.dt,
+    )
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return _clean(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def format_summary(s: dict) -> str:
+    """A readable summary of summary.json."""
+    lines = ["", "bht demo summary", "================"]
+    metrics = {
+        k: v for k, v in s.items() if not isinstance(v, dict) and k not in ("session", "duration_s")
+    }
+    if metrics:
+        lines.append("metrics (live run):")
+        lock = s.get("lockstep") or {}
+        for k, v in metrics.items():
+            ref = f"   (lockstep {_fmt(lock[k])})" if k in lock else ""
+            lines.append(f"  {k:32s} {_fmt(v)}{ref}")
+    for role in ROLES:
+        b = s.get(role) or {}
+        frac = b.get("deadline_miss_fraction")
+        lines.append(
+            f"{role:8s} pid {b.get('pid')}: {b.get('cycles')} cycles, "
+            f"{b.get('deadline_misses')} deadline misses"
+            f" ({_fmt(None if frac is None else 100 * frac)} %), period jitter p50/p99 "
+            f"{_fmt(b.get('period_jitter_p50_us'))}/{_fmt(b.get('period_jitter_p99_us'))} us"
+        )
+        lines.append(
+            f"{'':8s} one-way latency p50/p99 {_fmt(b.get('latency_p50_us'))}/"
+            f"{_fmt(b.get('latency_p99_us'))} us, sent {b.get('messages_sent')}, "
+            f"received {b.get('messages_received')}"
+        )
+    rec = s.get("recording", {})
+    lines.append(
+        f"recording: {rec.get('path')} (verified: {rec.get('verified')})"
+        + (f"  error: {rec['error']}" if "error" in rec else "")
+    )
+    if "metrics_error" in s:
+        lines.append(f"metrics not computed: {s['metrics_error']}")
+    return "\n".join(lines)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+# --------------------------------------------------------------------------------------- viewer
+
+
+def add_viewer_arguments(p: argparse.ArgumentParser):
+    p.add_argument("--port", type=int, default=9876, help="gRPC port stations connect to")
+    p.add_argument("files", nargs="*", help=".rrd files to open as well")
+    return run_viewer
+
+
+def run_viewer(args: argparse.Namespace) -> int:
+    """The Rerun viewer, listening on loopback only (`rerun --bind 127.0.0.1 --port N`)."""
+    url = f"rerun+http://127.0.0.1:{args.port}/proxy"
+    print(f"bht viewer: stations connect with --connect {url}", file=sys.stderr, flush=True)
+    cmd = [rerun_exe(), "--bind", "127.0.0.1", "--port", str(args.port), *args.files]
+    return subprocess.call(cmd)
+
+
+# --------------------------------------------------------------------------------------- router
+
+
+def add_router_arguments(p: argparse.ArgumentParser):
+    p.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="router JSON5 config (default: like deploy/zenoh/router.json5)",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="replace the listen endpoints (default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--duration", type=float, default=None, help="exit after S seconds")
+    return run_router
+
+
+ROUTER_DEFAULT = {
+    "mode": "router",
+    "listen": {"endpoints": ["tcp/127.0.0.1:7447"]},
+    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+    "transport": {
+        "unicast": {"lowlatency": True, "qos": {"enabled": False}},
+        "link": {"tx": {"lease": 1000, "keep_alive": 4}},
+    },
+}
+
+
+def run_router(args: argparse.Namespace) -> int:
+    """A Zenoh router session opened from Python (mode router), until SIGINT/SIGTERM."""
+    import zenoh
+
+    from common.errors import ConfigError
+
+    stop = threading.Event()
+    got: list[int] = []
+
+    def on_signal(signum, _frame):
+        got.append(signum)
+        stop.set()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
+    try:
+        if args.zenoh_config is not None:
+            cfg = zenoh.Config.from_file(str(args.zenoh_config))
+        else:
+            cfg = zenoh.Config.from_json5(json.dumps(ROUTER_DEFAULT))
+        if args.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(args.listen))
+        cfg.insert_json5("mode", '"router"')
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh router config: {exc}") from None
+    session = zenoh.open(cfg)
+    try:
+        print(
+            f"bht router: zid {session.zid()}, listening on {cfg.get_json('listen/endpoints')}",
+            file=sys.stderr,
+            flush=True,
+        )
+        stop.wait(args.duration)
+    finally:
+        session.close()
+    print("bht router: closed", file=sys.stderr, flush=True)
+    return 128 + got[0] if got else 0

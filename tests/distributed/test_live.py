@@ -1,0 +1,230 @@
+"""A two-process run on loopback: `bht demo` starts the console and the slave station (15 s of
+table1, so the surgeon's hold window, from ~11.8 s, is in the run). One run, shared by the assertions below (module fixture), while a plain Zenoh subscriber
+written only from docs/protocol.md listens in.
+
+Live vs lockstep tolerance (the same scenario and duration in sim.lockstep): the live link delivers
+each sample one tick later like the lockstep link, but with jitter (a sample may arrive after the
+peer's next tick, and catch-up ticks after a late wake-up see unchanged peer data), so the live
+metrics are close to, not equal to, the lockstep ones. Accepted: tracking-error maxima and RMS
+within 0.1 mm + 25 %, f_env peak and mean within 10 %, contact loss within 0.01, hf attenuation
+within 1.5 dB.
+"""
+
+import json
+import math
+import os
+import shutil
+import struct
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+import zenoh
+
+from console.station import LAYOUT as CL
+
+from .conftest import REPO, bht, free_ports, has_display_tools
+
+pytestmark = pytest.mark.slow
+DURATION = 15.0  # table1's surgeon starts holding at ~11.8 s
+SESSION = "livetest"
+
+
+class ThirdParty:
+    """A monitor that knows only docs/protocol.md: raw Zenoh, struct, the documented offsets."""
+
+    HEADER = "<4sBBHB7xQd"
+
+    def __init__(self, ports: tuple[int, int]) -> None:
+        conf = {
+            "mode": "peer",
+            "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports]},
+            "listen": {"endpoints": []},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+        }
+        self.raw: dict[str, list[bytes]] = {"measured_cp": [], "measured_cf": []}
+        self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+        self.subs = [
+            self.session.declare_subscriber(f"bht/{SESSION}/console/measured_cp", self._cp),
+            self.session.declare_subscriber(f"bht/{SESSION}/slave/measured_cf", self._cf),
+        ]
+
+    def _cp(self, sample):
+        self.raw["measured_cp"].append(sample.payload.to_bytes())
+
+    def _cf(self, sample):
+        self.raw["measured_cf"].append(sample.payload.to_bytes())
+
+    def close(self):
+        self.session.close()
+
+    @classmethod
+    def decode(cls, buf: bytes) -> dict:
+        assert len(buf) == 104
+        magic, version, kind, station, state, seq, t_send = struct.unpack_from(cls.HEADER, buf, 0)
+        a = struct.unpack_from("<3d", buf, 32)
+        b = struct.unpack_from("<3d", buf, 56)
+        c = struct.unpack_from("<3d", buf, 80)
+        return dict(magic=magic, version=version, kind=kind, station=station, state=state,
+                    seq=seq, t_send=t_send, a=a, b=b, c=c)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    ports = tuple(free_ports(2))
+    proc = bht("demo", "--duration", str(DURATION), "--out", str(out), "--session", SESSION,
+               "--ports", str(ports[0]), str(ports[1]), "--lockstep", "--json")  # fmt: skip
+    monitor = ThirdParty(ports)
+    try:
+        stdout, stderr = proc.communicate(timeout=DURATION + 150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        monitor.close()
+    assert proc.returncode == 0, stderr[-3000:]
+    summary = json.loads(stdout)
+    assert summary == json.loads((out / "summary.json").read_text())
+    return {"out": out, "summary": summary, "demo_pid": proc.pid, "monitor": monitor,
+            "stderr": stderr}  # fmt: skip
+
+
+def test_stations_are_separate_processes(live):
+    s = live["summary"]
+    pids = {s["console"]["pid"], s["slave"]["pid"], live["demo_pid"], os.getpid()}
+    assert len(pids) == 4
+    assert s["console"]["exit_code"] == 0 and s["slave"]["exit_code"] == 0
+    assert s["console"]["stopped_by"] == s["slave"]["stopped_by"] == "duration"
+
+
+def test_messages_flow_both_ways(live):
+    s = live["summary"]
+    n = int(DURATION * 1000)
+    for role in ("console", "slave"):
+        b = s[role]
+        assert b["cycles"] == n
+        assert b["messages_sent"] == n
+        assert b["messages_received"] > 0.95 * n, role
+        assert b["link"]["rejected_total"] == 0
+        assert b["link"]["link_up_fraction"] >= 0.99  # the peer may stop a few ticks earlier
+
+
+def test_live_metrics_meet_table1_bounds(live):
+    m = live["summary"]
+    assert m["scenario"] == "table1"
+    hold = json.loads((live["out"] / "console.json").read_text())["hold_window"]
+    assert hold is not None and hold[0] <= DURATION - 2.0, f"hold window {hold}: run too short"
+    assert m["tracking_error_master_max_mm"] < 2.0
+    assert m["tracking_error_slave_max_mm"] < 2.0
+    assert m["hf_attenuation_db"] >= 10.0
+    assert m["contact_loss_fraction"] <= 0.02
+    assert m["f_env_peak_n"] <= 3.0
+
+
+def test_live_agrees_with_lockstep(live):
+    m, lock = live["summary"], live["summary"]["lockstep"]
+    for k in ("tracking_error_master_max_mm", "tracking_error_slave_max_mm",
+              "tracking_error_master_rms_mm", "tracking_error_slave_rms_mm"):  # fmt: skip
+        assert abs(m[k] - lock[k]) <= 0.1 + 0.25 * lock[k], (k, m[k], lock[k])
+    for k in ("f_env_peak_n", "f_env_mean_n"):
+        assert m[k] == pytest.approx(lock[k], rel=0.10), k
+    assert abs(m["contact_loss_fraction"] - lock["contact_loss_fraction"]) <= 0.01
+    assert abs(m["hf_attenuation_db"] - lock["hf_attenuation_db"]) <= 1.5
+
+
+def test_speed_targets(live):
+    """Issue 4 benchmark: deadline misses <= 1 % per station, one-way latency p99 <= 2 ms."""
+    s = live["summary"]
+    for role in ("console", "slave"):
+        b = s[role]
+        assert b["deadline_misses"] <= 0.01 * b["cycles"], (role, b["loop"])
+        assert b["latency_p99_us"] <= 2000.0, (role, b["link"])
+
+
+def test_recording_verifies(live):
+    rec = live["summary"]["recording"]
+    assert rec["verified"] is True and rec["parts"] == []
+    r = subprocess.run([str(Path(shutil.which("rerun") or REPO / ".venv/bin/rerun")), "rrd",
+                        "verify", rec["path"]], capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+
+
+def test_recording_holds_both_stations_traces(live):
+    """>= 99.9 % of the 1 kHz control samples of each station, in one recording."""
+    path = Path(live["summary"]["recording"]["path"])
+    reader = rr.chunk.RrdReader(path)
+    (store,) = reader.recordings()
+    assert store.recording_id == live["summary"]["recording"]["recording_id"]
+    rows: Counter = Counter()
+    for chunk in reader.stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] += chunk.num_rows
+    root = f"/bht/{SESSION}"
+    for role, fields in (
+        ("console", ["x_m/x", "x_imp_m/y", "f_sur/x", "kf_f_env/x", "eps_m/x", "mu_m",
+                     "link/latency_ms", "loop/lateness_us"]),
+        ("slave", ["x_s/x", "x_imp_s/y", "kp_x_m/x", "f_env/x", "eps_s/y", "mu_s",
+                   "link/latency_ms", "loop/work_us"]),
+    ):  # fmt: skip
+        cycles = live["summary"][role]["cycles"]
+        for f in fields:
+            assert rows[f"{root}/{role}/{f}"] >= 0.999 * cycles, (
+                role,
+                f,
+                rows[f"{root}/{role}/{f}"],
+            )
+    assert rows[f"{root}/world/master"] > 0 and rows[f"{root}/world/tissue"] > 0
+    assert len(reader.blueprints()) == 1
+
+
+def test_third_party_subscriber_decodes_live_stream(live):
+    mon, out = live["monitor"], live["out"]
+    cp = [ThirdParty.decode(b) for b in mon.raw["measured_cp"]]
+    cf = [ThirdParty.decode(b) for b in mon.raw["measured_cf"]]
+    assert len(cp) > 0.5 * DURATION * 1000 and len(cf) > 0.5 * DURATION * 1000
+    for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
+        assert all(m["magic"] == b"BHTW" and m["version"] == 1 for m in msgs)
+        assert all(m["kind"] == kind and m["station"] == station for m in msgs)
+        assert all(m["state"] in (1, 2) for m in msgs)  # ENABLED until the slave engages
+        assert msgs[-1]["state"] == 2  # ENGAGED
+        seqs = [m["seq"] for m in msgs]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+        t = [m["t_send"] for m in msgs]
+        assert all(b > a for a, b in zip(t, t[1:], strict=False))
+        assert all(math.isfinite(v) for m in msgs for v in (*m["a"], *m["b"], *m["c"]))
+    # the master positions the monitor decoded are the console's own telemetry rows, bit for bit
+    table = np.load(out / "console.npy")
+    x_m = CL.get(table, "x_m")
+    for m in cp[:: max(1, len(cp) // 200)]:
+        np.testing.assert_array_equal(m["a"], x_m[m["seq"] - 1])
+    # the slave presses on the tissue: f_env x reaches a plausible contact force
+    assert max(m["a"][0] for m in cf) > 0.3
+
+
+def test_viewer_renders_the_recording(live, tmp_path):
+    """The real Rerun viewer under Xvfb renders the recording with the blueprint (not blank)."""
+    if not has_display_tools():
+        pytest.skip("xvfb-run is missing (scripts/sysdeps.sh installs xvfb + mesa-vulkan-drivers)")
+    from matplotlib.image import imread
+
+    rec = live["summary"]["recording"]["path"]
+    png = tmp_path / "shot.png"
+    rerun = shutil.which("rerun") or str(REPO / ".venv/bin/rerun")
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 2400x1800x24", rerun, rec, "--screenshot-to",
+           str(png), "--window-size", "1200x800"]  # fmt: skip
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0 and png.exists(), r.stderr[-2000:]
+    img = imread(png)[..., :3]
+    assert img.shape[0] >= 600 and img.shape[1] >= 900
+    assert float(img.std()) > 0.05  # not one flat colour
+    lit = np.mean(np.max(img, axis=2) > 0.3)  # traces, text, robots on a dark theme
+    assert lit > 0.01
+    if os.environ.get("BHT_UPDATE_SCREENSHOT"):
+        shutil.copy(png, REPO / "docs" / "screenshot.png")
+    print(f"viewer screenshot in {time.monotonic() - t0:.1f} s")
