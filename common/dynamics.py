@@ -37,8 +37,10 @@ Conventions
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import mul
 from pathlib import Path
 from typing import Final, NamedTuple
 
@@ -60,6 +62,11 @@ linear rows, rad/rad for angular rows).  For the slave arm it is reached at an e
 about 0.08 rad (4.6 degrees) from the stretched configuration."""
 
 _N_INERTIAL: Final[int] = 10  # dynamic parameters per body
+
+_FRO_MARGIN: Final[float] = 1.0 - 1e-9
+"""Slack on the fast path's test ``||J^-1||_F^2 sigma_min^2 <= 1`` of ``task_inverse``, so that
+round-off in ``||J^-1||_F`` cannot accept a J the SVD would reject (that would need the bound to
+be tight to 1e-9, i.e. cond(J) above about 3e4 at the threshold)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +108,14 @@ class TaskKinematics(NamedTuple):
 
 def _vec(a: ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
+
+
+def _floats(a: ArrayLike | Sequence[float]) -> list[float]:
+    """A vector as a list of Python floats (the cheap form for n <= 7 element-wise algebra);
+    a list is taken as it is."""
+    if type(a) is list:
+        return a
+    return np.asarray(a, dtype=np.float64).reshape(-1).tolist()  # type: ignore[no-any-return]
 
 
 class RobotDynamics:
@@ -152,6 +167,11 @@ class RobotDynamics:
         self.ee_frame: str = ee_frame
         self.task_axes: tuple[int, ...] = axes
         self._rows = np.array(axes, dtype=np.intp)
+        # Task rows as a slice when they are contiguous (a view, cheaper than fancy indexing).
+        contiguous = axes == tuple(range(axes[0], axes[0] + len(axes)))
+        self._sel: slice | npt.NDArray[np.intp] = (
+            slice(axes[0], axes[0] + len(axes)) if contiguous else self._rows
+        )
         self._linear_only: bool = all(a < 3 for a in axes)
         self.n: int = model.nv
         self.k: int = len(axes)
@@ -159,8 +179,20 @@ class RobotDynamics:
         self.n_params: int = _N_INERTIAL * self.n_bodies + 2 * self.n
         self.damping: float = float(damping)
         self.sigma_min: float = float(sigma_min)
+        self._sigma_min2: float = self.sigma_min**2
         self._zeros: FloatArray = np.zeros(self.n)
-        self._diag: npt.NDArray[np.intp] = np.arange(self.n)
+        nb = _N_INERTIAL * self.n_bodies
+        diag = np.arange(self.n)
+        fv_flat = diag * self.n_params + nb + diag  # flat index of Y[i, nb + i]
+        # Flat indices of the friction diagonals Y[i, nb + i] (fv) then Y[i, nb + n + i] (fc).
+        self._fric_flat: npt.NDArray[np.intp] = np.concatenate((fv_flat, fv_flat + self.n))
+        self._Y: FloatArray = np.zeros((self.n, self.n_params))  # regressor_scratch's buffer
+        self._Y_inertial: FloatArray = self._Y[:, :nb]
+        self._Y_flat: FloatArray = self._Y.reshape(-1)
+        # The same arm without gravity, for the velocity half of the regressor's polarisation.
+        self._model0: pin.Model = pin.Model(model)
+        self._model0.gravity.linear = np.zeros(3)
+        self._data0: pin.Data = self._model0.createData()
 
     @classmethod
     def from_mjcf(
@@ -231,8 +263,8 @@ class RobotDynamics:
 
     # ---- task-space kinematics ------------------------------------------------------------
 
-    def _task_x(self) -> FloatArray:
-        oMf = self._data.oMf[self._fid]
+    def _task_x(self, oMf: pin.SE3) -> FloatArray:
+        # oMf.translation is a view into Pinocchio's memory: index with the row array (a copy).
         if self._linear_only:
             return oMf.translation[self._rows]
         x6 = np.concatenate((oMf.translation, pin.log3(oMf.rotation)))
@@ -242,14 +274,14 @@ class RobotDynamics:
         """Task position x(q), (k,): frame position (m) on linear axes, ``log3(R)`` (rad) on
         angular axes (first-order valid, see module docstring)."""
         pin.framesForwardKinematics(self.model, self._data, _vec(q))
-        return self._task_x()
+        return self._task_x(self._data.oMf[self._fid])
 
     def jacobian(self, q: ArrayLike) -> FloatArray:
         """Task Jacobian J(q), (k, n): the task rows of the LOCAL_WORLD_ALIGNED frame Jacobian."""
         J6 = pin.computeFrameJacobian(
             self.model, self._data, _vec(q), self._fid, pin.LOCAL_WORLD_ALIGNED
         )
-        return J6[self._rows]  # (k,n)
+        return J6[self._sel]  # (k,n)
 
     def jacobian_dot(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Time derivative J_dot(q, qd) of the task Jacobian, (k, n), 1/s times J's units."""
@@ -258,19 +290,17 @@ class RobotDynamics:
         dJ6 = pin.getFrameJacobianTimeVariation(
             self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED
         )
-        return dJ6[self._rows]  # (k,n)
+        return dJ6[self._sel]  # (k,n)
 
     def kinematics(self, q: ArrayLike, v: ArrayLike) -> TaskKinematics:
         """x, x_dot = J qd, J and J_dot from a single forward-kinematics pass."""
-        qv, vv = _vec(q), _vec(v)
-        pin.computeJointJacobiansTimeVariation(self.model, self._data, qv, vv)
-        pin.updateFramePlacement(self.model, self._data, self._fid)
-        J = pin.getFrameJacobian(self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED)
-        dJ = pin.getFrameJacobianTimeVariation(
-            self.model, self._data, self._fid, pin.LOCAL_WORLD_ALIGNED
-        )
-        J = J[self._rows]  # (k,n)
-        return TaskKinematics(self._task_x(), J @ vv, J, dJ[self._rows])
+        m, d, fid = self.model, self._data, self._fid
+        vv = _vec(v)
+        pin.computeJointJacobiansTimeVariation(m, d, _vec(q), vv)
+        oMf = pin.updateFramePlacement(m, d, fid)
+        J = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]  # (k,n)
+        dJ = pin.getFrameJacobianTimeVariation(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]
+        return TaskKinematics(self._task_x(oMf), J @ vv, J, dJ)
 
     def task_inverse(self, J: ArrayLike) -> FloatArray:
         """Inverse of the task Jacobian used for ``J^-1`` in Eq. (6), (n, k).
@@ -285,11 +315,83 @@ class RobotDynamics:
           ``lam^2 = damping^2 (1 - (s_min / sigma_min)^2)`` (Chiaverini 1994), which is continuous
           at the threshold and equals ``damping`` at the singularity.  Always finite.
 
+        Fast path (same result up to round-off, no SVD): a square J whose inverse satisfies
+        ``||J^-1||_F <= 1 / sigma_min`` has ``s_min = 1 / ||J^-1||_2 >= 1 / ||J^-1||_F >=
+        sigma_min``, so its exact inverse is the answer; it is computed in closed form (adjugate
+        over determinant) for n <= 3 and by LU (``np.linalg.inv``) above.  Anything else -- a
+        redundant arm, a J near the threshold, NaN or inf -- takes the SVD path above.
+
         Raises:
             SingularJacobianError: near-singular J with ``damping == 0``.
             DynamicsError: J holds NaN or inf.
         """
         Jm = _vec(J)
+        if Jm.ndim == 2 and Jm.shape[0] == Jm.shape[1]:
+            if Jm.shape[0] <= 3:
+                rows = self._regular_inverse_small(Jm.tolist())
+                if rows is not None:
+                    return np.array(rows)  # (n,k)
+            elif np.isfinite(Jm).all():
+                Ji = self._regular_inverse_lu(Jm)
+                if Ji is not None:
+                    return Ji  # (n,k)
+        return self._svd_inverse(Jm)
+
+    def task_inverse_rows(self, J: ArrayLike | list[list[float]]) -> list[list[float]]:
+        """``task_inverse(J)`` as a list of n rows of k Python floats.
+
+        For callers that do their small-vector algebra on floats (``common.braic``); J may be
+        given as a list of rows of floats too.  On the closed-form fast path of
+        ``task_inverse`` (square J, n <= 3) no array is built at all.
+        """
+        rows = J if type(J) is list else _vec(J).tolist()
+        if len(rows) <= 3 and all(len(r) == len(rows) for r in rows):
+            inv = self._regular_inverse_small(rows)
+            if inv is not None:
+                return inv
+        out: list[list[float]] = self.task_inverse(np.array(rows, dtype=np.float64)).tolist()
+        return out
+
+    def _regular_inverse_small(self, J: list[list[float]]) -> list[list[float]] | None:
+        """Closed-form inverse of a 1x1, 2x2 or 3x3 J when ``||J^-1||_F <= 1 / sigma_min``.
+
+        Adjugate over determinant.  None when that bound fails or the determinant is 0, NaN or
+        inf (NaN or inf entries always give a non-finite determinant or adjugate), so the caller
+        falls back to the SVD.
+        """
+        if len(J) == 3:
+            (a, b, c), (d, e, f), (g, h, i) = J
+            A, B, C = e * i - f * h, f * g - d * i, d * h - e * g  # cofactors of row 0
+            adj = [A, c * h - b * i, b * f - c * e, B, a * i - c * g, c * d - a * f]
+            adj += [C, b * g - a * h, a * e - b * d]
+            det = a * A + b * B + c * C
+        elif len(J) == 2:
+            (a, b), (c, d) = J
+            adj = [d, -b, -c, a]
+            det = a * d - b * c
+        else:
+            adj = [1.0]
+            det = J[0][0]
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        fro2 = sum(map(mul, adj, adj)) / (det * det)  # ||J^-1||_F^2
+        if not fro2 * self._sigma_min2 <= _FRO_MARGIN:  # NaN-safe: NaN fails
+            return None
+        k = len(J)
+        inv = [x / det for x in adj]
+        return [inv[r : r + k] for r in range(0, k * k, k)]
+
+    def _regular_inverse_lu(self, Jm: FloatArray) -> FloatArray | None:
+        """LU inverse of a finite square J when ``||J^-1||_F <= 1 / sigma_min``, else None."""
+        try:
+            Ji = np.linalg.inv(Jm)
+        except np.linalg.LinAlgError:
+            return None
+        fro2 = float(np.einsum("ij,ij->", Ji, Ji))
+        return Ji if fro2 * self._sigma_min2 <= _FRO_MARGIN else None
+
+    def _svd_inverse(self, Jm: FloatArray) -> FloatArray:
+        """The SVD-based inverse (or damped inverse) that defines ``task_inverse``."""
         if not np.isfinite(Jm).all():
             raise DynamicsError("task Jacobian holds NaN or inf (check q and qd)")
         U, s, Vt = np.linalg.svd(Jm, full_matrices=False)  # (k,r) (r,) (r,n)
@@ -347,24 +449,49 @@ class RobotDynamics:
         ``Y_p(q, v, a)`` gives ``M a + C(q, v) v + G``; since ``C(q, v) w`` is a symmetric bilinear
         form in (v, w) for the Christoffel C, polarisation gives the exact identity
 
-            ``Y = Y_p(q, 0, psi1) + 1/4 [Y_p(q, qd + psi2, 0) - Y_p(q, qd - psi2, 0)]``
+            ``Y = Y_p(q, (qd + psi2) / 2, psi1) - Y_p0(q, (qd - psi2) / 2, 0)``
 
-        (gravity cancels in the difference), followed by the friction columns ``diag(qd)`` and
-        ``diag(tanh(qd / V_EPS_RAD_S))``.
+        with ``Y_p0`` the same regressor without gravity (a copy of the model with zero gravity),
+        so that gravity appears once and the velocity parts give
+        ``1/4 [C(qd + psi2) (qd + psi2) - C(qd - psi2) (qd - psi2)] = C(qd) psi2``; followed by the
+        friction columns ``diag(qd)`` and ``diag(tanh(qd / V_EPS_RAD_S))``.
         """
-        qv, vv, p1, p2 = _vec(q), _vec(v), _vec(psi1), _vec(psi2)
-        m, d, z = self.model, self._data, self._zeros
-        nb = _N_INERTIAL * self.n_bodies
-        Yp = pin.computeJointTorqueRegressor(m, d, qv, vv + p2, z)
-        Yp -= pin.computeJointTorqueRegressor(m, d, qv, vv - p2, z)
-        Yp *= 0.25
-        Yp += pin.computeJointTorqueRegressor(m, d, qv, z, p1)
         Y = np.zeros((self.n, self.n_params))
-        Y[:, :nb] = Yp
-        i = self._diag
-        Y[i, nb + i] = vv
-        Y[i, nb + self.n + i] = np.tanh(vv / V_EPS_RAD_S)
+        self._fill_regressor(Y[:, : _N_INERTIAL * self.n_bodies], Y.reshape(-1), q, v, psi1, psi2)
         return Y
+
+    def regressor_scratch(
+        self, q: ArrayLike, v: ArrayLike, psi1: Sequence[float], psi2: Sequence[float]
+    ) -> FloatArray:
+        """``regressor(q, v, psi1, psi2)`` in a buffer owned by this object, (n, n_params).
+
+        For the control loop (``common.braic``): no allocation, psi1 and psi2 may be lists of
+        floats.  The buffer is overwritten by the next call, like Pinocchio's data: use it
+        before then, and do not keep or modify it.
+        """
+        self._fill_regressor(self._Y_inertial, self._Y_flat, q, v, psi1, psi2)
+        return self._Y
+
+    def _fill_regressor(
+        self,
+        Y_inertial: FloatArray,
+        Y_flat: FloatArray,
+        q: ArrayLike,
+        v: ArrayLike,
+        psi1: ArrayLike | Sequence[float],
+        psi2: ArrayLike | Sequence[float],
+    ) -> None:
+        """Write Y (see ``regressor``) through two views of one C-contiguous (n, n_params) array
+        whose friction block is zero off its diagonal: its inertial columns and its flat form."""
+        vl = _floats(v)
+        p2 = _floats(psi2)
+        w1 = np.array([(a + b) * 0.5 for a, b in zip(vl, p2, strict=True)])
+        w2 = np.array([(a - b) * 0.5 for a, b in zip(vl, p2, strict=True)])
+        qv = _vec(q)
+        Ya = pin.computeJointTorqueRegressor(self.model, self._data, qv, w1, _vec(psi1))
+        Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, qv, w2, self._zeros)
+        np.subtract(Ya, Yb, out=Y_inertial)
+        Y_flat[self._fric_flat] = vl + [math.tanh(x / V_EPS_RAD_S) for x in vl]
 
     def parameters(self, fv: ArrayLike | None = None, fc: ArrayLike | None = None) -> FloatArray:
         """Parameter vector beta of the loaded model, (n_params,), in the regressor's order.
