@@ -27,8 +27,9 @@ box projection documented in common.config.Adaptation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+import math
+from operator import mul
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -39,17 +40,18 @@ from common.impedance import ImpedanceOutput
 Role = Literal["master", "slave"]
 
 
-@dataclass(frozen=True)
-class BraicState:
-    """Controller memory: integral of x~, parameter estimate beta_hat, robust gain mu_hat."""
+class BraicState(NamedTuple):
+    """Controller memory: integral of x~, parameter estimate beta_hat, robust gain mu_hat.
+
+    A NamedTuple (immutable, and cheaper to build every period than a frozen dataclass).
+    """
 
     x_int: np.ndarray  # (k,) int x~ dt [m s]
     beta_hat: np.ndarray  # (p,)
     mu_hat: float  # [N]
 
 
-@dataclass(frozen=True)
-class BraicOutput:
+class BraicOutput(NamedTuple):
     """What one step computed (all for telemetry; tau goes to the motors)."""
 
     tau: np.ndarray  # (n,) joint torques [N m]
@@ -74,8 +76,20 @@ def parameter_scale(
     return np.concatenate([np.ravel(per_body), np.full(2 * n_joints, friction)])
 
 
+def _as_list(a: np.ndarray, k: int) -> list[float]:
+    """A (k,) vector as Python floats (the step's small-vector algebra runs on floats)."""
+    if type(a) is np.ndarray and a.shape == (k,):
+        return a.tolist()  # type: ignore[no-any-return]
+    return np.broadcast_to(np.asarray(a, dtype=float), (k,)).tolist()  # type: ignore[no-any-return]
+
+
 class Braic:
-    """BRAIC for one robot (role "master" uses Eq. 14, role "slave" Eq. 15)."""
+    """BRAIC for one robot (role "master" uses Eq. 14, role "slave" Eq. 15).
+
+    The step does its k- and n-vector algebra on Python floats (k, n <= 7: cheaper than NumPy
+    calls on tiny arrays) in the same operation order as the equations above; only the
+    regressor products ``Y beta`` and ``Y^T w`` run in NumPy.
+    """
 
     def __init__(self, dyn: RobotDynamics, gains: Gains, dt: float, role: Role) -> None:
         if role not in ("master", "slave"):
@@ -91,6 +105,11 @@ class Braic:
         self._lo: np.ndarray | None = None
         self._hi: np.ndarray | None = None
         self._H_eff = self._H
+        self._dt_H = dt * self._H_eff  # (p,) Euler factor of (22)
+        self._dt_gamma = dt * ad.gamma  # Euler factor of (24)
+        self._eta = (float(gains.eta1), float(gains.eta2), float(gains.eta3))
+        self._tanh_slope = gains.tanh_slope
+        self._robust_gain_max = gains.robust_gain_max
 
     def initial_state(self, beta0: np.ndarray) -> BraicState:
         """Start from the model's parameter guess beta0 (p,); sets the projection box around it."""
@@ -107,6 +126,7 @@ class Braic:
             self._lo, self._hi = beta0 - half, beta0 + half
         else:
             self._H_eff = self._H
+        self._dt_H = self.dt * self._H_eff
         return BraicState(x_int=np.zeros(self.dyn.k), beta_hat=beta0, mu_hat=float(ad.mu0))
 
     def step(
@@ -122,22 +142,36 @@ class Braic:
         q, v: joint position/velocity (n,). ref: the impedance response x_imp, x_imp', x_imp'' (k,).
         f_meas: f_sur (master) or f_env (slave), task axes (k,) [N].
         """
-        g = self.gains
-        x, xd, J, Jd = self.dyn.kinematics(q, v)
-        Jinv = self.dyn.task_inverse(J)  # (n, k)
-        xt = x - ref.x
-        xt_dot = xd - ref.v
-        x_int = state.x_int + xt * self.dt
-        eps = xt_dot + g.eta1 * xt + g.eta2 * x_int  # (10)
-        xr_dot = ref.v - g.eta1 * xt - g.eta2 * x_int  # (11)
-        xr_ddot = ref.a - g.eta1 * xt_dot - g.eta2 * xt
-        psi2 = Jinv @ xr_dot  # (16)
-        psi1 = Jinv @ (-g.eta3 * eps + xr_ddot - Jd @ psi2)  # (16)
-        Y = self.dyn.regressor(q, v, psi1, psi2)  # (n, p), Eq. (7)
-        s = np.tanh(self._slope(state.mu_hat) * eps)
-        tau = Y @ state.beta_hat + J.T @ (self._force_sign * f_meas - state.mu_hat * s)  # (14)/(15)
-        new = self._adapt(state, x_int, eps, Y, Jinv)
-        return new, BraicOutput(tau=tau, eps=eps, x=x, x_dot=xd, x_tilde=xt)
+        dyn, dt = self.dyn, self.dt
+        e1, e2, e3 = self._eta
+        k = dyn.k
+        x, xd, J, Jd = dyn.kinematics(q, v)
+        Jl = J.tolist()  # k rows of n
+        Ji = dyn.task_inverse_rows(Jl)  # n rows of k
+        rv, ra = _as_list(ref.v, k), _as_list(ref.a, k)
+        xt = [a - b for a, b in zip(x.tolist(), _as_list(ref.x, k), strict=True)]
+        xt_dot = [a - b for a, b in zip(xd.tolist(), rv, strict=True)]
+        x_int = [a + t * dt for a, t in zip(_as_list(state.x_int, k), xt, strict=True)]
+        eps = [td + e1 * t + e2 * i for td, t, i in zip(xt_dot, xt, x_int, strict=True)]  # (10)
+        xr_dot = [r - e1 * t - e2 * i for r, t, i in zip(rv, xt, x_int, strict=True)]  # (11)
+        xr_ddot = [r - e1 * td - e2 * t for r, td, t in zip(ra, xt_dot, xt, strict=True)]
+        psi2 = _matvec(Ji, xr_dot)  # (16)
+        Jd_psi2 = _matvec(Jd.tolist(), psi2)
+        u = [-e3 * ej + aj - bj for ej, aj, bj in zip(eps, xr_ddot, Jd_psi2, strict=True)]
+        psi1 = _matvec(Ji, u)  # (16)
+        Y = dyn.regressor_scratch(q, v, psi1, psi2)  # (n, p), Eq. (7); valid until next call
+        mu = state.mu_hat
+        slope = self._slope(mu)
+        sign = self._force_sign
+        h = [
+            sign * fj - mu * math.tanh(slope * ej)
+            for fj, ej in zip(_as_list(f_meas, k), eps, strict=True)
+        ]
+        tau = Y @ state.beta_hat  # (14)/(15): Y beta_hat + J^T h
+        tau += _matvec_t(Jl, h)
+        new = self._adapt(state, x_int, eps, Y, Ji)
+        out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt))
+        return new, out
 
     def _slope(self, mu_hat: float) -> float:
         """tanh slope; with robust_gain_max set, widened so that slope * mu_hat <= robust_gain_max.
@@ -147,21 +181,40 @@ class Braic:
         As mu_hat grows (law 24) the boundary layer therefore widens instead of destabilising a
         light arm; with robust_gain_max = None the paper's fixed slope is used.
         """
-        g = self.gains
-        if g.robust_gain_max is None or mu_hat <= 0.0:
-            return g.tanh_slope
-        return min(g.tanh_slope, g.robust_gain_max / mu_hat)
+        slope, cap = self._tanh_slope, self._robust_gain_max
+        if cap is None or mu_hat <= 0.0:
+            return slope
+        return min(slope, cap / mu_hat)
 
     def _adapt(
-        self, state: BraicState, x_int: np.ndarray, eps: np.ndarray, Y: np.ndarray, Jinv: np.ndarray
+        self,
+        state: BraicState,
+        x_int: list[float],
+        eps: list[float],
+        Y: np.ndarray,
+        Jinv: list[list[float]],
     ) -> BraicState:
         """Euler step of (22) and (24), with dead-zone and projection when law = 'robust'."""
         ad = self.gains.adaptation
-        if self._robust and float(np.max(np.abs(eps))) < ad.dead_zone:
-            return BraicState(x_int=x_int, beta_hat=state.beta_hat, mu_hat=state.mu_hat)
-        beta = state.beta_hat - self.dt * self._H_eff * (Y.T @ (Jinv @ eps))  # (22)
-        mu = state.mu_hat + self.dt * ad.gamma * float(np.sum(np.abs(eps)))  # (24)
+        x_int_a = np.array(x_int)
+        if self._robust and max(map(abs, eps)) < ad.dead_zone:
+            return BraicState(x_int=x_int_a, beta_hat=state.beta_hat, mu_hat=state.mu_hat)
+        grad = np.dot(_matvec(Jinv, eps), Y)  # (p,) Y^T J^-1 eps
+        grad *= self._dt_H
+        beta = np.subtract(state.beta_hat, grad, out=grad)  # (22)
+        mu = state.mu_hat + self._dt_gamma * sum(map(abs, eps))  # (24)
         if self._robust and self._lo is not None and self._hi is not None:
-            beta = np.clip(beta, self._lo, self._hi)
+            np.maximum(beta, self._lo, out=beta)  # box projection (= np.clip)
+            np.minimum(beta, self._hi, out=beta)
             mu = min(mu, ad.mu_max)
-        return BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu)
+        return BraicState(x_int=x_int_a, beta_hat=beta, mu_hat=mu)
+
+
+def _matvec(A: list[list[float]], x: list[float]) -> list[float]:
+    """A x for a matrix given as rows of Python floats."""
+    return [sum(map(mul, row, x)) for row in A]
+
+
+def _matvec_t(A: list[list[float]], x: list[float]) -> list[float]:
+    """A^T x for a matrix given as rows of Python floats."""
+    return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]

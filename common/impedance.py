@@ -19,7 +19,7 @@ relative error of order (w T)^3 (1e-8 at 70 bpm and 1 kHz; a zero-order hold wou
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -27,9 +27,11 @@ from scipy.linalg import expm
 from common.config import Impedance
 
 
-@dataclass(frozen=True)
-class ImpedanceState:
-    """State of a discrete impedance model: response e, e' and the last two input samples."""
+class ImpedanceState(NamedTuple):
+    """State of a discrete impedance model: response e, e' and the last two input samples.
+
+    A NamedTuple (immutable, and cheaper to build every period than a frozen dataclass).
+    """
 
     e: np.ndarray  # (k,) response [m]
     e_dot: np.ndarray  # (k,) [m/s]
@@ -37,8 +39,7 @@ class ImpedanceState:
     u_curr: np.ndarray  # (k,) u_k [N]
 
 
-@dataclass(frozen=True)
-class ImpedanceOutput:
+class ImpedanceOutput(NamedTuple):
     """Response position, velocity and acceleration at the current sample."""
 
     x: np.ndarray  # (k,) [m]
@@ -56,6 +57,14 @@ def _coefficients(m: float, c: float, k: float, dt: float) -> np.ndarray:
     aug[2, 3] = 1.0
     aug[3, 4] = 1.0
     return expm(aug)[:2, :]
+
+
+def _floats(a: np.ndarray, k: int) -> list[float]:
+    """A (k,) vector (or a scalar for every axis) as Python floats."""
+    a = np.asarray(a, dtype=float)
+    if a.shape != (k,):
+        a = np.broadcast_to(a, (k,))
+    return a.tolist()  # type: ignore[no-any-return]
 
 
 class ImpedanceModel:
@@ -83,6 +92,13 @@ class ImpedanceModel:
         self._w = np.concatenate(
             [coef[:, :, :2], w_prev[:, :, None], w_curr[:, :, None], w_next[:, :, None]], axis=2
         )  # (k, 2, 5): row 0 -> e, row 1 -> e'
+        # The same weights as Python floats, per axis (the step runs on floats: k <= 3).
+        self._w_axes: list[tuple[tuple[float, ...], tuple[float, ...]]] = [
+            (tuple(w[0].tolist()), tuple(w[1].tolist())) for w in self._w
+        ]
+        self._mck: list[tuple[float, float, float]] = list(
+            zip(self.m.tolist(), self.c.tolist(), self.k.tolist(), strict=True)
+        )
 
     def initial_state(
         self, u0: np.ndarray | None = None, e0: np.ndarray | None = None
@@ -102,25 +118,41 @@ class ImpedanceModel:
         self, state: ImpedanceState, u_next: np.ndarray
     ) -> tuple[ImpedanceState, ImpedanceOutput]:
         """Advance one period to the sample where the input u_next (k,) was measured."""
-        u_next = np.asarray(u_next, dtype=float)
-        w = self._w
-        e, ed, up, uc = state.e, state.e_dot, state.u_prev, state.u_curr
-        e_new = (
-            w[:, 0, 0] * e
-            + w[:, 0, 1] * ed
-            + w[:, 0, 2] * up
-            + w[:, 0, 3] * uc
-            + w[:, 0, 4] * u_next
-        )
-        ed_new = (
-            w[:, 1, 0] * e
-            + w[:, 1, 1] * ed
-            + w[:, 1, 2] * up
-            + w[:, 1, 3] * uc
-            + w[:, 1, 4] * u_next
-        )
-        new = ImpedanceState(e=e_new, e_dot=ed_new, u_prev=uc, u_curr=u_next)
-        return new, self.output(new)
+        u_next = self._input(u_next)
+        e, ed, a = self._advance(state, u_next.tolist())
+        new = ImpedanceState(e=np.array(e), e_dot=np.array(ed), u_prev=state.u_curr, u_curr=u_next)
+        return new, ImpedanceOutput(x=new.e, v=new.e_dot, a=np.array(a))
+
+    def _input(self, u: np.ndarray) -> np.ndarray:
+        """An input sample as a float (k,) array (a scalar is applied to every axis)."""
+        u = np.asarray(u, dtype=float)
+        return u if u.shape == (self.n,) else np.broadcast_to(u, (self.n,)).copy()
+
+    def _advance(
+        self, state: ImpedanceState, u_next: list[float]
+    ) -> tuple[list[float], list[float], list[float]]:
+        """e, e' and the acceleration (u - c e' - k e) / m at the next sample, as Python floats.
+
+        Per axis ``e+ = w0 . (e, e', u_prev, u_curr, u_next)`` and ``e'+ = w1 . (...)``, summed
+        left to right (the same operations, in the same order, as the array form).
+        """
+        e_new, ed_new, a_new = [], [], []
+        for (w0, w1), (m, c, k), e, ed, up, uc, un in zip(
+            self._w_axes,
+            self._mck,
+            state.e.tolist(),
+            state.e_dot.tolist(),
+            state.u_prev.tolist(),
+            state.u_curr.tolist(),
+            u_next,
+            strict=True,
+        ):
+            x = w0[0] * e + w0[1] * ed + w0[2] * up + w0[3] * uc + w0[4] * un
+            v = w1[0] * e + w1[1] * ed + w1[2] * up + w1[3] * uc + w1[4] * un
+            e_new.append(x)
+            ed_new.append(v)
+            a_new.append((un - c * v - k * x) / m)
+        return e_new, ed_new, a_new
 
     def frequency_response(self, omega: np.ndarray | float) -> np.ndarray:
         """Continuous-time E/U(j omega) = 1 / (k - m w^2 + j c w), shape (len(omega), k) [m/N]."""
@@ -168,9 +200,14 @@ class SlaveImpedance:
         a_m: np.ndarray,
     ) -> tuple[ImpedanceState, ImpedanceOutput]:
         """One period of Eq. (8) driven by f_env (k,) [N]; returns x_imp_s, its rate and acceleration."""
-        new, o = self.model.step(state, -np.asarray(f_env, dtype=float))
+        u = self.model._input(-np.asarray(f_env, dtype=float))
+        e, ed, a = self.model._advance(state, u.tolist())
+        new = ImpedanceState(e=np.array(e), e_dot=np.array(ed), u_prev=state.u_curr, u_curr=u)
         kp = self.k_p
-        return new, ImpedanceOutput(x=kp * x_m + o.x, v=kp * v_m + o.v, a=kp * a_m + o.a)
+        x = [kp * xm + o for xm, o in zip(_floats(x_m, self.model.n), e, strict=True)]
+        v = [kp * vm + o for vm, o in zip(_floats(v_m, self.model.n), ed, strict=True)]
+        acc = [kp * am + o for am, o in zip(_floats(a_m, self.model.n), a, strict=True)]
+        return new, ImpedanceOutput(x=np.array(x), v=np.array(v), a=np.array(acc))
 
 
 class MasterImpedance:
