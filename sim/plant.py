@@ -18,6 +18,7 @@ Scenes are composed with mjSpec from the same robot MJCF files Pinocchio loads:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -42,6 +43,11 @@ class Disturbance:
     def __call__(self, t: float) -> np.ndarray:
         return self.amplitude * np.sin(2 * np.pi * self.freq_hz * t + self.phases)
 
+    def values(self, t: float) -> list[float]:
+        """The same as ``self(t)``, as Python floats (the plant's per-step form)."""
+        wt = 2 * math.pi * self.freq_hz * t
+        return [self.amplitude * math.sin(wt + p) for p in self.phases.tolist()]
+
 
 class _Plant:
     """Shared MuJoCo stepping: torques + friction + disturbance on the robot joints."""
@@ -64,19 +70,31 @@ class _Plant:
         self.fv, self.fc, self.dist = fv, fc, dist
         self.noise_n, self.rng = noise_n, rng
         self.t = 0.0
+        d = self.data
+        # Views into mjData (its buffers never move), so the step does no name look-ups.
+        self._qpos_n, self._qvel_n = d.qpos[:n], d.qvel[:n]
+        self._ctrl_n, self._qfrc_n = d.ctrl[:n], d.qfrc_applied[:n]
+        self._sensor_views: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
 
     def _apply_torque(self, tau: np.ndarray) -> None:
-        d = self.data
-        v = d.qvel[: self.n]
-        d.ctrl[: self.n] = tau
-        d.qfrc_applied[: self.n] = -self.fv * v - self.fc * np.tanh(v / V_EPS) + self.dist(self.t)
+        """ctrl = tau; qfrc_applied = -fv v - fc tanh(v / V_EPS) + d(t) (friction, disturbance)."""
+        fv, fc = self.fv, self.fc
+        self._ctrl_n[:] = tau
+        self._qfrc_n[:] = [
+            -fv * v - fc * math.tanh(v / V_EPS) + dq
+            for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True)
+        ]
 
     def _sensor_world(self, sensor: str, site: str) -> np.ndarray:
-        R = self.data.site(site).xmat.reshape(3, 3)
-        return R @ self.data.sensor(sensor).data
+        views = self._sensor_views.get((sensor, site))
+        if views is None:
+            R = self.data.site(site).xmat.reshape(3, 3)
+            views = self._sensor_views[(sensor, site)] = (R, self.data.sensor(sensor).data)
+        return views[0] @ views[1]
 
     def _noise(self, k: int) -> np.ndarray:
-        return self.rng.normal(0.0, self.noise_n, k) if self.noise_n > 0 else np.zeros(k)
+        # standard_normal * sigma draws the same numbers as normal(0, sigma), a little faster
+        return self.rng.standard_normal(k) * self.noise_n if self.noise_n > 0 else np.zeros(k)
 
 
 class SimMaster(_Plant):
@@ -124,6 +142,9 @@ class SimMaster(_Plant):
         self.home = self.data.site(MASTER.ee_site).xpos.copy()
         self.surgeon: Surgeon = surgeon_factory(self.home.copy())
         self._f_sur = np.zeros(3)
+        self._ee_id = model.site(MASTER.ee_site).id
+        self._jac = np.zeros((3, model.nv))
+        self._hand_xfrc = self.data.xfrc_applied[self.hand_id, :3]  # view
         self._update_force()
 
     @property
@@ -132,24 +153,24 @@ class SimMaster(_Plant):
 
     def handle(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and velocity of the handle site (3,), (3,)."""
-        site = self.data.site(MASTER.ee_site)
-        jac = np.zeros((3, self.model.nv))
-        mujoco.mj_jacSite(self.model, self.data, jac, None, site.id)
-        return site.xpos.copy(), jac @ self.data.qvel
+        d = self.data
+        mujoco.mj_jacSite(self.model, d, self._jac, None, self._ee_id)
+        return d.site_xpos[self._ee_id].copy(), self._jac @ d.qvel
 
     def _update_force(self) -> None:
         self._f_sur = -self._sensor_world(self.GRIP_SENSOR, self.GRIP_SITE)
 
     def read(self) -> Reading:
-        d = self.data
-        return Reading(self.t, d.qpos[:3].copy(), d.qvel[:3].copy(), self._f_sur + self._noise(3))
+        return Reading(
+            self.t, self._qpos_n.copy(), self._qvel_n.copy(), self._f_sur + self._noise(3)
+        )
 
     def write(self, tau: np.ndarray) -> None:
         pos, vel = self.handle()
         # The hand feels the stylus pushing on it: -f_sur (Newton's third law).
         muscle = self.surgeon.step(self.t, pos, vel, -self._f_sur)
-        self.data.xfrc_applied[self.hand_id, :3] = muscle + self.hand_weight
-        self._apply_torque(np.asarray(tau))
+        np.add(muscle, self.hand_weight, out=self._hand_xfrc)
+        self._apply_torque(tau)
         mujoco.mj_step(self.model, self.data)
         self.t += self.dt
         self._update_force()
@@ -252,12 +273,15 @@ class SimSlave(_Plant):
         self._f_env = self._sensor_world(SLAVE.force_sensor, "ft_site")[:2]
 
     def read(self) -> Reading:
-        d = self.data
-        return Reading(self.t, d.qpos[:2].copy(), d.qvel[:2].copy(), self._f_env + self._noise(2))
+        return Reading(
+            self.t, self._qpos_n.copy(), self._qvel_n.copy(), self._f_env + self._noise(2)
+        )
 
     def write(self, tau: np.ndarray) -> None:
-        self._apply_torque(np.asarray(tau))
-        mujoco.mj_step(self.model, self.data)
+        self._apply_torque(tau)
+        # _refresh ran mj_forward at this very state (qpos, qvel, xfrc_applied): only ctrl and
+        # qfrc_applied changed since, so the step needs only the stages from actuation on.
+        mujoco.mj_step2(self.model, self.data)
         self.t += self.dt
         self._drive_stage()
         self._refresh()
