@@ -41,6 +41,10 @@ class SafetyConfig(Frozen):
     tau_max: float = Field(default=5.0, gt=0.0, le=500.0, description="joint torque limit [N m]")
     f_max: float = Field(default=10.0, gt=0.0, le=1000.0, description="Cartesian force limit [N]")
     f_env_alarm_n: float = Field(default=3.0, gt=0.0, le=100.0, description="f_env alarm [N]")
+    force_range: float = Field(default=50.0, gt=0.0, le=1e4, description="F/T sensor range [N]")
+    joint_speed_max: float = Field(
+        default=50.0, gt=0.0, le=1e4, description="encoder range [rad/s]"
+    )
     workspace_half: float = Field(
         default=0.15, gt=0.0, le=2.0, description="half-width of the workspace box about home [m]"
     )
@@ -79,6 +83,19 @@ def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float
     except np.linalg.LinAlgError:
         pass
     return tau * scale if scale < 1.0 else tau
+
+
+def plausible(
+    reading_q: np.ndarray, reading_v: np.ndarray, force: np.ndarray, cfg: SafetyConfig
+) -> bool:
+    """A device reading is finite and inside the sensors' ranges (else: FAULT)."""
+    if not finite(reading_q, reading_v, force):
+        return False
+    return bool(
+        np.max(np.abs(force), initial=0.0) <= cfg.force_range
+        and np.max(np.abs(reading_v), initial=0.0) <= cfg.joint_speed_max
+        and np.max(np.abs(reading_q), initial=0.0) <= 1e3
+    )
 
 
 def finite(*arrays: np.ndarray | float) -> bool:

@@ -23,7 +23,7 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, ramp, saturate_torque
+from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
 from common.telemetry import Layout
 
 S = OperatingState
@@ -134,7 +134,11 @@ class ConsoleStation:
             self.state = S.PAUSED  # link lost: stop reflecting, wait for an explicit engage
             self.link_losses += 1
         f_sur = reading.force
-        if self.state == S.FAULT or not finite(reading.q, reading.v, f_sur, self.f_env):
+        if (
+            self.state == S.FAULT
+            or not plausible(reading.q, reading.v, f_sur, self.safety)
+            or not finite(self.f_env)
+        ):
             return self._fault(t, reading)
         target = 1.0 if (self.state == S.ENGAGED and fresh) else 0.0
         self.reflection = ramp(self.reflection, target, 1.0 / self.safety.force_ramp_s, self.dt)
@@ -142,9 +146,10 @@ class ConsoleStation:
         self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, f_reflect)
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
-            self.ctrl_state, out = self.braic.step(
-                self.ctrl_state, reading.q, reading.v, ref, f_sur
-            )
+            new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
+            if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+                return self._fault(t, reading)  # the estimate is kept as it was
+            self.ctrl_state = new_ctrl
             tau, x, xd, eps = out.tau, out.x, out.x_dot, out.eps
             a_est = self.imp_out.a
         else:

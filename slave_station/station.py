@@ -23,7 +23,7 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, rate_limit, saturate_torque
+from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
 from common.telemetry import Layout
 
 S = OperatingState
@@ -115,7 +115,7 @@ class SlaveStation:
             self._latency = t - master.t_send
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         f_env = reading.force
-        if self.state == S.FAULT or not finite(reading.q, reading.v, f_env):
+        if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
             return self._fault(t, reading)
         self._supervise(t, fresh)
         target, v_t, a_t = self._reference(t)
