@@ -86,6 +86,7 @@ class TelemetrySink:
         cols = 2 + self.width + 1 + self.scene_width  # stamp, t, row, scene flag, scene
         self._cols = cols
         base = Path("/dev/shm") if Path("/dev/shm").is_dir() else Path(tempfile.gettempdir())
+        _remove_orphan_rings(base)
         self.path = base / f"bht-ring-{os.getpid()}-{role}-{uuid.uuid4().hex[:8]}"
         self._mm = np.memmap(
             self.path, dtype=np.float64, mode="w+", shape=(_CTRL + capacity * cols,)
@@ -158,6 +159,18 @@ class TelemetrySink:
         del self._ctrl, self._ring, self._mm  # unmapped when the last view goes
         self.path.unlink(missing_ok=True)
         return self.stats
+
+
+def _remove_orphan_rings(base: Path) -> None:
+    """Delete rings left by stations that were killed together with their logger (SIGKILL)."""
+    for f in base.glob("bht-ring-*"):
+        try:
+            pid = int(f.name.split("-")[2])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            f.unlink(missing_ok=True)
+        except (ValueError, IndexError, PermissionError, OSError):
+            continue
 
 
 # ------------------------------------------------------------------------------- logger process

@@ -1,6 +1,7 @@
 """bht.rerun_sink: every pushed row reaches the file, overflow is counted, the ring is removed."""
 
 import collections
+import os
 import subprocess
 from pathlib import Path
 
@@ -66,3 +67,14 @@ def test_overflow_is_counted_not_blocking(tmp_path: Path):
 def test_blueprint_names_the_panels():
     bp = blueprint("s1")
     assert bp is not None  # builds without a recording; its content is checked by the screenshot
+
+
+def test_orphan_rings_are_removed(tmp_path: Path):
+    from bht.rerun_sink import _remove_orphan_rings
+
+    dead = tmp_path / "bht-ring-999999999-console-abc"  # no such pid
+    mine = tmp_path / f"bht-ring-{os.getpid()}-slave-def"
+    dead.write_bytes(b"x")
+    mine.write_bytes(b"x")
+    _remove_orphan_rings(tmp_path)
+    assert not dead.exists() and mine.exists()
