@@ -66,6 +66,11 @@ class Impedance(Frozen):
             )
         return self
 
+    @classmethod
+    def scalar(cls, m: float, c: float, k: float) -> Impedance:
+        """The same (m, c, k) on every axis (configs may also give plain numbers)."""
+        return cls(m=(m,), c=(c,), k=(k,))
+
     def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m, c, k) as (n,) arrays."""
         return per_axis(self.m, n), per_axis(self.c, n), per_axis(self.k, n)
@@ -198,8 +203,8 @@ class Bilateral(Frozen):
 MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=15.0)
 SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0, robust_gain_max=100.0)
 
-_TABLE1_MASTER = Impedance(m=16.0, c=11.2, k=4.0)
-_TABLE1_SLAVE = Impedance(m=0.04, c=2.8, k=100.0)
+_TABLE1_MASTER = Impedance.scalar(16.0, 11.2, 4.0)
+_TABLE1_SLAVE = Impedance.scalar(0.04, 2.8, 100.0)
 
 PRESETS: dict[str, Bilateral] = {
     "table1": Bilateral(
@@ -212,21 +217,21 @@ PRESETS: dict[str, Bilateral] = {
     "table2": Bilateral(
         name="table2",
         description="Table 2, Sec. 6.4: high heart rate 100-180 bpm (c_s as printed: zeta_s = 0.22)",
-        master=Side(impedance=Impedance(m=4.0, c=5.6, k=4.0), gains=MASTER_GAINS),
-        slave=Side(impedance=Impedance(m=0.011, c=0.467, k=100.0), gains=SLAVE_GAINS),
+        master=Side(impedance=Impedance.scalar(4.0, 5.6, 4.0), gains=MASTER_GAINS),
+        slave=Side(impedance=Impedance.scalar(0.011, 0.467, 100.0), gains=SLAVE_GAINS),
         heart_band=HeartBand(hr_min_bpm=100.0, hr_max_bpm=180.0),
     ),
     "slave-sluggish": Bilateral(
         name="slave-sluggish",
         description="Sec. 6.2 first case: slave omega_n = 2 rad/s (m_s = 25, c_s = 70, k_s = 100)",
         master=Side(impedance=_TABLE1_MASTER, gains=MASTER_GAINS),
-        slave=Side(impedance=Impedance(m=25.0, c=70.0, k=100.0), gains=SLAVE_GAINS),
+        slave=Side(impedance=Impedance.scalar(25.0, 70.0, 100.0), gains=SLAVE_GAINS),
         heart_band=HeartBand(hr_min_bpm=60.0, hr_max_bpm=100.0),
     ),
     "master-soft": Bilateral(
         name="master-soft",
         description="Sec. 6.2 second case: soft master k_m = 1 (m_m = 4, c_m = 2.8)",
-        master=Side(impedance=Impedance(m=4.0, c=2.8, k=1.0), gains=MASTER_GAINS),
+        master=Side(impedance=Impedance.scalar(4.0, 2.8, 1.0), gains=MASTER_GAINS),
         slave=Side(impedance=_TABLE1_SLAVE, gains=SLAVE_GAINS),
         heart_band=HeartBand(hr_min_bpm=60.0, hr_max_bpm=100.0),
     ),

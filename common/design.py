@@ -76,7 +76,7 @@ class Assessment:
 def impedance_from(k: float, zeta: float, omega_n: float) -> Impedance:
     """(m, c, k) from stiffness k [N/m], damping ratio zeta and omega_n [rad/s]: m = k/w^2, c = 2 zeta sqrt(mk)."""
     m = k / omega_n**2
-    return Impedance(m=m, c=2.0 * zeta * math.sqrt(m * k), k=k)
+    return Impedance.scalar(m, 2.0 * zeta * math.sqrt(m * k), k)
 
 
 def design(
