@@ -38,6 +38,9 @@ from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
 
 Role = Literal["master", "slave"]
+Matrix = list[list[float]] | np.ndarray  # rows of Python floats (small arms) or an array
+
+_ROWS_MAX = 9  # k * n up to which the step keeps its matrices as rows of Python floats
 
 
 class BraicState(NamedTuple):
@@ -86,9 +89,10 @@ def _as_list(a: np.ndarray, k: int) -> list[float]:
 class Braic:
     """BRAIC for one robot (role "master" uses Eq. 14, role "slave" Eq. 15).
 
-    The step does its k- and n-vector algebra on Python floats (k, n <= 7: cheaper than NumPy
-    calls on tiny arrays) in the same operation order as the equations above; only the
-    regressor products ``Y beta`` and ``Y^T w`` run in NumPy.
+    The step does its k- and n-vector algebra on Python floats (cheaper than NumPy calls on
+    tiny arrays) in the same operation order as the equations above; the matrices J, J^-1 and
+    J' are rows of floats too when k n <= 9 (the 2- and 3-DOF arms) and arrays above, where
+    NumPy's products win; the regressor products ``Y beta`` and ``Y^T w`` always run in NumPy.
     """
 
     def __init__(self, dyn: RobotDynamics, gains: Gains, dt: float, role: Role) -> None:
@@ -110,6 +114,7 @@ class Braic:
         self._eta = (float(gains.eta1), float(gains.eta2), float(gains.eta3))
         self._tanh_slope = gains.tanh_slope
         self._robust_gain_max = gains.robust_gain_max
+        self._rows = dyn.k * dyn.n <= _ROWS_MAX
 
     def initial_state(self, beta0: np.ndarray) -> BraicState:
         """Start from the model's parameter guess beta0 (p,); sets the projection box around it."""
@@ -146,8 +151,12 @@ class Braic:
         e1, e2, e3 = self._eta
         k = dyn.k
         x, xd, J, Jd = dyn.kinematics(q, v)
-        Jl = J.tolist()  # k rows of n
-        Ji = dyn.task_inverse_rows(Jl)  # n rows of k
+        if self._rows:  # small arm: matrices as rows of floats
+            Jm: Matrix = J.tolist()  # k rows of n
+            Ji: Matrix = dyn.task_inverse_rows(Jm)  # n rows of k
+            Jdm: Matrix = Jd.tolist()
+        else:  # larger arm: NumPy matrix-vector products are cheaper
+            Jm, Ji, Jdm = J, dyn.task_inverse(J), Jd
         rv, ra = _as_list(ref.v, k), _as_list(ref.a, k)
         xt = [a - b for a, b in zip(x.tolist(), _as_list(ref.x, k), strict=True)]
         xt_dot = [a - b for a, b in zip(xd.tolist(), rv, strict=True)]
@@ -156,7 +165,7 @@ class Braic:
         xr_dot = [r - e1 * t - e2 * i for r, t, i in zip(rv, xt, x_int, strict=True)]  # (11)
         xr_ddot = [r - e1 * td - e2 * t for r, td, t in zip(ra, xt_dot, xt, strict=True)]
         psi2 = _matvec(Ji, xr_dot)  # (16)
-        Jd_psi2 = _matvec(Jd.tolist(), psi2)
+        Jd_psi2 = _matvec(Jdm, psi2)
         u = [-e3 * ej + aj - bj for ej, aj, bj in zip(eps, xr_ddot, Jd_psi2, strict=True)]
         psi1 = _matvec(Ji, u)  # (16)
         Y = dyn.regressor_scratch(q, v, psi1, psi2)  # (n, p), Eq. (7); valid until next call
@@ -168,7 +177,7 @@ class Braic:
             for fj, ej in zip(_as_list(f_meas, k), eps, strict=True)
         ]
         tau = Y @ state.beta_hat  # (14)/(15): Y beta_hat + J^T h
-        tau += _matvec_t(Jl, h)
+        tau += _matvec_t(Jm, h)
         new = self._adapt(state, x_int, eps, Y, Ji)
         out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt))
         return new, out
@@ -192,7 +201,7 @@ class Braic:
         x_int: list[float],
         eps: list[float],
         Y: np.ndarray,
-        Jinv: list[list[float]],
+        Jinv: Matrix,
     ) -> BraicState:
         """Euler step of (22) and (24), with dead-zone and projection when law = 'robust'."""
         ad = self.gains.adaptation
@@ -210,11 +219,15 @@ class Braic:
         return BraicState(x_int=x_int_a, beta_hat=beta, mu_hat=mu)
 
 
-def _matvec(A: list[list[float]], x: list[float]) -> list[float]:
-    """A x for a matrix given as rows of Python floats."""
-    return [sum(map(mul, row, x)) for row in A]
+def _matvec(A: Matrix, x: list[float]) -> list[float]:
+    """A x, for A as rows of Python floats or as an array."""
+    if type(A) is list:
+        return [sum(map(mul, row, x)) for row in A]
+    return (A @ x).tolist()  # type: ignore[no-any-return, operator]
 
 
-def _matvec_t(A: list[list[float]], x: list[float]) -> list[float]:
-    """A^T x for a matrix given as rows of Python floats."""
-    return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]
+def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
+    """A^T x, for A as rows of Python floats or as an array."""
+    if type(A) is list:
+        return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]
+    return np.dot(x, A).tolist()  # type: ignore[no-any-return]
