@@ -88,6 +88,7 @@ phase. Exactly in band, deterministic for a seed, and with an exact analytic vel
 from __future__ import annotations
 
 import math
+from operator import mul
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
@@ -273,11 +274,31 @@ class Tremor:
         self.amplitude_m = config.tremor_rms_m * math.sqrt(2.0 / n)
         self._w = 2.0 * math.pi * self.freqs_hz
         self._aw = self.amplitude_m * self._w
+        # Per axis (w, phase, a w) of each component as Python floats, for offset_floats.
+        self._axes = [
+            tuple(zip(w, p, aw, strict=True))
+            for w, p, aw in zip(
+                self._w.tolist(), self.phases.tolist(), self._aw.tolist(), strict=True
+            )
+        ]
 
     def offset(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,) [m], velocity (3,) [m/s]) of the tremor at time t [s]."""
         arg = self._w * t + self.phases
         return self.amplitude_m * np.sin(arg).sum(axis=1), (self._aw * np.cos(arg)).sum(axis=1)
+
+    def offset_floats(self, t: float) -> tuple[list[float], list[float]]:
+        """``offset(t)`` as two lists of 3 Python floats (the surgeon's per-step form)."""
+        pos, vel = [], []
+        for comps in self._axes:
+            sp = sv = 0.0
+            for w, p, aw in comps:
+                arg = w * t + p
+                sp += math.sin(arg)
+                sv += aw * math.cos(arg)
+            pos.append(self.amplitude_m * sp)
+            vel.append(sv)
+        return pos, vel
 
 
 class Surgeon:
@@ -306,8 +327,12 @@ class Surgeon:
             raise ConfigError(f"start_position must be a finite (3,) array, got {start_position!r}")
         self.config = config
         self.dt = dt
-        self._axis = np.asarray(config.approach_axis, dtype=float)  # (3,)
-        self._move = config.approach_distance_m * self._axis + np.asarray(config.lateral_offset_m)
+        # 3-vectors are lists of Python floats inside the step (cheaper than tiny arrays).
+        axis = np.asarray(config.approach_axis, dtype=float)  # (3,)
+        self._axis: list[float] = axis.tolist()
+        self._move: list[float] = (
+            config.approach_distance_m * axis + np.asarray(config.lateral_offset_m)
+        ).tolist()
         self._tremor = Tremor(config, rng)
         n_delay = int(round(config.reaction_delay_s / dt))
         self._delay = [0.0] * n_delay  # ring buffer of f_felt, oldest at _head
@@ -318,10 +343,10 @@ class Surgeon:
         self._w_sum = 0.0
         self._phase = "approach"
         self._t_phase = 0.0  # when the current phase started [s]
-        self._anchor = start.copy()  # base intent at the start of the current phase (3,)
-        self._base = start.copy()  # intent without tremor (3,)
-        self._base_vel = np.zeros(3)
-        self._intent = start.copy()
+        self._anchor: list[float] = start.tolist()  # base intent when the phase started (3,)
+        self._base: list[float] = start.tolist()  # intent without tremor (3,)
+        self._base_vel: list[float] = [0.0, 0.0, 0.0]
+        self._intent: list[float] = start.tolist()
         self._hold_window: tuple[float, float] | None = None
         self._baseline: float | None = None  # perceived force when contact sensing is armed [N]
         self.felt_n = 0.0  # f_felt at the last step [N]
@@ -341,7 +366,7 @@ class Surgeon:
     @property
     def intent(self) -> np.ndarray:
         """Intended hand position (3,) [m], tremor included."""
-        return self._intent.copy()
+        return np.array(self._intent)
 
     # -- one step ------------------------------------------------------------------------
     def step(
@@ -353,7 +378,7 @@ class Surgeon:
         on the hand (see module doc for the sign of the felt scalar).
         """
         cfg = self.config
-        f_felt = -float(np.dot(felt_force, self._axis))
+        f_felt = -sum(map(mul, np.asarray(felt_force, dtype=float).tolist(), self._axis))
         f_delayed = self._delay_push(f_felt)
         f_p = self._lpf.update(f_delayed)
         self.felt_n, self.perceived_n = f_felt, f_p
@@ -367,21 +392,32 @@ class Surgeon:
             self._approach(t)
         elif ph in ("contact", "hold"):
             rate = cfg.regulation_gain_m_per_ns * (cfg.target_felt_force_n - f_p)
-            self._base_vel = rate * self._axis
-            self._base = self._base + self._base_vel * self.dt
+            self._base_vel = [rate * a for a in self._axis]
+            dt = self.dt
+            self._base = [b + bv * dt for b, bv in zip(self._base, self._base_vel, strict=True)]
         elif ph == "retract":
             s, ds = min_jerk((t - self._t_phase) / cfg.retract_s)
-            back = -cfg.retract_distance_m * self._axis
-            self._base = self._anchor + s * back
-            self._base_vel = (ds / cfg.retract_s) * back
+            back = [-cfg.retract_distance_m * a for a in self._axis]
+            self._base = [a + s * b for a, b in zip(self._anchor, back, strict=True)]
+            self._base_vel = [(ds / cfg.retract_s) * b for b in back]
         else:
-            self._base_vel = np.zeros(3)
+            self._base_vel = [0.0, 0.0, 0.0]
 
-        tremor_pos, tremor_vel = self._tremor.offset(t)
-        self._intent = self._base + tremor_pos
-        v_intent = self._base_vel + tremor_vel
-        return cfg.hand_stiffness_n_per_m * (self._intent - np.asarray(handle_pos)) + (
-            cfg.hand_damping_ns_per_m * (v_intent - np.asarray(handle_vel))
+        tremor_pos, tremor_vel = self._tremor.offset_floats(t)
+        self._intent = [b + p for b, p in zip(self._base, tremor_pos, strict=True)]
+        k_h, c_h = cfg.hand_stiffness_n_per_m, cfg.hand_damping_ns_per_m
+        return np.array(
+            [
+                k_h * (i - x) + c_h * (bv + tv - v)
+                for i, x, bv, tv, v in zip(
+                    self._intent,
+                    np.asarray(handle_pos, dtype=float).tolist(),
+                    self._base_vel,
+                    tremor_vel,
+                    np.asarray(handle_vel, dtype=float).tolist(),
+                    strict=True,
+                )
+            ]
         )
 
     def _delay_push(self, f: float) -> float:
@@ -396,7 +432,7 @@ class Surgeon:
     def _enter(self, phase: str, t: float) -> None:
         self._phase = phase
         self._t_phase = t
-        self._anchor = self._base.copy()
+        self._anchor = list(self._base)
 
     def _advance_phase(self, t: float, f_delayed: float) -> None:
         cfg = self.config
@@ -440,9 +476,10 @@ class Surgeon:
         cfg = self.config
         t_move = t - cfg.start_delay_s
         s, ds = min_jerk(t_move / cfg.approach_s)
-        self._base = self._anchor + s * self._move
-        self._base_vel = (ds / cfg.approach_s) * self._move
+        self._base = [a + s * m for a, m in zip(self._anchor, self._move, strict=True)]
+        self._base_vel = [(ds / cfg.approach_s) * m for m in self._move]
         extra = t_move - cfg.approach_s
         if extra > 0.0:  # creep on along the axis until contact or timeout
-            self._base = self._base + (cfg.creep_speed_m_s * extra) * self._axis
-            self._base_vel = cfg.creep_speed_m_s * self._axis
+            creep = cfg.creep_speed_m_s * extra
+            self._base = [b + creep * a for b, a in zip(self._base, self._axis, strict=True)]
+            self._base_vel = [cfg.creep_speed_m_s * a for a in self._axis]
