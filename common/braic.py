@@ -157,25 +157,36 @@ class Braic:
             Jdm: Matrix = Jd.tolist()
         else:  # larger arm: NumPy matrix-vector products are cheaper
             Jm, Ji, Jdm = J, dyn.task_inverse(J), Jd
-        rv, ra = _as_list(ref.v, k), _as_list(ref.a, k)
-        xt = [a - b for a, b in zip(x.tolist(), _as_list(ref.x, k), strict=True)]
-        xt_dot = [a - b for a, b in zip(xd.tolist(), rv, strict=True)]
-        x_int = [a + t * dt for a, t in zip(_as_list(state.x_int, k), xt, strict=True)]
-        eps = [td + e1 * t + e2 * i for td, t, i in zip(xt_dot, xt, x_int, strict=True)]  # (10)
-        xr_dot = [r - e1 * t - e2 * i for r, t, i in zip(rv, xt, x_int, strict=True)]  # (11)
-        xr_ddot = [r - e1 * td - e2 * t for r, td, t in zip(ra, xt_dot, xt, strict=True)]
+        xt, x_int, eps, xr_dot, xr_ddot = [], [], [], [], []
+        for xj, xdj, rx, rv, ra, ij in zip(
+            x.tolist(),
+            xd.tolist(),
+            _as_list(ref.x, k),
+            _as_list(ref.v, k),
+            _as_list(ref.a, k),
+            _as_list(state.x_int, k),
+            strict=True,
+        ):
+            t = xj - rx  # x~
+            td = xdj - rv  # x~'
+            i = ij + t * dt  # int x~ dt
+            xt.append(t)
+            x_int.append(i)
+            eps.append(td + e1 * t + e2 * i)  # (10)
+            xr_dot.append(rv - e1 * t - e2 * i)  # (11)
+            xr_ddot.append(ra - e1 * td - e2 * t)
         psi2 = _matvec(Ji, xr_dot)  # (16)
-        Jd_psi2 = _matvec(Jdm, psi2)
-        u = [-e3 * ej + aj - bj for ej, aj, bj in zip(eps, xr_ddot, Jd_psi2, strict=True)]
+        u = []
+        for ej, aj, bj in zip(eps, xr_ddot, _matvec(Jdm, psi2), strict=True):
+            u.append(-e3 * ej + aj - bj)
         psi1 = _matvec(Ji, u)  # (16)
         Y = dyn.regressor_scratch(q, v, psi1, psi2)  # (n, p), Eq. (7); valid until next call
         mu = state.mu_hat
         slope = self._slope(mu)
         sign = self._force_sign
-        h = [
-            sign * fj - mu * math.tanh(slope * ej)
-            for fj, ej in zip(_as_list(f_meas, k), eps, strict=True)
-        ]
+        h = []  # sign f_meas - mu_hat tanh(slope eps), (k,)
+        for fj, ej in zip(_as_list(f_meas, k), eps, strict=True):
+            h.append(sign * fj - mu * math.tanh(slope * ej))
         tau = Y @ state.beta_hat  # (14)/(15): Y beta_hat + J^T h
         tau += _matvec_t(Jm, h)
         new = self._adapt(state, x_int, eps, Y, Ji)
@@ -220,14 +231,26 @@ class Braic:
 
 
 def _matvec(A: Matrix, x: list[float]) -> list[float]:
-    """A x, for A as rows of Python floats or as an array."""
-    if type(A) is list:
-        return [sum(map(mul, row, x)) for row in A]
-    return (A @ x).tolist()  # type: ignore[no-any-return, operator]
+    """A x, for A as rows of Python floats or as an array (sums left to right)."""
+    if type(A) is not list:
+        return (A @ x).tolist()  # type: ignore[no-any-return, operator]
+    if len(x) == 3:
+        x0, x1, x2 = x
+        return [a0 * x0 + a1 * x1 + a2 * x2 for a0, a1, a2 in A]
+    if len(x) == 2:
+        x0, x1 = x
+        return [a0 * x0 + a1 * x1 for a0, a1 in A]
+    return [sum(map(mul, row, x)) for row in A]
 
 
 def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
-    """A^T x, for A as rows of Python floats or as an array."""
-    if type(A) is list:
-        return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]
-    return np.dot(x, A).tolist()  # type: ignore[no-any-return]
+    """A^T x, for A as rows of Python floats or as an array (sums left to right)."""
+    if type(A) is not list:
+        return np.dot(x, A).tolist()  # type: ignore[no-any-return]
+    if len(x) == 3:
+        x0, x1, x2 = x
+        return [a0 * x0 + a1 * x1 + a2 * x2 for a0, a1, a2 in zip(*A, strict=True)]
+    if len(x) == 2:
+        x0, x1 = x
+        return [a0 * x0 + a1 * x1 for a0, a1 in zip(*A, strict=True)]
+    return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]

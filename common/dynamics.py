@@ -484,14 +484,18 @@ class RobotDynamics:
         """Write Y (see ``regressor``) through two views of one C-contiguous (n, n_params) array
         whose friction block is zero off its diagonal: its inertial columns and its flat form."""
         vl = _floats(v)
-        p2 = _floats(psi2)
-        w1 = np.array([(a + b) * 0.5 for a, b in zip(vl, p2, strict=True)])
-        w2 = np.array([(a - b) * 0.5 for a, b in zip(vl, p2, strict=True)])
+        w1, w2, fric = [], [], list(vl)  # (qd + psi2) / 2, (qd - psi2) / 2, [qd, tanh(qd / eps)]
+        for a, b in zip(vl, _floats(psi2), strict=True):
+            w1.append((a + b) * 0.5)
+            w2.append((a - b) * 0.5)
+            fric.append(math.tanh(a / V_EPS_RAD_S))
         qv = _vec(q)
-        Ya = pin.computeJointTorqueRegressor(self.model, self._data, qv, w1, _vec(psi1))
-        Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, qv, w2, self._zeros)
+        Ya = pin.computeJointTorqueRegressor(self.model, self._data, qv, np.array(w1), _vec(psi1))
+        Yb = pin.computeJointTorqueRegressor(
+            self._model0, self._data0, qv, np.array(w2), self._zeros
+        )
         np.subtract(Ya, Yb, out=Y_inertial)
-        Y_flat[self._fric_flat] = vl + [math.tanh(x / V_EPS_RAD_S) for x in vl]
+        Y_flat[self._fric_flat] = fric
 
     def parameters(self, fv: ArrayLike | None = None, fc: ArrayLike | None = None) -> FloatArray:
         """Parameter vector beta of the loaded model, (n_params,), in the regressor's order.
