@@ -392,9 +392,12 @@ class Surgeon:
             self._approach(t)
         elif ph in ("contact", "hold"):
             rate = cfg.regulation_gain_m_per_ns * (cfg.target_felt_force_n - f_p)
-            self._base_vel = [rate * a for a in self._axis]
-            dt = self.dt
-            self._base = [b + bv * dt for b, bv in zip(self._base, self._base_vel, strict=True)]
+            base, base_vel, dt = [], [], self.dt
+            for b, a in zip(self._base, self._axis, strict=True):
+                bv = rate * a
+                base_vel.append(bv)
+                base.append(b + bv * dt)
+            self._base, self._base_vel = base, base_vel
         elif ph == "retract":
             s, ds = min_jerk((t - self._t_phase) / cfg.retract_s)
             back = [-cfg.retract_distance_m * a for a in self._axis]
@@ -404,21 +407,22 @@ class Surgeon:
             self._base_vel = [0.0, 0.0, 0.0]
 
         tremor_pos, tremor_vel = self._tremor.offset_floats(t)
-        self._intent = [b + p for b, p in zip(self._base, tremor_pos, strict=True)]
         k_h, c_h = cfg.hand_stiffness_n_per_m, cfg.hand_damping_ns_per_m
-        return np.array(
-            [
-                k_h * (i - x) + c_h * (bv + tv - v)
-                for i, x, bv, tv, v in zip(
-                    self._intent,
-                    np.asarray(handle_pos, dtype=float).tolist(),
-                    self._base_vel,
-                    tremor_vel,
-                    np.asarray(handle_vel, dtype=float).tolist(),
-                    strict=True,
-                )
-            ]
-        )
+        intent, force = [], []  # intent = base + tremor; k_h (intent - x) + c_h (v_intent - v)
+        for b, tp, x, bv, tv, v in zip(
+            self._base,
+            tremor_pos,
+            np.asarray(handle_pos, dtype=float).tolist(),
+            self._base_vel,
+            tremor_vel,
+            np.asarray(handle_vel, dtype=float).tolist(),
+            strict=True,
+        ):
+            i = b + tp
+            intent.append(i)
+            force.append(k_h * (i - x) + c_h * (bv + tv - v))
+        self._intent = intent
+        return np.array(force)
 
     def _delay_push(self, f: float) -> float:
         """Push f into the delay line; return the value from reaction_delay steps ago."""
