@@ -66,20 +66,22 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
     to_slave: InProcessLink = InProcessLink(delay)
     to_console: InProcessLink = InProcessLink(delay)
+    m_read, m_write, s_read, s_write = mdev.read, mdev.write, sdev.read, sdev.write
+    c_step, s_step, s_truth = console.step, slave.step, sdev.truth
+    dt = cfg.dt
     t0 = time.perf_counter()
     for i in range(n):
-        t = i * cfg.dt
-        rm, rs = mdev.read(), sdev.read()
-        tau_m, ms, row_m = console.step(t, rm, to_console.receive(i))
-        tau_s, ss, row_s = slave.step(t, rs, to_slave.receive(i))
+        t = i * dt
+        rm, rs = m_read(), s_read()
+        tau_m, ms, row_m = c_step(t, rm, to_console.receive(i))
+        tau_s, ss, row_s = s_step(t, rs, to_slave.receive(i))
         to_slave.send(i, ms)
         to_console.send(i, ss)
         c_tab[i] = row_m
         s_tab[i] = row_s
-        fc = sdev.contact_force()
-        truth[i] = (sdev.stage_position(), fc[0], fc[1], sdev.tissue_surface_x())
-        mdev.write(tau_m)
-        sdev.write(tau_s)
+        truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
+        m_write(tau_m)
+        s_write(tau_s)
         if progress is not None and (i + 1) % 500 == 0:
             progress(i + 1, n)
     wall = time.perf_counter() - t0

@@ -45,8 +45,10 @@ class Disturbance:
 
     def values(self, t: float) -> list[float]:
         """The same as ``self(t)``, as Python floats (the plant's per-step form)."""
-        wt = 2 * math.pi * self.freq_hz * t
-        return [self.amplitude * math.sin(wt + p) for p in self.phases.tolist()]
+        wt, amp, out = 2 * math.pi * self.freq_hz * t, self.amplitude, []
+        for p in self.phases.tolist():
+            out.append(amp * math.sin(wt + p))
+        return out
 
 
 class _Plant:
@@ -78,12 +80,11 @@ class _Plant:
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         """ctrl = tau; qfrc_applied = -fv v - fc tanh(v / V_EPS) + d(t) (friction, disturbance)."""
-        fv, fc = self.fv, self.fc
+        fv, fc, qfrc = self.fv, self.fc, []
         self._ctrl_n[:] = tau
-        self._qfrc_n[:] = [
-            -fv * v - fc * math.tanh(v / V_EPS) + dq
-            for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True)
-        ]
+        for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True):
+            qfrc.append(-fv * v - fc * math.tanh(v / V_EPS) + dq)
+        self._qfrc_n[:] = qfrc
 
     def _sensor_world(self, sensor: str, site: str) -> np.ndarray:
         views = self._sensor_views.get((sensor, site))
@@ -235,6 +236,8 @@ class SimSlave(_Plant):
         self.tip_id = model.body(SLAVE.tool_body).id
         self.site_id = model.site(SLAVE.ee_site).id
         self._jac = np.zeros((3, model.nv))
+        self._jac_x = self._jac[0]  # view: x row of the tip site's Jacobian
+        self._tip_xfrc = self.data.xfrc_applied[self.tip_id]  # view
         self._contact = np.zeros(3)
         self.data.qpos[:n] = SLAVE.home_qpos
         self._drive_stage()
@@ -253,8 +256,8 @@ class SimSlave(_Plant):
         """Force (3,) world the tool applies to the tissue (the tissue pushes back with minus it)."""
         d = self.data
         mujoco.mj_jacSite(self.model, d, self._jac, None, self.site_id)
-        x_tip = d.site_xpos[self.site_id, 0] + self.tip_r
-        v_tip = float(self._jac[0] @ d.qvel)
+        x_tip = float(d.site_xpos[self.site_id, 0]) + self.tip_r
+        v_tip = float(self._jac_x @ d.qvel)
         depth = x_tip - (self.surface_rest_x + self._heart[0])
         f = 0.0
         if depth > 0.0:
@@ -266,7 +269,7 @@ class SimSlave(_Plant):
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
         self._contact = self._tissue_force()
-        self.data.xfrc_applied[self.tip_id, :3] = -self._contact
+        self._tip_xfrc[0] = -self._contact[0]  # the tissue pushes back along world x only
         mujoco.mj_forward(self.model, self.data)
 
     def _update_force(self) -> None:
@@ -291,6 +294,11 @@ class SimSlave(_Plant):
     def contact_force(self) -> np.ndarray:
         """Force (3,) world the tool applies to the tissue, as the plant computed it."""
         return self._contact.copy()
+
+    def truth(self) -> tuple[float, float, float, float]:
+        """(stage_position, contact_force x, contact_force y, tissue_surface_x), as floats."""
+        f = self._contact
+        return self.stage_position(), float(f[0]), float(f[1]), self.tissue_surface_x()
 
     def stage_position(self) -> float:
         return float(self.data.qpos[self.stage_q])
