@@ -384,7 +384,7 @@ class RobotDynamics:
     def _regular_inverse_lu(self, Jm: FloatArray) -> FloatArray | None:
         """LU inverse of a finite square J when ``||J^-1||_F <= 1 / sigma_min``, else None."""
         try:
-            Ji = np.linalg.inv(Jm)
+            Ji = np.linalg.inv(Jm).astype(np.float64, copy=False)
         except np.linalg.LinAlgError:
             return None
         fro2 = float(np.einsum("ij,ij->", Ji, Ji))
