@@ -20,10 +20,11 @@ Command = Callable[[argparse.Namespace], int]
 
 
 def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]]:
-    from bht import tune
+    from bht import certs, tune
 
     table: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]] = {
         "tune": ("assess or design the impedance models (Sec. 3.2-3.3)", tune.add_arguments),
+        "certs": ("write a development CA, identity certificates, secure configs", certs.add_arguments),
     }
     from bht import demo, stations
 
@@ -38,6 +39,10 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
     )
     table["viewer"] = ("start the Rerun viewer on loopback", demo.add_viewer_arguments)
     table["router"] = ("run a Zenoh router session (multi-host)", demo.add_router_arguments)
+    from bht import operator
+
+    table["operator"] = ("send engage / clutch / reset to a running station",
+                         operator.add_arguments)
     try:
         from bht import experiment
 

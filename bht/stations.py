@@ -306,6 +306,9 @@ class _Run:
         self.link: np.ndarray = np.empty((0, LINK_LAYOUT.width))
         self.epoch = float("nan")
         self.state_seq = 0
+        self._peer_alive = False
+        self.peer_losses = 0
+        self.commands: list[str] = []
 
     def loop(self, n: int) -> None:
         self.table = np.full((n, self.n_station), np.nan)
@@ -323,6 +326,7 @@ class _Run:
                 break
             now = tk.wait()
             sample, lat = self._receive()
+            self._supervise_peer()
             reading = dev.read()
             tau, out, srow = st.step(now, reading, sample)
             tp.publish(self.encode(out, self.args.station_id))
@@ -366,6 +370,28 @@ class _Run:
         self.counters.accepted += 1
         return sample, t_recv - sample.t_send
 
+    def _supervise_peer(self) -> None:
+        """Liveliness loss (peer killed) -> the station treats the link as stale at once;
+        operator commands (pedal / buttons) -> engage, clutch, reset."""
+        alive = self.tp.watch.alive
+        if self._peer_alive and not alive:
+            self.station.peer_lost()
+            self.peer_losses += 1
+        elif alive and not self._peer_alive and self.peer_losses:
+            # the peer came back (a restarted process counts from seq 1 again)
+            self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
+        self._peer_alive = alive
+        got = self.tp.operator_in.take()
+        if got is None:
+            return
+        try:
+            cmd = wire.decode_operator(got[0], self.role)
+        except wire.WireError as exc:
+            self.counters.rejected[exc.reason] += 1
+            return
+        getattr(self.station, cmd)()
+        self.commands.append(cmd)
+
     def _receive_state(self) -> None:
         got = self.tp.state_in.take()
         if got is None:
@@ -403,6 +429,8 @@ class _Run:
                 "rejected": dict(c.rejected),
                 "peer_alive_at_end": tp.watch.alive,
                 "peer_liveliness_changes": tp.watch.changes,
+                "peer_losses": self.peer_losses,
+                "operator_commands": list(self.commands),
                 "link_up_fraction": float(np.mean(self.link[:, 1])) if self.link.size else 0.0,
             },  # fmt: skip
             "station": _station_summary(self.station, self.table),

@@ -147,6 +147,7 @@ class StationTransport:
         self.config = config
         self.sample_in = Mailbox()
         self.state_in = Mailbox()
+        self.operator_in = Mailbox()
         self.watch = PeerWatch()
         self.sent = 0
         self._session: zenoh.Session | None = None
@@ -165,6 +166,9 @@ class StationTransport:
             ),
             s.declare_subscriber(
                 wire.key_state(self.name, peer), cb(self.state_in.callback, indirect=False)
+            ),
+            s.declare_subscriber(
+                wire.key_operator(self.name, own), cb(self.operator_in.callback, indirect=False)
             ),
             s.liveliness().declare_token(wire.key_alive(self.name, own)),
             s.liveliness().declare_subscriber(

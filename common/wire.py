@@ -113,6 +113,28 @@ def key_state(session: str, role: str) -> str:
     return f"bht/{validate_session(session)}/{_role(role)}/operating_state"
 
 
+def key_operator(session: str, role: str) -> str:
+    """Key of a station's operator commands (pedal / buttons at that station): ASCII words."""
+    return f"bht/{validate_session(session)}/{_role(role)}/operator"
+
+
+OPERATOR_COMMANDS = {"console": ("engage", "clutch", "reset"), "slave": ("reset",)}
+
+
+def decode_operator(buf: bytes, role: str) -> str:
+    """An operator command for `role`; WireError("operator") for anything else."""
+    try:
+        word = bytes(buf).decode("ascii").strip().lower()
+    except UnicodeDecodeError:
+        raise WireError("operator", "operator command is not ASCII") from None
+    if word not in OPERATOR_COMMANDS[_role(role)]:
+        raise WireError(
+            "operator", f"unknown operator command {word[:32]!r} for {role}; valid: "
+            f"{', '.join(OPERATOR_COMMANDS[role])}"
+        )
+    return word
+
+
 def key_alive(session: str, role: str) -> str:
     """Liveliness token key of a station."""
     return f"bht/{validate_session(session)}/alive/{_role(role)}"
@@ -242,9 +264,9 @@ class SequenceFilter:
     (latest value wins: a newer sample supersedes any lost ones) and counted in `gaps`.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, last_gaps: int = 0) -> None:
         self.last = 0
-        self.gaps = 0  # messages skipped between accepted ones
+        self.gaps = last_gaps  # messages skipped between accepted ones (carried over a restart)
 
     def check(self, seq: int) -> None:
         if seq == self.last:

@@ -32,6 +32,9 @@ S = OperatingState
 # stiff impedance (Sec. 6: "the master (Phantom) robot is controlled to move in the same 2D space").
 PLANE_HOLD = Impedance(m=0.5, c=2 * 0.7 * (0.5 * 200.0) ** 0.5, k=200.0)
 
+# PHANToM-like limits: about 8.5 N peak force (FACTS: from memory, unverified), small motors
+MASTER_SAFETY = SafetyConfig(tau_max=1.0, f_max=8.5)
+
 LAYOUT = Layout(
     [
         ("t", 1),
@@ -74,7 +77,7 @@ class ConsoleStation:
         if dyn.k != 3:
             raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
-        self.safety = safety or SafetyConfig(tau_max=1.0, f_max=8.5)  # PHANToM peak ~8.5 N
+        self.safety = safety or MASTER_SAFETY
         self.home = np.asarray(
             home, dtype=float
         ).copy()  # (3,) world position of the handle at home
@@ -96,11 +99,16 @@ class ConsoleStation:
         self.row = LAYOUT.row()
         self.reflection = 0.0  # ramps to 1 once the slave is heard
         self._t_rx = -np.inf
+        self._heard = False  # a slave sample has arrived at least once
         self.link_losses = 0
         self._v_prev = np.zeros(3)
         self._a_filt = np.zeros(3)
         self._last_slave: SlaveSample | None = None
         self._latency = float("nan")
+
+    def peer_lost(self) -> None:
+        """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
+        self._t_rx = -np.inf
 
     # ---- operator commands (pedal / buttons) ----------------------------------------------
     def clutch(self) -> None:
@@ -126,11 +134,11 @@ class ConsoleStation:
     ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
         """One control period at time t [s]; `slave` is the latest sample received (or None)."""
         if slave is not None:
-            self._last_slave, self._t_rx = slave, t
+            self._last_slave, self._t_rx, self._heard = slave, t, True
             self._latency = t - slave.t_send
             self.f_env = slave.f_env
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
-        if self.state == S.ENGAGED and not fresh and np.isfinite(self._t_rx):
+        if self.state == S.ENGAGED and not fresh and self._heard:
             self.state = S.PAUSED  # link lost: stop reflecting, wait for an explicit engage
             self.link_losses += 1
         f_sur = reading.force

@@ -27,7 +27,8 @@ from common.config import (
 )
 from common.dynamics import RobotDynamics
 from common.errors import ConfigError
-from console.station import PLANE_HOLD, ConsoleStation
+from common.safety import SafetyConfig
+from console.station import MASTER_SAFETY, PLANE_HOLD, ConsoleStation
 from sim.heart import HeartConfig, HeartMotion
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER, SLAVE
@@ -61,10 +62,12 @@ class Plant(Frozen):
 class MasterSide(Side):
     plane_hold: Impedance = PLANE_HOLD
     plant: Plant = Plant(friction_viscous=0.002, friction_coulomb=0.002, disturbance=0.005)
+    safety: SafetyConfig = MASTER_SAFETY
 
 
 class SlaveSide(Side):
     plant: Plant = Plant(friction_viscous=0.03, friction_coulomb=0.02, disturbance=0.02)
+    safety: SafetyConfig = SafetyConfig()
 
 
 class Teleop(Frozen):
@@ -270,7 +273,14 @@ def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster]:
     dyn = master_dynamics()
     beta0 = dyn.with_parameter_error(_rng(cfg, 3), p.param_error)
     station = ConsoleStation(
-        cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.master.plane_hold
+        cfg.bilateral(),
+        dyn,
+        beta0,
+        cfg.dt,
+        device.home,
+        cfg.teleop.mode,
+        cfg.master.plane_hold,
+        cfg.master.safety,
     )
     return station, device
 
@@ -294,7 +304,9 @@ def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
     )
     dyn = slave_dynamics()
     beta0 = dyn.with_parameter_error(_rng(cfg, 6), p.param_error)
-    station = SlaveStation(cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode)
+    station = SlaveStation(
+        cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.slave.safety
+    )
     return station, device
 
 

@@ -94,6 +94,10 @@ class SlaveStation:
         self.alarm_events = 0
         self.link_losses = 0
 
+    def peer_lost(self) -> None:
+        """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
+        self._t_rx = -np.inf
+
     # ---- operator commands -------------------------------------------------------------
     def reset(self) -> None:
         """Leave FAULT (explicitly): back to ENABLED, controller memory cleared, needs re-engage."""
@@ -154,10 +158,12 @@ class SlaveStation:
             # re-index: the current reference is where the master is now
             self.registration = self._target - self.cfg.scaling.k_p * m.x[: self.k]
             self.state = S.ENGAGED
-        if self.state == S.PAUSED and not fresh:
-            self._link_lost = True
-        elif self.state == S.PAUSED and self._link_lost:  # link back: stop retracting, hold here
-            self._held, self._link_lost = self._target.copy(), False
+        if self.state == S.PAUSED and not fresh and not self._link_lost:
+            # the link went (again) while holding: hold here and restart the retraction timer
+            self._held, self._t_paused, self._link_lost = self._target.copy(), t, True
+            self.link_losses += 1
+        elif self.state == S.PAUSED and fresh and self._link_lost:
+            self._held, self._link_lost = self._target.copy(), False  # link back: hold here
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reference before Eq. (8) (world), its rate and acceleration, limited and boxed."""
@@ -170,7 +176,7 @@ class SlaveStation:
         else:
             raw, v_raw, a_raw = self._held.copy(), self._zero, self._zero
             if self.state == S.PAUSED and self._link_lost:
-                t_r = t - self._t_paused - sc.link_timeout_s - sc.retract_after_s
+                t_r = t - self._t_paused - sc.retract_after_s  # _t_paused: when the loss was seen
                 d = min(sc.retract_distance, sc.retract_speed * max(0.0, t_r))
                 raw = self._held + d * self._retract_dir
                 if 0.0 < d < sc.retract_distance:

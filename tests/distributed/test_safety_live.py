@@ -1,0 +1,171 @@
+"""Safety across real processes on loopback: a killed or hung console, clutch and re-engage over
+the operator key, and a restarted console, as the slave station experiences them."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from common.messages import OperatingState as S
+from slave_station.station import LAYOUT as SL
+
+from .conftest import bht, free_ports
+from .test_signals import Lines
+
+pytestmark = pytest.mark.slow
+BHT = str(Path(sys.executable).parent / "bht")
+
+
+def _console(tmp, session, pc, reaper, tag="console"):
+    p = bht(
+        "console",
+        "--duration",
+        "60",
+        "--session",
+        session,
+        "--out",
+        str(tmp / tag),
+        "--zenoh-listen",
+        f"tcp/127.0.0.1:{pc}",
+    )
+    reaper.append(psutil.Process(p.pid))
+    return p, Lines(p)
+
+
+def _slave(tmp, session, pc, ps, reaper):
+    p = bht(
+        "slave",
+        "--duration",
+        "60",
+        "--session",
+        session,
+        "--out",
+        str(tmp / "slave"),
+        "--zenoh-listen",
+        f"tcp/127.0.0.1:{ps}",
+        "--zenoh-connect",
+        f"tcp/127.0.0.1:{pc}",
+        "--wait-peer",
+        "120",
+    )
+    reaper.append(psutil.Process(p.pid))
+    return p, Lines(p)
+
+
+def _operator(session, station, cmd, port):
+    r = subprocess.run(
+        [BHT, "operator", station, cmd, "--session", session, "--connect", f"tcp/127.0.0.1:{port}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    return time.monotonic()
+
+
+def _stop(proc, lines):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+    return lines
+
+
+def _slave_table(tmp):
+    return np.load(tmp / "slave" / "slave.npy")
+
+
+def _started(lines, role):
+    assert lines.wait_for("running", 120), f"{role} never started: {''.join(lines.lines)}"
+
+
+def test_killed_console_is_detected_by_liveliness_within_20_ms(tmp_path, reaper):
+    pc, ps = free_ports(2)
+    console, cl = _console(tmp_path, "kill", pc, reaper)
+    slave, sl = _slave(tmp_path, "kill", pc, ps, reaper)
+    _started(cl, "console"), _started(sl, "slave")
+    time.sleep(3.0)
+    t_kill = time.monotonic()
+    console.kill()  # SIGKILL: no goodbye, only the liveliness token disappears
+    console.wait(10)
+    time.sleep(2.5)
+    _stop(slave, sl)
+    tab = _slave_table(tmp_path)
+    t, state = SL.get(tab, "t")[:, 0], SL.get(tab, "state")[:, 0]
+    assert np.all(state[(t > t_kill - 1.0) & (t < t_kill - 0.01)] == S.ENGAGED)
+    i = int(np.argmax((t >= t_kill) & (state == S.PAUSED)))
+    detection = t[i] - t_kill
+    info = json.loads((tmp_path / "slave" / "slave.json").read_text())
+    print(f"SIGKILL detection {1e3 * detection:.1f} ms")
+    assert detection <= 0.020, detection
+    assert info["link"]["peer_losses"] >= 1
+    # then the held reference retracts (after retract_after_s = 1 s)
+    target = SL.get(tab, "kp_x_m")[:, 0]
+    assert target[-1] < target[i] - 1e-3
+
+
+def test_hung_console_is_detected_within_1_s(tmp_path, reaper):
+    pc, ps = free_ports(2)
+    console, cl = _console(tmp_path, "hang", pc, reaper)
+    slave, sl = _slave(tmp_path, "hang", pc, ps, reaper)
+    _started(cl, "console"), _started(sl, "slave")
+    time.sleep(3.0)
+    t_stop = time.monotonic()
+    console.send_signal(signal.SIGSTOP)
+    time.sleep(2.0)
+    console.send_signal(signal.SIGCONT)
+    time.sleep(0.5)
+    _stop(slave, sl), _stop(console, cl)
+    tab = _slave_table(tmp_path)
+    t, state = SL.get(tab, "t")[:, 0], SL.get(tab, "state")[:, 0]
+    before = (t > t_stop - 1.0) & (t < t_stop - 0.01)
+    assert np.all(state[before] == S.ENGAGED), "paused before the stop (a stall on a busy host)"
+    i = int(np.argmax((t >= t_stop) & (state == S.PAUSED)))
+    detection = t[i] - t_stop
+    print(f"SIGSTOP detection {1e3 * detection:.1f} ms")
+    assert 0.0 <= detection <= 1.0
+    # the console woke up still ENGAGED, but the slave waits for an explicit re-engage
+    assert np.all(state[t > t_stop + 2.2] == S.PAUSED)
+
+
+def test_clutch_and_reengage_over_the_operator_key_and_console_restart(tmp_path, reaper):
+    pc, ps = free_ports(2)
+    console, cl = _console(tmp_path, "clutch", pc, reaper)
+    slave, sl = _slave(tmp_path, "clutch", pc, ps, reaper)
+    _started(cl, "console"), _started(sl, "slave")
+    time.sleep(2.0)
+    t_clutch = _operator("clutch", "console", "clutch", pc)
+    time.sleep(1.5)
+    t_engage = _operator("clutch", "console", "engage", pc)
+    time.sleep(1.5)
+    # a console restart: kill it and start a new one on the same session and port
+    console.kill()
+    console.wait(10)
+    t_restart = time.monotonic()
+    console2, cl2 = _console(tmp_path, "clutch", pc, reaper, tag="console2")
+    _started(cl2, "console2")
+    time.sleep(2.0)
+    t_before_reengage = time.monotonic()
+    _operator("clutch", "console", "clutch", pc)
+    time.sleep(0.5)
+    t_reengage = _operator("clutch", "console", "engage", pc)
+    time.sleep(1.5)
+    _stop(slave, sl), _stop(console2, cl2)
+    tab = _slave_table(tmp_path)
+    t, state = SL.get(tab, "t")[:, 0], SL.get(tab, "state")[:, 0]
+    target = SL.get(tab, "kp_x_m")
+    assert np.any((t > t_clutch) & (t < t_clutch + 1.0) & (state == S.PAUSED))
+    assert np.any((t > t_engage) & (t < t_engage + 1.0) & (state == S.ENGAGED))
+    # after the restart the new console is ENGAGED, yet the slave holds until the surgeon
+    # re-engages explicitly (clutch + engage), and nothing moves while it waits
+    waiting = (t > t_restart + 0.5) & (t < t_before_reengage)
+    assert np.all(state[waiting] == S.PAUSED)
+    assert np.any((t > t_reengage) & (state == S.ENGAGED))
+    step = np.abs(np.diff(target, axis=0)).max(axis=1)
+    print(f"largest reference step {1e6 * step.max():.0f} um")
+    assert step.max() < 1e-3  # never a reference step above 1 mm
