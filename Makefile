@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test bench lint venv sysdeps clean
+.PHONY: demo test bench experiments lint venv sysdeps clean
 
 venv: $(STAMP)
 
@@ -21,13 +21,16 @@ sysdeps:
 	@sh scripts/sysdeps.sh
 
 demo: $(STAMP)
-	$(VENV)/bin/bht experiment table1 --out $(OUT)/table1
+	$(VENV)/bin/bht demo --out $(OUT)/demo
 
 test: $(STAMP) sysdeps
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP)
 	$(PY) scripts/bench_step.py
+
+experiments: $(STAMP)
+	for s in table1 table2 slave-sluggish master-soft dfr; do $(VENV)/bin/bht experiment $$s --out $(OUT)/$$s; done
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -40,28 +40,26 @@ def add_arguments(p: argparse.ArgumentParser):
     return run
 
 
-def write_recording(path: Path, result, app_id: str = "bht") -> None:
-    """Every trace of both stations as Rerun scalar series (entity paths mirror the Zenoh keys)."""
+def write_recording(path: Path, result) -> None:
+    """Every trace of both stations, with the live system's application id, entity paths
+    (bht/<scenario>/<station>/<field>[/<axis>]) and blueprint, so it opens like a live run."""
     import rerun as rr
 
+    from bht.rerun_sink import APP_ID, blueprint, entity_root, series_columns
     from console.station import LAYOUT as CL
     from slave_station.station import LAYOUT as SL
 
-    rec = rr.RecordingStream(
-        app_id, recording_id=f"{result.config.scenario}-seed{result.config.seed}"
-    )
-    rec.save(str(path))
+    session = result.config.scenario
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{session}-seed{result.config.seed}")
+    rec.save(str(path), default_blueprint=blueprint(session))
     for station, layout, table in (("console", CL, result.console), ("slave", SL, result.slave)):
-        t = layout.get(table, "t")[:, 0]
-        index = [rr.TimeColumn("time", duration=t)]
-        for name, width in layout.fields:
+        index = [rr.TimeColumn("time", duration=layout.get(table, "t")[:, 0])]
+        root = entity_root(session, station)
+        for name, _ in layout.fields:
             if name == "t":
                 continue
-            entity = f"bht/{station}/{name}"
-            names = [name] if width == 1 else [f"{name}[{'xyz'[j]}]" for j in range(width)]
-            rec.log(entity, rr.SeriesLines(names=names), static=True)
-            values = layout.get(table, name)
-            rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+            for entity, col in series_columns(f"{root}/{name}", layout.get(table, name)):
+                rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=col))
     rec.flush()
 
 

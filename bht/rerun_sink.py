@@ -253,7 +253,7 @@ class _Logger:
             off = self.offsets.get(name)
             if off is not None:
                 vals = vals - off
-            for path, col in _columns(f"{self.root}/{name}", vals):
+            for path, col in series_columns(f"{self.root}/{name}", vals):
                 self.rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=col))
         self.sent += len(rows)
         if self.scene:
@@ -297,7 +297,7 @@ def _lighter(rgb: tuple[int, int, int], axis: int) -> tuple[int, int, int]:
     return (int(r + (255 - r) * f), int(g + (255 - g) * f), int(b + (255 - b) * f))
 
 
-def _columns(path: str, vals: np.ndarray):
+def series_columns(path: str, vals: np.ndarray):
     if vals.shape[1] == 1:
         yield path, vals[:, 0]
     else:
