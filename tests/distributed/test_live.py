@@ -16,6 +16,7 @@ import os
 import shutil
 import struct
 import subprocess
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -74,12 +75,25 @@ class ThirdParty:
                     seq=seq, t_send=t_send, a=a, b=b, c=c)  # fmt: skip
 
 
+WATCHDOG = (
+    "--set",
+    "slave.safety.link_timeout_s=0.25",
+    "--set",
+    "master.safety.link_timeout_s=0.25",
+)
+RERUN = str(Path(sys.executable).parent / "rerun")
+
+
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     ports = tuple(free_ports(2))
+    # The watchdog is widened to 250 ms for this run: on a shared 2-core host a single scheduling
+    # stall above 50 ms pauses both stations until an explicit re-engage (correct behaviour, tested
+    # with the 50 ms default in test_safety_live.py), which would end the surgery this run measures.
     proc = bht("demo", "--duration", str(DURATION), "--out", str(out), "--session", SESSION,
-               "--ports", str(ports[0]), str(ports[1]), "--lockstep", "--json")  # fmt: skip
+               "--ports", str(ports[0]), str(ports[1]), "--lockstep", "--json",
+               *WATCHDOG)  # fmt: skip
     monitor = ThirdParty(ports)
     try:
         stdout, stderr = proc.communicate(timeout=DURATION + 150)
@@ -149,7 +163,7 @@ def test_speed_targets(live):
 def test_recording_verifies(live):
     rec = live["summary"]["recording"]
     assert rec["verified"] is True and rec["parts"] == []
-    r = subprocess.run([str(Path(shutil.which("rerun") or REPO / ".venv/bin/rerun")), "rrd",
+    r = subprocess.run([RERUN, "rrd",
                         "verify", rec["path"]], capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 0, r.stderr
 
@@ -214,7 +228,7 @@ def test_viewer_renders_the_recording(live, tmp_path):
 
     rec = live["summary"]["recording"]["path"]
     png = tmp_path / "shot.png"
-    rerun = shutil.which("rerun") or str(REPO / ".venv/bin/rerun")
+    rerun = RERUN
     cmd = ["xvfb-run", "-a", "-s", "-screen 0 2400x1800x24", rerun, rec, "--screenshot-to",
            str(png), "--window-size", "1200x800"]  # fmt: skip
     t0 = time.monotonic()
