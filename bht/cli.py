@@ -24,7 +24,7 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
 
     table: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]] = {
         "tune": ("assess or design the impedance models (Sec. 3.2-3.3)", tune.add_arguments),
-        "certs": ("write a development CA, identity certificates, secure configs", certs.add_arguments),
+        "certs": ("write a dev CA, identity certificates, secure configs", certs.add_arguments),
     }
     from bht import demo, stations
 

@@ -1,0 +1,159 @@
+"""`bht certs` and the secure configs: files, names, chains, refusals, templates, the ACL's shape."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import stat
+import subprocess
+from pathlib import Path
+
+import pytest
+import zenoh
+from cryptography import x509
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from bht import certs
+
+from .conftest import PY, REPO
+
+FILES = ["ca.pem", "ca.key"] + [f"{n}.{e}" for n in certs.IDENTITIES for e in ("pem", "key")]
+
+
+def bht_certs(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [PY, "-m", "bht.cli", "certs", *args], cwd=REPO, capture_output=True, text=True, timeout=60
+    )
+
+
+def load(p: Path) -> x509.Certificate:
+    return x509.load_pem_x509_certificate(p.read_bytes())
+
+
+def test_cli_writes_the_documented_files_with_names_chains_and_validity(tmp_path):
+    out = tmp_path / "pki"
+    r = bht_certs("--out", str(out), "--days", "30", "--ip", "192.0.2.7", "--dns", "or-3.local")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
+    ca = load(out / "ca.pem")
+    assert ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+    for n in certs.IDENTITIES:
+        c = load(out / f"{n}.pem")
+        c.verify_directly_issued_by(ca)  # raises if the CA did not sign it
+        assert c.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == n
+        san = c.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        ips = {str(a) for a in san.get_values_for_type(x509.IPAddress)}
+        assert {"127.0.0.1", "192.0.2.7", *certs.NETNS_ADDRESSES} <= ips
+        assert {"localhost", n, "or-3.local"} <= set(san.get_values_for_type(x509.DNSName))
+        eku = c.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+        assert {ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH} <= set(eku)
+        days = (c.not_valid_after_utc - dt.datetime.now(dt.UTC)).total_seconds() / 86400
+        assert 29.9 < days <= 30.0
+        assert stat.S_IMODE((out / f"{n}.key").stat().st_mode) == 0o600
+    assert stat.S_IMODE((out / "ca.key").stat().st_mode) == 0o600
+    assert "CN=console" in r.stdout
+
+
+def test_refuses_to_overwrite_without_force(tmp_path):
+    out = tmp_path / "pki"
+    assert bht_certs("--out", str(out)).returncode == 0
+    before = (out / "ca.pem").read_bytes()
+    r = bht_certs("--out", str(out))
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "--force" in r.stderr, r.stderr
+    assert (out / "ca.pem").read_bytes() == before
+    assert bht_certs("--out", str(out), "--force").returncode == 0
+    assert (out / "ca.pem").read_bytes() != before
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--days", "0"], "--days must be in [1, 3650]"),
+        (["--days", "many"], "invalid int value"),
+        (["--ip", "10.77.1.300"], "--ip '10.77.1.300' is not an IPv4 or IPv6 address"),
+    ],
+)
+def test_bad_options_fail_in_one_line(tmp_path, args, words):
+    r = bht_certs("--out", str(tmp_path / "x"), *args)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
+    assert not (tmp_path / "x" / "ca.pem").exists()
+
+
+def test_concrete_configs_load_in_zenoh_with_absolute_existing_paths(tmp_path):
+    out, zdir = tmp_path / "pki", tmp_path / "zenoh"
+    r = bht_certs("--out", str(out), "--zenoh-configs", str(zdir), "--router", "10.77.1.1:7447")
+    assert r.returncode == 0, r.stderr
+    for role in certs.IDENTITIES:
+        f = zdir / f"{role}.json5"
+        zenoh.Config.from_file(str(f))  # parses as a Zenoh config
+        cfg = json.loads("\n".join(ln for ln in f.read_text().splitlines() if ln[:2] != "//"))
+        tls = cfg["transport"]["link"]["tls"]
+        for k, v in tls.items():
+            if k.endswith(("_key", "_certificate")):
+                assert Path(v).is_absolute() and Path(v).exists(), (role, k, v)
+        assert tls["enable_mtls"] is True
+        assert cfg["transport"]["link"]["protocols"] == ["tls"]
+        eps = cfg["listen" if role == "router" else "connect"]["endpoints"]
+        assert eps == ["tls/10.77.1.1:7447"]
+        assert ("access_control" in cfg) == (role == "router")
+
+
+def test_deploy_secure_templates_are_the_generators_output(tmp_path):
+    """deploy/secure/*.json5 must not drift from bht.certs.zenoh_config."""
+    fresh = certs.write_templates(tmp_path)
+    for role, f in fresh.items():
+        committed = REPO / "deploy" / "secure" / f"{role}.json5"
+        assert committed.read_text() == f.read_text(), (
+            f'{committed} differs: run python -c "from bht import certs; '
+            f"certs.write_templates('deploy/secure')\""
+        )
+    for role in certs.IDENTITIES:  # with the placeholders filled in, Zenoh accepts them
+        text = fresh[role].read_text().replace("${BHT_CERTS}", "/etc/bht/certs")
+        zenoh.Config.from_json5(text.replace("${BHT_ROUTER}", "10.0.0.1"))
+
+
+def _allowed(acl: dict, subject: str, flow: str, message: str) -> list[str]:
+    ids = {r for p in acl["policies"] if subject in p["subjects"] for r in p["rules"]}
+    return [
+        k
+        for r in acl["rules"]
+        if r["id"] in ids and flow in r["flows"] and message in r["messages"]
+        for k in r["key_exprs"]
+    ]
+
+
+def test_acl_default_deny_and_what_each_identity_may_do():
+    acl = certs.access_control()
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    assert all(r["permission"] == "allow" for r in acl["rules"])
+    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
+    assert subjects == {"console": ["console"], "slave": ["slave"], "viewer": ["viewer"]}
+    assert _allowed(acl, "console", "ingress", "put") == ["bht/*/console/**"]
+    assert _allowed(acl, "slave", "ingress", "put") == ["bht/*/slave/**"]
+    assert _allowed(acl, "viewer", "ingress", "put") == []
+    assert _allowed(acl, "viewer", "ingress", "delete") == []
+    assert _allowed(acl, "viewer", "ingress", "liveliness_token") == []
+    assert _allowed(acl, "viewer", "ingress", "declare_subscriber") == ["bht/**"]
+    assert _allowed(acl, "console", "ingress", "liveliness_token") == ["bht/*/alive/console"]
+    assert _allowed(acl, "slave", "ingress", "liveliness_token") == ["bht/*/alive/slave"]
+    # nobody may declare queryables or query (no such traffic in this system)
+    for who in ("console", "slave", "viewer"):
+        for m in ("declare_queryable", "query", "reply"):
+            assert _allowed(acl, who, "ingress", m) == []
+
+
+def test_rotation_reuses_the_ca_for_one_identity(tmp_path):
+    """`--ca DIR --names console`: a new console certificate signed by the existing CA (the
+    other hosts keep their files); the CA's key is not copied."""
+    old, new = tmp_path / "old", tmp_path / "new"
+    assert bht_certs("--out", str(old)).returncode == 0
+    r = bht_certs("--out", str(new), "--ca", str(old), "--names", "console", "--days", "7")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in new.iterdir()) == ["ca.pem", "console.key", "console.pem"]
+    fresh, before = load(new / "console.pem"), load(old / "console.pem")
+    fresh.verify_directly_issued_by(load(old / "ca.pem"))
+    assert fresh.serial_number != before.serial_number
+    r = bht_certs("--out", str(tmp_path / "x"), "--ca", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and "not found" in r.stderr and r.stderr.count("\n") == 1
