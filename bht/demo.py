@@ -457,6 +457,17 @@ def format_summary(s: dict) -> str:
         f"recording: {rec.get('path')} (verified: {rec.get('verified')})"
         + (f"  error: {rec['error']}" if "error" in rec else "")
     )
+    for role in ROLES:
+        st = (s.get(role) or {}).get("station") or {}
+        if st.get("final_state") == "PAUSED" and st.get("link_losses"):
+            age = ((s.get(role) or {}).get("link") or {}).get("latency_max_us")
+            lines.append(
+                f"note: the {role} paused after a link gap beyond its watchdog (longest sample "
+                f"age {_fmt(None if age is None else age / 1e3)} ms) and waited for a re-engage, as "
+                "designed. Re-engage a running pair with `bht operator --session S console clutch` "
+                "then `... engage`; on a busy machine widen the watchdog with "
+                "--set slave.safety.link_timeout_s=0.2 --set master.safety.link_timeout_s=0.2."
+            )
     if "metrics_error" in s:
         lines.append(f"metrics not computed: {s['metrics_error']}")
     return "\n".join(lines)
