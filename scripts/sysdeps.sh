@@ -5,6 +5,7 @@ need=""
 command -v xvfb-run >/dev/null 2>&1 || need="$need xvfb xauth"
 [ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || [ -e /usr/share/vulkan/icd.d/lvp_icd.json ] || need="$need mesa-vulkan-drivers"
 command -v ip >/dev/null 2>&1 || need="$need iproute2"
+command -v iptables >/dev/null 2>&1 || need="$need iptables"
 [ -z "$need" ] && exit 0
 if [ "$(id -u)" != "0" ]; then
   echo "sysdeps: missing$need (not root: tests that need them will be skipped)"; exit 0
