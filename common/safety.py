@@ -76,7 +76,10 @@ def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float
     if peak > tau_max:
         scale = tau_max / peak
     try:
-        f = np.linalg.lstsq(J.T, tau, rcond=None)[0]  # J^T f = tau
+        if J.shape[0] == J.shape[1]:
+            f = np.linalg.solve(J.T, tau)  # J^T f = tau
+        else:
+            f = np.linalg.lstsq(J.T, tau, rcond=None)[0]
         fn = float(np.linalg.norm(f)) * scale
         if fn > f_max:
             scale *= f_max / fn

@@ -37,9 +37,13 @@ def test_builtin_default_equals_deploy_file(role):
     "name", ["peer-console", "peer-slave", "router", "console-via-router", "slave-via-router"]
 )
 def test_deploy_files_use_the_measured_transport(name):
+    """Loopback peers: lowlatency (measured ~25 % less latency). Over a network (router path):
+    the queued transport with dropping puts, because a cut link blocked lowlatency puts for
+    seconds in the two-host tests (tests/security/test_two_hosts.py)."""
     cfg = zenoh.Config.from_file(str(DEPLOY / f"{name}.json5"))
-    assert _get(cfg, "transport/unicast/lowlatency") is True
-    assert _get(cfg, "transport/unicast/qos/enabled") is False
+    networked = name in ("router", "console-via-router", "slave-via-router")
+    assert _get(cfg, "transport/unicast/lowlatency") is (not networked)
+    assert _get(cfg, "transport/unicast/qos/enabled") is networked
     assert _get(cfg, "scouting/multicast/enabled") is False
     mode = {"router": "router", "console-via-router": "client", "slave-via-router": "client"}
     assert _get(cfg, "mode") == mode.get(name, "peer")
