@@ -297,6 +297,7 @@ class _Run:
         else:
             self.decode, self.encode = wire.decode_master, wire.encode_slave
         self.seq = wire.SequenceFilter()
+        self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
         self.counters = LinkCounters()
         self.ticker = Ticker(cfg.dt)
         self.layout = Layout([*station.layout.fields, *LINK_FIELDS])
@@ -364,6 +365,7 @@ class _Run:
         try:
             sample = self.decode(buf, self.args.peer_id)
             self.seq.check(sample.seq)
+            self.stale.check(sample.t_send, t_recv)
         except wire.WireError as exc:
             self.counters.rejected[exc.reason] += 1
             return None, math.nan
@@ -380,6 +382,7 @@ class _Run:
         elif alive and not self._peer_alive and self.peer_losses:
             # the peer came back (a restarted process counts from seq 1 again)
             self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
+            self.stale.reset()
         self._peer_alive = alive
         got = self.tp.operator_in.take()
         if got is None:

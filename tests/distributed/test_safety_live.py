@@ -20,6 +20,15 @@ from .test_signals import Lines
 
 pytestmark = pytest.mark.slow
 BHT = str(Path(sys.executable).parent / "bht")
+# A 150 ms watchdog: on a shared 2-core host a scheduling stall above 50 ms can pause the pair
+# before the scripted action; liveliness (kill) and sample age (hang) detection are unaffected
+# in kind, and the bounds asserted (20 ms, 1 s) hold with it.
+WATCHDOG = (
+    "--set",
+    "slave.safety.link_timeout_s=0.15",
+    "--set",
+    "master.safety.link_timeout_s=0.15",
+)
 
 
 def _console(tmp, session, pc, reaper, tag="console"):
@@ -33,6 +42,7 @@ def _console(tmp, session, pc, reaper, tag="console"):
         str(tmp / tag),
         "--zenoh-listen",
         f"tcp/127.0.0.1:{pc}",
+        *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))
     return p, Lines(p)
@@ -53,6 +63,7 @@ def _slave(tmp, session, pc, ps, reaper):
         f"tcp/127.0.0.1:{pc}",
         "--wait-peer",
         "120",
+        *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))
     return p, Lines(p)
