@@ -372,9 +372,10 @@ class RobotDynamics:
         else:
             adj = [1.0]
             det = J[0][0]
-        if det == 0.0 or not math.isfinite(det):
+        det2 = det * det
+        if det2 == 0.0 or not math.isfinite(det2):  # det 0, NaN, inf, or so small det^2 underflows
             return None
-        fro2 = sum(map(mul, adj, adj)) / (det * det)  # ||J^-1||_F^2
+        fro2 = sum(map(mul, adj, adj)) / det2  # ||J^-1||_F^2
         if not fro2 * self._sigma_min2 <= _FRO_MARGIN:  # NaN-safe: NaN fails
             return None
         k = len(J)

@@ -61,7 +61,7 @@ def ramp(value: float, target: float, rate: float, dt: float) -> float:
 def rate_limit(prev: np.ndarray, target: np.ndarray, v_max: float, dt: float) -> np.ndarray:
     """Move prev toward target with speed at most v_max (Euclidean), shape (k,)."""
     d = target - prev
-    n = float(np.linalg.norm(d))
+    n = math.sqrt(sum(x * x for x in d.tolist()))
     lim = v_max * dt
     return target.copy() if n <= lim else prev + d * (lim / n)
 
@@ -72,7 +72,7 @@ def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float
     Both by uniform scaling, so the direction of the command is kept.
     """
     scale = 1.0
-    peak = float(np.max(np.abs(tau)))
+    peak = max(abs(x) for x in tau.tolist())
     if peak > tau_max:
         scale = tau_max / peak
     try:
@@ -80,7 +80,7 @@ def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float
             f = np.linalg.solve(J.T, tau)  # J^T f = tau
         else:
             f = np.linalg.lstsq(J.T, tau, rcond=None)[0]
-        fn = float(np.linalg.norm(f)) * scale
+        fn = math.sqrt(sum(x * x for x in f.tolist())) * scale
         if fn > f_max:
             scale *= f_max / fn
     except np.linalg.LinAlgError:
@@ -94,10 +94,10 @@ def plausible(
     """A device reading is finite and inside the sensors' ranges (else: FAULT)."""
     if not finite(reading_q, reading_v, force):
         return False
-    return bool(
-        np.max(np.abs(force), initial=0.0) <= cfg.force_range
-        and np.max(np.abs(reading_v), initial=0.0) <= cfg.joint_speed_max
-        and np.max(np.abs(reading_q), initial=0.0) <= 1e3
+    return (
+        max(map(abs, force.tolist()), default=0.0) <= cfg.force_range
+        and max(map(abs, reading_v.tolist()), default=0.0) <= cfg.joint_speed_max
+        and max(map(abs, reading_q.tolist()), default=0.0) <= 1e3
     )
 
 
@@ -107,6 +107,6 @@ def finite(*arrays: np.ndarray | float) -> bool:
         if isinstance(a, float):
             if not math.isfinite(a):
                 return False
-        elif not np.all(np.isfinite(a)):
+        elif not all(map(math.isfinite, np.ravel(a).tolist())):
             return False
     return True

@@ -15,6 +15,8 @@ reference does not jump. Non-finite inputs or torques -> FAULT (zero torque) unt
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.braic import Braic, BraicState
@@ -181,8 +183,9 @@ class SlaveStation:
                 raw = self._held + d * self._retract_dir
                 if 0.0 < d < sc.retract_distance:
                     v_raw = sc.retract_speed * self._retract_dir
-        lo, hi = self.home - sc.workspace_half, self.home + sc.workspace_half
-        raw = np.clip(raw, lo, hi)
+        h = sc.workspace_half
+        if any(abs(r - c) > h for r, c in zip(raw.tolist(), self.home.tolist(), strict=True)):
+            raw = np.clip(raw, self.home - h, self.home + h)
         new = rate_limit(self._target, raw, sc.v_ref_max, dt)
         if not np.array_equal(new, raw):  # limited: its own rate, no feed-forward acceleration
             v_raw, a_raw = (new - self._target) / dt, self._zero
@@ -190,7 +193,7 @@ class SlaveStation:
         return new, v_raw, a_raw
 
     def _update_alarm(self, f_env: np.ndarray) -> None:
-        on = float(np.linalg.norm(f_env)) > self.safety.f_env_alarm_n
+        on = math.sqrt(sum(x * x for x in f_env.tolist())) > self.safety.f_env_alarm_n
         self.alarm_events += int(on and not self.alarm)
         self.alarm = on
 

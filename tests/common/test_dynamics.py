@@ -380,3 +380,14 @@ def test_config_errors() -> None:
         RobotDynamics.from_mjcf(SLAVE.mjcf, "nope", (0, 1))
     with pytest.raises(ConfigError, match="task_axes"):
         RobotDynamics.from_mjcf(SLAVE.mjcf, "tool_tip", (0, 0))
+
+
+def test_task_inverse_when_the_determinant_underflows() -> None:
+    """Found by the station fuzz test: q2 = 3.9e-184 (stretched) made det^2 underflow to 0 in the
+    closed-form fast path; the SVD path must take over (damped or SingularJacobianError)."""
+    dyn = RobotDynamics.from_mjcf(SLAVE.mjcf, SLAVE.ee_site, SLAVE.task_axes, damping=0.05)
+    Jinv = dyn.task_inverse(dyn.jacobian(np.array([0.0, 3.865586241362762e-184])))
+    assert np.all(np.isfinite(Jinv))
+    strict = _dyn(SLAVE)
+    with pytest.raises(SingularJacobianError):
+        strict.task_inverse(strict.jacobian(np.array([0.0, 3.865586241362762e-184])))
