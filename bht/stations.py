@@ -308,6 +308,8 @@ class _Run:
         self.epoch = float("nan")
         self.state_seq = 0
         self._peer_alive = False
+        self._logged: dict[str, float] = {}  # reason -> last log time [s]
+        self._logged_count: dict[str, int] = {}
         self.peer_losses = 0
         self.commands: list[str] = []
 
@@ -367,10 +369,24 @@ class _Run:
             self.seq.check(sample.seq)
             self.stale.check(sample.t_send, t_recv)
         except wire.WireError as exc:
-            self.counters.rejected[exc.reason] += 1
+            self._reject(exc, t_recv)
             return None, math.nan
         self.counters.accepted += 1
         return sample, t_recv - sample.t_send
+
+    def _reject(self, exc: wire.WireError, now: float) -> None:
+        """Count a rejected message by reason; log it at most once per second per reason."""
+        c = self.counters
+        c.rejected[exc.reason] += 1
+        if now - self._logged.get(exc.reason, -math.inf) >= 1.0:
+            n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
+            self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
+            # a warning, not progress: printed even with --quiet
+            print(
+                f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _supervise_peer(self) -> None:
         """Liveliness loss (peer killed) -> the station treats the link as stale at once;
@@ -390,7 +406,7 @@ class _Run:
         try:
             cmd = wire.decode_operator(got[0], self.role)
         except wire.WireError as exc:
-            self.counters.rejected[exc.reason] += 1
+            self._reject(exc, got[1])
             return
         getattr(self.station, cmd)()
         self.commands.append(cmd)
@@ -402,7 +418,7 @@ class _Run:
         try:
             msg = wire.decode_state(got[0], self.tp.peer, self.args.peer_id)
         except wire.WireError as exc:
-            self.counters.rejected[exc.reason] += 1
+            self._reject(exc, got[1])
             return
         self.counters.peer_state = int(msg.state)
 

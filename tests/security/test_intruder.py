@@ -136,6 +136,10 @@ def test_authorised_garbage_is_rejected_by_reason_and_the_slave_keeps_running(
     assert link["messages_accepted"] >= 20
     assert station["final_state"] == "ENABLED"
     assert set(station["state_fraction"]) == {"ENABLED"}  # never ENGAGED, never FAULT
+    # every reason is logged, at most once per second each (not once per message)
+    logged = [ln for ln in err.splitlines() if "rejected" in ln and "message(s)" in ln]
+    assert {r for r in expected if any(f"({r})" in ln for ln in logged)} == expected
+    assert len(logged) <= len(expected) * (duration + 1) < link["rejected_total"]
     print(
         f"\ngarbage: sent {sent['sent']} ({sent['expected']}); slave received "
         f"{link['messages_received']}, rejected {link['rejected']}, accepted "
