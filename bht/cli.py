@@ -41,12 +41,17 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
     table["router"] = ("run a Zenoh router session (multi-host)", demo.add_router_arguments)
     from bht import operator
 
-    table["operator"] = ("send engage / clutch / reset to a running station",
-                         operator.add_arguments)
+    table["operator"] = (
+        "send engage / clutch / reset to a running station",
+        operator.add_arguments,
+    )
     try:
         from bht import experiment
 
-        table["experiment"] = ("run a paper experiment in lockstep simulation", experiment.add_arguments)
+        table["experiment"] = (
+            "run a paper experiment in lockstep simulation",
+            experiment.add_arguments,
+        )
     except ImportError:  # pragma: no cover - during bring-up of the simulation package
         pass
     return table

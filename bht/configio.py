@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import tomllib
 from pathlib import Path
@@ -13,6 +14,18 @@ from common.config import Bilateral, describe_validation_error
 from common.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
+
+
+def add_override_argument(p: argparse.ArgumentParser) -> None:
+    """`--set dotted.key=value` (repeatable) into args.overrides, as every command takes it."""
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set heart.rate_bpm=90 (repeatable)",
+    )
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bht.configio import add_override_argument
 from common.errors import BhtError
 
 ROLES = ("console", "slave")
@@ -88,14 +89,7 @@ def add_demo_arguments(p: argparse.ArgumentParser):
         default="table1",
         help="scenario name or TOML config (default table1)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="dotted config override, repeatable",
-    )
+    add_override_argument(p)
     p.add_argument("--session", default=None, help="Zenoh session name (default demo<pid>)")
     p.add_argument(
         "--ports",
@@ -459,12 +453,14 @@ def format_summary(s: dict) -> str:
     )
     for role in ROLES:
         st = (s.get(role) or {}).get("station") or {}
-        if st.get("final_state") == "PAUSED" and st.get("link_losses"):
+        paused = (st.get("state_fraction") or {}).get("PAUSED", 0.0)
+        # ignore the end of a run: one station stops a moment before the other
+        if st.get("link_losses") and paused > 0.01:
             age = ((s.get(role) or {}).get("link") or {}).get("latency_max_us")
             lines.append(
                 f"note: the {role} paused after a link gap beyond its watchdog (longest sample "
-                f"age {_fmt(None if age is None else age / 1e3)} ms) and waited for a re-engage, as "
-                "designed. Re-engage a running pair with `bht operator --session S console clutch` "
+                f"age {_fmt(None if age is None else age / 1e3)} ms) and waited {100 * paused:.0f} % "
+                "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S console clutch` "
                 "then `... engage`; on a busy machine widen the watchdog with "
                 "--set slave.safety.link_timeout_s=0.2 --set master.safety.link_timeout_s=0.2."
             )

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bht.configio import add_override_argument
 from common.errors import ConfigError
 
 
@@ -24,14 +25,7 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument(
         "--config", type=Path, help="a TOML experiment config (e.g. from bht tune --design)"
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set heart.rate_bpm=90 (repeatable)",
-    )
+    add_override_argument(p)
     p.add_argument("--out", type=Path, help="output directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")

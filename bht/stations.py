@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bht.configio import add_override_argument
 from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from common import wire
 from common.errors import BhtError
@@ -84,14 +85,7 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         default="table1",
         help="scenario name or TOML file for sim.scenario.load_config (default table1)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="dotted override, repeatable (e.g. --set heart.rate_bpm=90)",
-    )
+    add_override_argument(p)
     p.add_argument(
         "--duration",
         type=float,
