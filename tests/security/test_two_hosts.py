@@ -37,6 +37,12 @@ pytestmark = [
 PAUSED, ENGAGED = 3, 2
 PORT = 7447
 RTO_MIN_MS = 10.0  # the hosts' TCP tuning for the surgery network (docs/deploy.md)
+# A 150 ms watchdog (default 50 ms): with the packet emulator, the router and the suite sharing two
+# cores, one scheduling stall above 50 ms paused the pair before the cut under test (the 50 ms
+# behaviour itself is tested in tests/sim/test_safety.py).
+WATCHDOG_S = 0.15
+WATCHDOG = ("--set", f"slave.safety.link_timeout_s={WATCHDOG_S}",
+            "--set", f"master.safety.link_timeout_s={WATCHDOG_S}")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +100,7 @@ class Deployment:
             p = self.procs[role] = self.net.popen(
                 role, [PY, "-m", "bht.cli", role, "--zenoh-config", str(self.cfg[role]),
                        "--session", self.session, "--duration", str(duration),
-                       "--out", str(self.out), "--wait-peer", "40"],
+                       "--out", str(self.out), "--wait-peer", "40", *WATCHDOG],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
             threading.Thread(target=self._read_station, args=(role, p), daemon=True).start()
@@ -306,7 +312,8 @@ def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_ree
         f"than 100 ms arrived after the restore (oldest {stale.max() if stale.size else 0:.0f} ms)"
     )
     print(report)
-    assert det_slave <= 0.1 and det_console <= 0.1  # 50 ms timeout + one-way delay + a tick
+    bound = WATCHDOG_S + 0.05  # the timeout + one-way delay + a tick
+    assert det_slave <= bound and det_console <= bound
     # not asserted: the peer's liveliness token is seen to go only when the link is back (a
     # TLS write blocked on the dead link keeps the session from expiring); the stations do not
     # rely on it for a link cut, sample age (above) detects it
