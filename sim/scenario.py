@@ -18,7 +18,6 @@ from common.config import (
     PRESETS,
     Bilateral,
     Frozen,
-    Gains,
     HeartBand,
     Impedance,
     Scaling,
@@ -308,7 +307,3 @@ def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
         cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.slave.safety
     )
     return station, device
-
-
-def gains_of(cfg: ExperimentConfig) -> tuple[Gains, Gains]:
-    return cfg.master.gains, cfg.slave.gains

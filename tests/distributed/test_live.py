@@ -204,8 +204,14 @@ def test_third_party_subscriber_decodes_live_stream(live):
     for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
         assert all(m["magic"] == b"BHTW" and m["version"] == 1 for m in msgs)
         assert all(m["kind"] == kind and m["station"] == station for m in msgs)
-        assert all(m["state"] in (1, 2) for m in msgs)  # ENABLED until the slave engages
-        assert msgs[-1]["state"] == 2  # ENGAGED
+        # ENABLED until the slave engages, then ENGAGED; the station that stops second sees its
+        # peer's liveliness go and publishes PAUSED (3) for its last few ticks, nothing else
+        n_end = 0
+        while n_end < len(msgs) and msgs[-1 - n_end]["state"] == 3:
+            n_end += 1
+        assert n_end < 200, n_end  # at most the shutdown stagger (< 0.2 s)
+        assert all(m["state"] in (1, 2) for m in msgs[: len(msgs) - n_end])
+        assert msgs[len(msgs) - n_end - 1]["state"] == 2  # ENGAGED up to the end of the run
         seqs = [m["seq"] for m in msgs]
         assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
         t = [m["t_send"] for m in msgs]

@@ -258,10 +258,10 @@ def test_five_percent_loss_keeps_running_and_reports_the_loss(backend, pki, tmp_
 def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_reengage(
     backend, pki, tmp_path
 ):
-    """Cut the router <-> slave veth for 2.5 s while engaged and pressing on the beating tissue
+    """Cut the router <-> slave veth for 3.5 s while engaged and pressing on the beating tissue
     (table1's tool is in contact from ~6 s), restore it, then engage again from the console
     host (`bht operator console engage`, the surgeon's pedal)."""
-    duration, t_cut_after, hold_cut = 17.0, 9.5, 2.5
+    duration, t_cut_after, hold_cut = 18.0, 9.5, 3.5  # 3.5 s: retraction under way at restore
     have_operator = importlib.util.find_spec("bht.operator") is not None
     imp = Impairment(delay_ms=5.0, jitter_ms=1.0, loss_pct=1.0)
     ev: dict[str, float | None] = {}
