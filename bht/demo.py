@@ -520,9 +520,17 @@ ROUTER_DEFAULT = {
     "mode": "router",
     "listen": {"endpoints": ["tcp/127.0.0.1:7447"]},
     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+    # the same as deploy/zenoh/router.json5 and the stations' via-router configs: the queued
+    # transport (lowlatency puts blocked on a cut link), puts dropped rather than blocking
     "transport": {
-        "unicast": {"lowlatency": True, "qos": {"enabled": False}},
-        "link": {"tx": {"lease": 1000, "keep_alive": 4}},
+        "unicast": {"lowlatency": False, "qos": {"enabled": True}},
+        "link": {
+            "tx": {
+                "lease": 1000,
+                "keep_alive": 4,
+                "queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}},
+            }
+        },
     },
 }
 
