@@ -62,6 +62,7 @@ class BraicOutput(NamedTuple):
     x: np.ndarray  # (k,) measured task position [m]
     x_dot: np.ndarray  # (k,) measured task velocity [m/s]
     x_tilde: np.ndarray  # (k,) x - x_imp [m]
+    J_inv: Matrix  # (n, k) task inverse J^-1 at q (rows of floats for small arms), for limits
 
 
 def parameter_scale(
@@ -190,7 +191,7 @@ class Braic:
         tau = Y @ state.beta_hat  # (14)/(15): Y beta_hat + J^T h
         tau += _matvec_t(Jm, h)
         new = self._adapt(state, x_int, eps, Y, Ji)
-        out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt))
+        out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt), J_inv=Ji)
         return new, out
 
     def _slope(self, mu_hat: float) -> float:

@@ -5,12 +5,14 @@ acceleration estimate in the master's task frame relative to its home [m, m/s, m
 console's operating state. Slave -> console (`measured_cf` of the slave): f_env, the force the slave
 applies to the tissue [N], the slave tip position and velocity in world coordinates, and the slave's
 operating state. Times are the sender's monotonic clock [s]; seq counts messages from 1.
+The samples are NamedTuples: immutable, and built every control period at a third of the cost
+of a frozen dataclass.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,8 +27,7 @@ class OperatingState(IntEnum):
     FAULT = 4
 
 
-@dataclass(frozen=True)
-class MasterSample:
+class MasterSample(NamedTuple):
     seq: int
     t_send: float  # [s] sender's monotonic clock
     state: OperatingState
@@ -35,8 +36,7 @@ class MasterSample:
     a: np.ndarray  # (3,) acceleration estimate [m/s^2]
 
 
-@dataclass(frozen=True)
-class SlaveSample:
+class SlaveSample(NamedTuple):
     seq: int
     t_send: float  # [s]
     state: OperatingState

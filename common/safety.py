@@ -19,6 +19,7 @@ does not jump; it is also rate limited to `v_ref_max`.
 from __future__ import annotations
 
 import math
+from operator import mul
 
 import numpy as np
 from pydantic import Field
@@ -66,38 +67,42 @@ def rate_limit(prev: np.ndarray, target: np.ndarray, v_max: float, dt: float) ->
     return target.copy() if n <= lim else prev + d * (lim / n)
 
 
-def saturate_torque(tau: np.ndarray, J: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
+def saturate_torque(
+    tau: np.ndarray, J_inv: np.ndarray | list[list[float]], tau_max: float, f_max: float
+) -> np.ndarray:
     """Clip joint torques to |tau_i| <= tau_max and the Cartesian force J^-T tau to |f| <= f_max.
 
-    Both by uniform scaling, so the direction of the command is kept.
+    Both by uniform scaling, so the direction of the command is kept. J_inv is the task inverse
+    J^-1 (n, k) the controller already computed (an array or rows of floats; for k < n the
+    pseudo-inverse, whose transpose gives the least-squares f of J^T f = tau).
     """
+    tl = tau.tolist()
     scale = 1.0
-    peak = max(abs(x) for x in tau.tolist())
+    peak = max(map(abs, tl))
     if peak > tau_max:
         scale = tau_max / peak
-    try:
-        if J.shape[0] == J.shape[1]:
-            f = np.linalg.solve(J.T, tau)  # J^T f = tau
-        else:
-            f = np.linalg.lstsq(J.T, tau, rcond=None)[0]
-        fn = math.sqrt(sum(x * x for x in f.tolist())) * scale
-        if fn > f_max:
-            scale *= f_max / fn
-    except np.linalg.LinAlgError:
-        pass
+    if type(J_inv) is list:
+        f = [sum(map(mul, col, tl)) for col in zip(*J_inv, strict=True)]  # (J^-1)^T tau
+    else:
+        f = np.dot(tl, J_inv).tolist()
+    fn = math.sqrt(sum(x * x for x in f)) * scale
+    if fn > f_max:
+        scale *= f_max / fn
     return tau * scale if scale < 1.0 else tau
 
 
 def plausible(
     reading_q: np.ndarray, reading_v: np.ndarray, force: np.ndarray, cfg: SafetyConfig
 ) -> bool:
-    """A device reading is finite and inside the sensors' ranges (else: FAULT)."""
-    if not finite(reading_q, reading_v, force):
-        return False
+    """A device reading is finite and inside the sensors' ranges (else: FAULT).
+
+    NaN fails every comparison, so `abs(x) <= limit` also rejects NaN; inf exceeds every limit.
+    """
+    f_lim, v_lim = cfg.force_range, cfg.joint_speed_max
     return (
-        max(map(abs, force.tolist()), default=0.0) <= cfg.force_range
-        and max(map(abs, reading_v.tolist()), default=0.0) <= cfg.joint_speed_max
-        and max(map(abs, reading_q.tolist()), default=0.0) <= 1e3
+        all(abs(x) <= f_lim for x in force.tolist())
+        and all(abs(x) <= v_lim for x in reading_v.tolist())
+        and all(abs(x) <= 1e3 for x in reading_q.tolist())
     )
 
 
@@ -107,6 +112,6 @@ def finite(*arrays: np.ndarray | float) -> bool:
         if isinstance(a, float):
             if not math.isfinite(a):
                 return False
-        elif not all(map(math.isfinite, np.ravel(a).tolist())):
+        elif not all(map(math.isfinite, (a if a.ndim == 1 else np.ravel(a)).tolist())):
             return False
     return True

@@ -129,8 +129,9 @@ def decode_operator(buf: bytes, role: str) -> str:
         raise WireError("operator", "operator command is not ASCII") from None
     if word not in OPERATOR_COMMANDS[_role(role)]:
         raise WireError(
-            "operator", f"unknown operator command {word[:32]!r} for {role}; valid: "
-            f"{', '.join(OPERATOR_COMMANDS[role])}"
+            "operator",
+            f"unknown operator command {word[:32]!r} for {role}; valid: "
+            f"{', '.join(OPERATOR_COMMANDS[role])}",
         )
     return word
 

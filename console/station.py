@@ -14,6 +14,8 @@ finite inputs or torques -> FAULT (zero torque) until reset().
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common import dfr
@@ -33,7 +35,9 @@ S = OperatingState
 PLANE_HOLD = Impedance(m=0.5, c=2 * 0.7 * (0.5 * 200.0) ** 0.5, k=200.0)
 
 # PHANToM-like limits: about 8.5 N peak force (FACTS: from memory, unverified), small motors
-MASTER_SAFETY = SafetyConfig(tau_max=1.0, f_max=8.5)
+# and a workspace box of +-9 cm about home, inside the PHANToM 1.5's 38 x 27 x 19 cm workspace
+# and away from its stretched (singular) configurations
+MASTER_SAFETY = SafetyConfig(tau_max=1.0, f_max=8.5, workspace_half=0.09)
 
 LAYOUT = Layout(
     [
@@ -152,13 +156,14 @@ class ConsoleStation:
         self.reflection = ramp(self.reflection, target, 1.0 / self.safety.force_ramp_s, self.dt)
         f_reflect = self.reflection * self.f_env
         self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, f_reflect)
+        self._workspace_wall()
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
             new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
             if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
                 return self._fault(t, reading)  # the estimate is kept as it was
             self.ctrl_state = new_ctrl
-            tau, x, xd, eps = out.tau, out.x, out.x_dot, out.eps
+            tau, x, xd, eps, J_inv = out.tau, out.x, out.x_dot, out.eps, out.J_inv
             a_est = self.imp_out.a
         else:
             x, xd, _, _ = self.dyn.kinematics(reading.q, reading.v)
@@ -167,15 +172,37 @@ class ConsoleStation:
             )
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
-        tau = saturate_torque(
-            tau, self.dyn.jacobian(reading.q), self.safety.tau_max, self.safety.f_max
-        )
+            J_inv = self.dyn.task_inverse(self.dyn.jacobian(reading.q))
+        tau = saturate_torque(tau, J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self.seq += 1
         sample = MasterSample(self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy())
         self._telemetry(t, x - self.home, xd, f_sur, eps, tau, fresh)
         return tau, sample, self.row
+
+    def _workspace_wall(self) -> None:
+        """Virtual wall: the reference model (9) stops at the workspace box about home.
+
+        Without a reflected force (a link loss or a clutch) nothing resists the surgeon but the
+        soft spring k_m, and the hand can push the handle toward the arm's singular, stretched
+        configurations. On the faces of the box |x_imp_m,j| <= workspace_half the model's position
+        is held and its outward velocity and acceleration dropped; BRAIC then holds the handle
+        there as stiffly as it tracks (Eq. 14 cancels f_sur), which the hand feels as a wall.
+        """
+        h = self.safety.workspace_half
+        e = self.imp_state.e.tolist()
+        if all(-h <= x <= h for x in e):
+            return
+        ed, a = self.imp_state.e_dot.tolist(), self.imp_out.a.tolist()
+        for j, x in enumerate(e):
+            if x > h:
+                e[j], ed[j], a[j] = h, min(ed[j], 0.0), min(a[j], 0.0)
+            elif x < -h:
+                e[j], ed[j], a[j] = -h, max(ed[j], 0.0), max(a[j], 0.0)
+        pos, vel = np.array(e), np.array(ed)
+        self.imp_state = self.imp_state._replace(e=pos, e_dot=vel)
+        self.imp_out = ImpedanceOutput(x=pos, v=vel, a=np.array(a))
 
     def _fault(self, t: float, reading: Reading) -> tuple[np.ndarray, MasterSample, np.ndarray]:
         self.state = S.FAULT
@@ -196,20 +223,26 @@ class ConsoleStation:
         return self._a_filt
 
     def _telemetry(self, t, x, xd, f_sur, eps, tau, fresh) -> None:
-        L, r = LAYOUT, self.row
-        r[L.slices["t"]] = t
-        r[L.slices["x_m"]] = x
-        r[L.slices["v_m"]] = xd
+        """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices)."""
+        kf_f = self.cfg.scaling.k_f  # k_f f_env as measured, before the ramp
+        f_env = self.f_env.tolist()
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
-        r[L.slices["x_imp_m"]] = self.imp_out.x if self.mode == "braic" else np.nan
-        r[L.slices["f_sur"]] = f_sur
-        r[L.slices["f_env"]] = self.f_env
-        r[L.slices["kf_f_env"]] = self.cfg.scaling.k_f * self.f_env  # as measured, before the ramp
-        r[L.slices["eps_m"]] = eps
-        r[L.slices["mu_m"]] = self.ctrl_state.mu_hat
-        r[L.slices["tau_m"]] = tau
-        r[L.slices["latency"]] = self._latency
-        r[L.slices["slave_age"]] = t - self._t_rx if np.isfinite(self._t_rx) else np.nan
-        r[L.slices["state"]] = int(self.state)
-        r[L.slices["link_ok"]] = float(fresh)
-        r[L.slices["reflection"]] = self.reflection
+        x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
+        age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        self.row[:] = [
+            t,
+            *x.tolist(),
+            *xd.tolist(),
+            *x_imp,
+            *f_sur.tolist(),
+            *f_env,
+            *[kf_f * f for f in f_env],
+            *eps.tolist(),
+            self.ctrl_state.mu_hat,
+            *tau.tolist(),
+            self._latency,
+            age,
+            int(self.state),
+            float(fresh),
+            self.reflection,
+        ]

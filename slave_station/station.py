@@ -132,9 +132,7 @@ class SlaveStation:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
         self.ctrl_state, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
-        tau = saturate_torque(
-            out.tau, self.dyn.jacobian(reading.q), self.safety.tau_max, self.safety.f_max
-        )
+        tau = saturate_torque(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self._update_alarm(f_env)
@@ -215,19 +213,23 @@ class SlaveStation:
         return SlaveSample(self.seq, t, self.state, f3, x3, v3)
 
     def _telemetry(self, t, x, xd, ref_x, f_env, eps, tau, fresh) -> np.ndarray:
-        L, row = LAYOUT, self.row
-        row[L.slices["t"]] = t
-        row[L.slices["x_s"]] = x
-        row[L.slices["v_s"]] = xd
-        row[L.slices["x_imp_s"]] = ref_x
-        row[L.slices["kp_x_m"]] = self._target
-        row[L.slices["f_env"]] = f_env
-        row[L.slices["eps_s"]] = eps
-        row[L.slices["mu_s"]] = self.ctrl_state.mu_hat
-        row[L.slices["tau_s"]] = tau
-        row[L.slices["latency"]] = self._latency
-        row[L.slices["master_age"]] = t - self._t_rx if np.isfinite(self._t_rx) else np.nan
-        row[L.slices["state"]] = int(self.state)
-        row[L.slices["link_ok"]] = float(fresh)
-        row[L.slices["alarm"]] = float(self.alarm)
+        """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices)."""
+        age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        row = self.row
+        row[:] = [
+            t,
+            *x.tolist(),
+            *xd.tolist(),
+            *ref_x.tolist(),
+            *self._target.tolist(),
+            *f_env.tolist(),
+            *eps.tolist(),
+            self.ctrl_state.mu_hat,
+            *tau.tolist(),
+            self._latency,
+            age,
+            int(self.state),
+            float(fresh),
+            float(self.alarm),
+        ]
         return row

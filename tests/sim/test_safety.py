@@ -118,6 +118,21 @@ def test_nothing_moves_after_the_link_returns_until_reengage(link_cut):
     assert step[i_eng - 5 : i_eng + 5].max() < 1e-3  # no reference step above 1 mm
 
 
+def test_master_stops_at_the_workspace_wall_while_nothing_is_reflected(link_cut):
+    """With no reflected force the surgeon keeps pushing for the contact he no longer feels; the
+    console's virtual wall holds the handle at the workspace box (it used to drift toward the
+    arm's stretched configurations, 13 cm out, with the torques saturating)."""
+    _, console, _, c, _, _ = link_cut
+    t = CL.get(c, "t")[:, 0]
+    x, f_sur = CL.get(c, "x_m"), CL.get(c, "f_sur")
+    h = console.safety.workspace_half
+    cut = (t > 20.0) & (t < 27.0)
+    assert np.abs(x[cut]).max() > h - 1e-3  # the hand did reach the wall in this run
+    assert np.abs(x[cut]).max() < h + 1e-3  # and the handle stayed on it
+    assert np.linalg.norm(f_sur[cut], axis=1).max() < 3.0  # no fight, no ringing
+    assert not np.any(CL.get(c, "state")[:, 0] == S.FAULT)
+
+
 def test_console_reflection_ramps_without_a_force_step(link_cut):
     _, console, _, c, _, _ = link_cut
     refl = CL.get(c, "reflection")[:, 0]

@@ -1,0 +1,2 @@
+"""`bht bench`: the benchmarks of docs/benchmarks.md (control step, DOF growth, transport, loop,
+lockstep, recording)."""
