@@ -10,7 +10,8 @@ thread only copies each telemetry row into a shared-memory ring (a memory-mapped
     logger process, every ~50 ms: copy the rows since the last poll, check their stamps (a row
     overwritten while copied is counted as dropped), send each field with one rr.send_columns.
 
-The control thread never waits (a copy of ~40 floats, ~2 µs). If the logger falls more than `cap`
+The control thread never waits (a copy of ~40 floats, about 5 µs when paced at 1 kHz; `bht bench`
+measures it). If the logger falls more than `cap`
 rows behind (16 s at 1 kHz by default) the oldest rows are overwritten and counted as dropped.
 
 Entity paths mirror the Zenoh keys: everything a station logs is under `bht/<session>/<role>/`
@@ -91,8 +92,11 @@ class TelemetrySink:
         self._mm = np.memmap(
             self.path, dtype=np.float64, mode="w+", shape=(_CTRL + capacity * cols,)
         )
-        self._ctrl = self._mm[:_CTRL]
-        self._ring = self._mm[_CTRL:].reshape(capacity, cols)
+        # Plain ndarray views of the mapping: slicing an np.memmap builds a memmap object per
+        # slice, which tripled the cost of a push at 1 kHz (about 16 µs against 5 µs).
+        flat = self._mm.view(np.ndarray)
+        self._ctrl = flat[:_CTRL]
+        self._ring = flat[_CTRL:].reshape(capacity, cols)
         self._ring[:, 0] = 0.0
         self._n = 0
         self._s0, self._s1 = 2 + self.width, 3 + self.width  # scene flag, scene start
@@ -185,7 +189,8 @@ class _Logger:
         self.rr, self.spec = rr, spec
         cap, cols = spec["capacity"], spec["cols"]
         mm = np.memmap(spec["ring"], dtype=np.float64, mode="r+", shape=(_CTRL + cap * cols,))
-        self.ctrl, self.ring = mm[:_CTRL], mm[_CTRL:].reshape(cap, cols)
+        flat = mm.view(np.ndarray)  # plain views (see TelemetrySink.__init__)
+        self.ctrl, self.ring = flat[:_CTRL], flat[_CTRL:].reshape(cap, cols)
         self.cap = cap
         self.root = entity_root(spec["session"], spec["role"])
         self.world = f"bht/{spec['session']}"

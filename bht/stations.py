@@ -312,6 +312,7 @@ class _Run:
         self.link = np.full((n, LINK_LAYOUT.width), np.nan)
         tp, st, dev, tk, row = self.tp, self.station, self.device, self.ticker, self.row
         nst = self.n_station
+        sample_scene = SceneSampler(self.role, dev)
         gc.collect()
         gc.freeze()  # setup objects leave the collector's view: collections stay short
         self.epoch = tk.start()
@@ -343,9 +344,7 @@ class _Run:
             if self.sink is not None:
                 row[:nst] = srow
                 row[nst:] = lr[1:]
-                scene = None
-                if k % SCENE_PERIOD_TICKS == 0:
-                    scene = _flat(_scene(self.role, dev))
+                scene = sample_scene() if k % SCENE_PERIOD_TICKS == 0 else None
                 self.sink.push(now, row, scene)
             tk.done()
             done = k + 1
@@ -472,7 +471,7 @@ def _open_sink(role: str, args, station, device):
     if role == "slave":
         reg = np.asarray(station.registration)
         offsets = {"x_s": reg, "x_imp_s": reg, "kp_x_m": reg}
-    scene = [(name, len(pts)) for name, pts in _scene(role, device).items()]
+    scene = SceneSampler(role, device).layout
     sink = TelemetrySink(
         args.session, role, [*station.layout.fields, *LINK_FIELDS],
         recording_id=args.recording_id or str(uuid.uuid4()), connect=args.connect,
@@ -484,41 +483,53 @@ def _open_sink(role: str, args, station, device):
     return sink
 
 
-def _scene(role: str, device) -> dict[str, np.ndarray]:
-    """Line strips of the robot links (and the tissue surface) from the MuJoCo device [m]."""
-    model, data = getattr(device, "model", None), getattr(device, "data", None)
-    if model is None or data is None:
-        return {}
-    from sim.robots import MASTER, SLAVE
+class SceneSampler:
+    """The 3-D scene (line strips of the robot links and the tissue surface) from a MuJoCo device.
 
-    spec = MASTER if role == "console" else SLAVE
-    pts = _chain(model, data, spec.ee_site)
-    if role == "console":
-        return {"world/master": pts + MASTER_OFFSET}
-    out = {"world/slave": pts}
-    surface = getattr(device, "tissue_surface_x", None)
-    if surface is not None:
-        sx, y0 = surface(), float(data.site(spec.ee_site).xpos[1])
-        h = 0.04
-        out["world/tissue"] = np.array(
-            [[sx, y0 - h, -h], [sx, y0 + h, -h], [sx, y0 + h, h], [sx, y0 - h, h], [sx, y0 - h, -h]]
-        )
-    return out
+    The kinematic-tree walk and the name look-ups happen once here; a call copies the points by
+    precomputed indices into one flat buffer (a few µs on the control thread, where building the
+    scene by names cost about 150 µs every SCENE_PERIOD_TICKS). `layout` is (entity, points) per
+    strip, in the order of the flat buffer. A device without MuJoCo data has no scene.
+    """
 
+    def __init__(self, role: str, device) -> None:
+        from sim.robots import MASTER, SLAVE
 
-def _flat(strips: dict[str, np.ndarray]) -> np.ndarray | None:
-    return np.concatenate([p.ravel() for p in strips.values()]) if strips else None
+        self.model, self.data = getattr(device, "model", None), getattr(device, "data", None)
+        self.layout: list[tuple[str, int]] = []
+        if self.model is None or self.data is None:
+            return
+        spec = MASTER if role == "console" else SLAVE
+        self._site = self.model.site(spec.ee_site).id
+        bodies, b = [], int(self.model.site_bodyid[self._site])
+        while b > 0:
+            bodies.append(b)
+            b = int(self.model.body_parentid[b])
+        self._bodies = np.array(bodies[::-1], dtype=int)  # root to tip
+        self._xpos, self._site_xpos = self.data.xpos, self.data.site_xpos  # views (never move)
+        n_arm = len(bodies) + 1  # the bodies' origins, then the site
+        self._offset = MASTER_OFFSET if role == "console" else np.zeros(3)
+        self._surface = getattr(device, "tissue_surface_x", None) if role == "slave" else None
+        self.layout = [("world/master" if role == "console" else "world/slave", n_arm)]
+        if self._surface is not None:
+            self.layout.append(("world/tissue", 5))
+        self._flat = np.empty(3 * sum(n for _, n in self.layout))
+        self._arm = self._flat[: 3 * n_arm].reshape(n_arm, 3)
+        self._tissue = self._flat[3 * n_arm :].reshape(-1, 3)
 
-
-def _chain(model, data, site: str) -> np.ndarray:
-    """Points from the root body to the site along the kinematic tree (n, 3) [m]."""
-    sid = model.site(site).id
-    pts = [data.site_xpos[sid].copy()]
-    b = int(model.site_bodyid[sid])
-    while b > 0:
-        pts.append(data.xpos[b].copy())
-        b = int(model.body_parentid[b])
-    return np.array(pts[::-1])
+    def __call__(self) -> np.ndarray | None:
+        if not self.layout:
+            return None
+        arm = self._arm
+        arm[:-1] = self._xpos[self._bodies]
+        arm[-1] = self._site_xpos[self._site]
+        arm += self._offset
+        if self._surface is not None:
+            sx, y0, h = self._surface(), float(self._site_xpos[self._site, 1]), 0.04
+            self._tissue[:] = [
+                [sx, y0 - h, -h], [sx, y0 + h, -h], [sx, y0 + h, h], [sx, y0 - h, h], [sx, y0 - h, -h]
+            ]  # fmt: skip
+        return self._flat
 
 
 def _write_out(out: Path, role: str, result: dict, run: _Run | None) -> None:

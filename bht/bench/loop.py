@@ -454,16 +454,17 @@ def _summary_us(seconds: np.ndarray) -> dict[str, float]:
 
 def _time_sink(role, args, station, device, row, n: int) -> tuple[dict, str]:
     """The logging block of bht.stations._Run.loop (row copy, scene, TelemetrySink.push)."""
-    from bht.stations import SCENE_PERIOD_TICKS, _flat, _open_sink, _scene
+    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler, _open_sink
 
     sink = _open_sink(role, args, station, device)
+    sample_scene = SceneSampler(role, device)
     buf = np.empty_like(row)
     nst = station.layout.width
 
     def tick(k: int, now: float) -> None:
         buf[:nst] = row[:nst]
         buf[nst:] = row[nst:]
-        scene = _flat(_scene(role, device)) if k % SCENE_PERIOD_TICKS == 0 else None
+        scene = sample_scene() if k % SCENE_PERIOD_TICKS == 0 else None
         sink.push(now, buf, scene)
 
     try:
@@ -503,9 +504,13 @@ def _log_scene(rec, role: str, device) -> None:
     """The 3-D scene as the logger process logs it (bht.rerun_sink._Logger._send_scene)."""
     import rerun as rr
 
-    from bht.stations import _scene
+    from bht.stations import SceneSampler
 
-    for name, pts in _scene(role, device).items():
+    sampler = SceneSampler(role, device)  # built per call, as the name look-ups were before
+    flat, i = sampler(), 0
+    for name, n_pts in sampler.layout:
+        pts = flat[i : i + 3 * n_pts].reshape(n_pts, 3)
+        i += 3 * n_pts
         rec.log(f"bht/bench/{name}", rr.LineStrips3D([pts], radii=0.004))
         rec.log(f"bht/bench/{name}/joints", rr.Points3D(pts, radii=0.007))
 
