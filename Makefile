@@ -27,7 +27,8 @@ test: $(STAMP) sysdeps
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP)
-	$(PY) scripts/bench_step.py
+	mkdir -p $(OUT)
+	$(VENV)/bin/bht bench --out $(OUT)/bench.json --docs docs/benchmarks.md
 
 experiments: $(STAMP)
 	for s in table1 table2 slave-sluggish master-soft dfr; do $(VENV)/bin/bht experiment $$s --out $(OUT)/$$s; done

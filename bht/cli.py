@@ -40,6 +40,12 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
     table["viewer"] = ("start the Rerun viewer on loopback", demo.add_viewer_arguments)
     table["router"] = ("run a Zenoh router session (multi-host)", demo.add_router_arguments)
     from bht import operator
+    from bht.bench import cli as bench
+
+    table["bench"] = (
+        "measure step cost, DOF growth, transport, loop, recording, lockstep",
+        bench.add_arguments,
+    )
 
     table["operator"] = (
         "send engage / clutch / reset to a running station",

@@ -1,0 +1,318 @@
+"""`bht bench [--quick] [--out FILE.json] [--docs FILE.md] [--only SECTION,...]`.
+
+Runs the benchmarks of docs/benchmarks.md in one invocation (so baselines and ratios share the
+machine's state), prints a table, writes the JSON and, with --docs, regenerates the table between
+the markers of docs/benchmarks.md. Progress goes to stderr. Ctrl-C stops cleanly: every child
+process is stopped by the section that started it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from common.errors import BhtError
+
+SECTIONS = ("step", "dof", "transport", "loop", "recording", "lockstep")
+BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+
+# (quick, full) sizes per section; quick keeps the whole command under a minute
+SIZES = {
+    "step": ((4.0, 2), (20.0, 5)),  # lockstep seconds of table1, runs
+    "dof": ((2000, 2), (10000, 5)),  # steps, runs
+    "lockstep": ((5.0, 2), (40.0, 3)),  # simulated seconds, runs
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+    p.add_argument("--quick", action="store_true", help="short runs: the whole bench in < 1 min")
+    p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument(
+        "--docs", type=Path, default=None, help="regenerate the table in this benchmarks.md"
+    )
+    p.add_argument(
+        "--only",
+        default=",".join(SECTIONS),
+        help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    return run
+
+
+def _sections(spec: str) -> list[str]:
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    bad = [s for s in names if s not in SECTIONS]
+    if bad or not names:
+        raise BhtError(
+            f"--only: unknown section {bad[0] if bad else spec!r}; valid: {', '.join(SECTIONS)}"
+        )
+    return [s for s in SECTIONS if s in names]  # documented order
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip() or None  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {
+        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "commit": commit,
+        "loadavg_start": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    sections = _sections(args.only)
+    for path in (args.out, args.docs):
+        if path is not None and not path.parent.exists():
+            raise BhtError(f"{path}: folder {path.parent} does not exist")
+    if args.docs is not None:
+        _check_markers(args.docs)
+    say = (
+        (lambda m: None)
+        if args.quiet
+        else (lambda m: print(f"[bench] {m}", file=sys.stderr, flush=True))
+    )
+    q = 0 if args.quick else 1
+    res: dict[str, Any] = {"mode": "quick" if args.quick else "full", "machine": machine()}
+    t_start = time.monotonic()
+    from bht.bench import compute
+
+    for name in sections:
+        t0 = time.monotonic()
+        say(f"{name} ...")
+        if name == "step":
+            res["control_step"] = compute.station_steps(*SIZES["step"][q], progress=say)
+        elif name == "dof":
+            res["dof_growth"] = compute.dof_growth(*SIZES["dof"][q], progress=say)
+        elif name == "transport":
+            from bht.bench import transport
+
+            res["transport"] = transport.run(args.quick, say)
+        elif name == "loop":
+            from bht.bench import loop
+
+            res["realtime_loop"] = loop.run_loop(args.quick, say)
+        elif name == "recording":
+            from bht.bench import loop
+
+            res["recording"] = loop.run_recording(
+                args.quick, say, loop_result=res.get("realtime_loop")
+            )
+        elif name == "lockstep":
+            res["lockstep"] = compute.lockstep_speed(*SIZES["lockstep"][q], progress=say)
+        say(f"{name} done in {time.monotonic() - t0:.0f} s")
+    res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    res["wall_s"] = round(time.monotonic() - t_start, 1)
+    text = format_table(res)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(json.dumps(res, indent=2) + "\n")
+        say(f"wrote {args.out}")
+    if args.docs is not None:
+        write_docs(args.docs, res, text)
+        say(f"updated {args.docs}")
+    return 0
+
+
+# ---- presentation -------------------------------------------------------------------------------
+def _m(d: dict | None, key: str, unit: str = "", digits: int = 1) -> str:
+    """'median [min-max]' of a spread entry, or '-' when absent."""
+    if not d or key not in d or not isinstance(d[key], dict):
+        return "-"
+    s = d[key]
+    f = f"{{:.{digits}f}}"
+    return f"{f.format(s['median'])}{unit} [{f.format(s['min'])}-{f.format(s['max'])}]"
+
+
+def _ok(flag: Any) -> str:
+    return "met" if flag is True else ("**not met**" if flag is False else "-")
+
+
+def format_table(res: dict) -> str:
+    """Markdown table of the headline figures: figure, median [min-max], target, verdict."""
+    rows: list[tuple[str, str, str, str]] = []
+    cs = res.get("control_step")
+    if cs:
+        for role, label in (("console", "3-DOF master (console)"), ("slave", "2-DOF slave")):
+            rows.append((f"control step {label}, p50 µs", _m(cs[role], "p50_us"), "", ""))
+            rows.append(
+                (
+                    f"control step {label}, p99 µs",
+                    _m(cs[role], "p99_us"),
+                    "≤ 150",
+                    _ok(cs[role]["p99_us"]["median"] <= 150),
+                )
+            )
+    dg = res.get("dof_growth")
+    if dg:
+        for k in ("2dof", "3dof", "6dof", "7dof"):
+            rows.append((f"BRAIC step {k[0]}-DOF, p50 µs", _m(dg[k], "p50_us"), "", ""))
+        rows.append(
+            (
+                "7-DOF / 3-DOF step cost",
+                _m(dg, "ratio_7dof_to_3dof_p50", "×", 2),
+                "≤ 3×",
+                _ok(dg["target_met"]),
+            )
+        )
+    tr = res.get("transport")
+    if tr:
+        names = {
+            "zenoh_peer": "Zenoh peer (stations' path)",
+            "zenoh_router": "Zenoh via router",
+            "udp": "raw UDP",
+            "zmq": "ZeroMQ PUB/SUB",
+        }
+        for p, label in names.items():
+            if p in tr.get("paths", {}):
+                d = tr["paths"][p]
+                rows.append(
+                    (
+                        f"one-way latency {label}, p50 / p99 µs",
+                        f"{_m(d, 'p50_us', digits=0)} / {_m(d, 'p99_us', digits=0)}",
+                        "",
+                        "",
+                    )
+                )
+        for p, label in (
+            ("zenoh_peer", "Zenoh peer"),
+            ("zenoh_router", "Zenoh via router"),
+            ("zmq", "ZeroMQ"),
+        ):
+            if p in tr.get("ratio_to_udp_p50", {}):
+                target = (
+                    ("≤ 2×", _ok(tr.get("target_zenoh_p50_le_2x_udp")))
+                    if p == "zenoh_peer"
+                    else ("", "")
+                )
+                rows.append(
+                    (f"p50 ratio {label} / UDP", _m(tr["ratio_to_udp_p50"], p, "×", 2), *target)
+                )
+    lp = res.get("realtime_loop")
+    if lp:
+        for role in ("console", "slave"):
+            pooled = lp["stations"][role]["pooled"]
+            miss, jit = pooled["miss_fraction"], pooled["period_jitter_p99_us"]
+            label = f"1 kHz loop {role} ({lp['runs']} × {lp['duration_s']:g} s)"
+            rows.append((f"{label}: deadline misses %", _pct(miss), "≤ 0.5 %", _ok(miss <= 0.005)))
+            rows.append(
+                (
+                    f"{label}: period jitter p50 / p99 µs",
+                    f"{_num(pooled['period_jitter_p50_us'])} / {_num(jit)}",
+                    "p99 ≤ 300",
+                    _ok(jit <= 300.0),
+                )
+            )
+    rc = res.get("recording")
+    if rc:
+        for role in ("console", "slave"):
+            pt = rc["per_tick"][role]
+            rows.append(
+                (
+                    f"Rerun logging per tick {role} (station sink), p50 / p99 µs",
+                    f"{_m(pt['sink'], 'p50_us')} / {_m(pt['sink'], 'p99_us')}",
+                    "",
+                    "",
+                )
+            )
+            rows.append(
+                (
+                    "  the same by rr.log on the control thread, p50 µs",
+                    _m(pt["rr_log"], "p50_us", digits=0),
+                    "",
+                    "",
+                )
+            )
+        size = rc["size"]
+        rows.append(
+            (
+                "recording size, MB/min (both stations, as written)",
+                _m(size, "total_mb_per_min"),
+                "",
+                "",
+            )
+        )
+        if "merged_optimized_mb_per_min" in size:
+            rows.append(
+                (
+                    "recording size, MB/min (merged and optimised, as bht demo keeps it)",
+                    _m(size, "merged_optimized_mb_per_min"),
+                    "",
+                    "",
+                )
+            )
+    ls = res.get("lockstep")
+    if ls:
+        rows.append(
+            (
+                f"lockstep realtime factor, table1 {ls['duration_s']:g} s",
+                _m(ls, "realtime_factor", "×", 2),
+                "≥ 10× (stretch 20×)",
+                _ok(ls["target_met"]),
+            )
+        )
+        rows.append(("lockstep µs per 1 ms tick", _m(ls, "us_per_tick"), "≤ 100", ""))
+    m = res["machine"]
+    head = (
+        f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}, "
+        f"commit {m['commit']}, load average {m['loadavg_start'][0]:.2f} at start and "
+        f"{m.get('loadavg_end', ['?'])[0]} at end; `bht bench{' --quick' if res['mode'] == 'quick' else ''}`, "
+        f"{res.get('wall_s', 0):.0f} s. Each figure: median [min-max] over repeated runs.\n\n"
+    )
+    lines = ["| figure | median [min-max] | target | verdict |", "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    return head + "\n".join(lines) + "\n"
+
+
+def _num(x: Any) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
+def _pct(x: Any) -> str:
+    return "-" if x is None else f"{100 * x:.2f}"
+
+
+def _le(x: Any, lim: float) -> bool | None:
+    return None if x is None else x <= lim
+
+
+def _check_markers(path: Path) -> None:
+    if not path.exists():
+        raise BhtError(
+            f"{path}: no such file (--docs regenerates the table inside an existing file)"
+        )
+    text = path.read_text()
+    if BEGIN not in text or END not in text:
+        raise BhtError(f"{path}: needs the markers {BEGIN} and {END} around the table")
+
+
+def write_docs(path: Path, res: dict, table: str) -> None:
+    text = path.read_text()
+    a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
+    path.write_text(text[:a] + "\n" + table + "\n" + text[b:])

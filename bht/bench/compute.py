@@ -1,0 +1,202 @@
+"""CPU-bound benchmarks of issue 6: control step per station, growth with DOF, lockstep speed.
+
+* **Control step** (item 1): `ConsoleStation.step` and `SlaveStation.step` (dynamics, regressor,
+  impedance model, BRAIC law, adaptation, safety layer, telemetry row) timed with perf_counter
+  inside a lockstep table1 run, so every step sees the inputs it sees in the experiment (free
+  motion, contact, the beating heart). p50 and p99 per run; spread over runs.
+* **Growth with DOF** (item 2): the bare `Braic.step` on the 2-DOF slave, 3-DOF master and the
+  6- and 7-DOF arms of sim/models, on a slowly moving state, µs per step, and the 7/3-DOF ratio
+  per run.
+* **Lockstep** (item 5): `sim.lockstep.run` realtime factor for table1 (simulated s per wall s),
+  with the CPU time per tick split into its parts (thread CPU clock, so time the process spends
+  descheduled on a loaded machine is left out of the split).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from bht.bench.stats import over_runs, percentiles_us, spread
+
+Progress = Callable[[str], None] | None
+
+
+def _say(progress: Progress, msg: str) -> None:
+    if progress is not None:
+        progress(msg)
+
+
+# ---- 1. control step per station ---------------------------------------------------------------
+def station_steps(duration_s: float, runs: int, progress: Progress = None) -> dict:
+    """p50/p99 [µs] of each station's step within lockstep table1 runs of duration_s."""
+    from sim.lockstep import InProcessLink
+    from sim.scenario import build_console, build_slave, load_config
+
+    cfg = load_config("table1", [f"duration_s={duration_s}"])
+    n = int(round(cfg.duration_s / cfg.dt))
+    skip = min(1000, n // 10)  # the first second: caches and allocator warm up
+    per_run: dict[str, list[dict[str, float]]] = {"console": [], "slave": []}
+    clock = time.perf_counter
+    for r in range(runs):
+        _say(progress, f"control step: run {r + 1}/{runs} ({duration_s:g} s of table1)")
+        console, mdev = build_console(cfg)
+        slave, sdev = build_slave(cfg)
+        to_s, to_c = InProcessLink(1), InProcessLink(1)
+        tc, ts = np.empty(n), np.empty(n)
+        for i in range(n):
+            t = i * cfg.dt
+            rm, rs = mdev.read(), sdev.read()
+            t0 = clock()
+            tau_m, ms, _ = console.step(t, rm, to_c.receive(i))
+            t1 = clock()
+            tau_s, ss, _ = slave.step(t, rs, to_s.receive(i))
+            t2 = clock()
+            tc[i], ts[i] = t1 - t0, t2 - t1
+            to_s.send(i, ms)
+            to_c.send(i, ss)
+            mdev.write(tau_m)
+            sdev.write(tau_s)
+        per_run["console"].append(percentiles_us(tc[skip:]))
+        per_run["slave"].append(percentiles_us(ts[skip:]))
+    target = 150.0
+    out: dict[str, Any] = {"steps_per_run": n - skip, "runs": runs}
+    for role, rs_ in per_run.items():
+        out[role] = over_runs(rs_, 1)
+    out["target_p99_us"] = target
+    out["target_met"] = all(out[r]["p99_us"]["median"] <= target for r in per_run)
+    return out
+
+
+# ---- 2. growth with DOF ------------------------------------------------------------------------
+def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
+    """µs per bare BRAIC step on 2-, 3-, 6- and 7-DOF arms; 7-DOF / 3-DOF ratio per run."""
+    from common.braic import Braic
+    from common.config import PRESETS
+    from common.dynamics import RobotDynamics
+    from common.impedance import ImpedanceOutput
+    from sim.robots import ARM6, ARM7, MASTER, SLAVE
+
+    specs = {"2dof": SLAVE, "3dof": MASTER, "6dof": ARM6, "7dof": ARM7}
+    ctrls = {}
+    for name, spec in specs.items():
+        dyn = RobotDynamics.from_mjcf(spec.mjcf, spec.ee_site, spec.task_axes, damping=0.05)
+        ctrl = Braic(dyn, PRESETS["table1"].slave.gains, 1e-3, "slave")
+        ctrls[name] = (dyn, ctrl, np.array(spec.home_qpos))
+    per_run: dict[str, list[dict[str, float]]] = {name: [] for name in specs}
+    ratios = []
+    clock = time.perf_counter
+    for r in range(runs):
+        _say(progress, f"DOF growth: run {r + 1}/{runs}")
+        p50 = {}
+        for name, (dyn, ctrl, q0) in ctrls.items():
+            st = ctrl.initial_state(dyn.parameters())
+            x0 = dyn.task_position(q0)
+            ref = ImpedanceOutput(x=x0, v=np.zeros(dyn.k), a=np.zeros(dyn.k))
+            w = np.linspace(1.0, 2.0, dyn.n)  # each joint swings at its own rate, 2 mrad
+            times = np.empty(steps)
+            for i in range(steps):
+                s = 1e-3 * i
+                q = q0 + 2e-3 * np.sin(w * s)
+                v = 2e-3 * w * np.cos(w * s)
+                t0 = clock()
+                st, _ = ctrl.step(st, q, v, ref, np.zeros(dyn.k))
+                times[i] = clock() - t0
+            pr = percentiles_us(times[steps // 10 :])
+            per_run[name].append(pr)
+            p50[name] = pr["p50_us"]
+        ratios.append(p50["7dof"] / p50["3dof"])
+    out: dict[str, Any] = {name: over_runs(v, 1) for name, v in per_run.items()}
+    out["ratio_7dof_to_3dof_p50"] = spread(ratios)
+    out["target_ratio"] = 3.0
+    out["target_met"] = out["ratio_7dof_to_3dof_p50"]["median"] <= 3.0
+    out["steps_per_run"], out["runs"] = steps, runs
+    return out
+
+
+# ---- 5. lockstep simulation --------------------------------------------------------------------
+def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> dict:
+    """Realtime factor of sim.lockstep.run(table1) per run, and one split of its CPU per tick."""
+    from sim import lockstep
+    from sim.scenario import load_config
+
+    cfg = load_config("table1", [f"duration_s={duration_s}"])
+    rtf = []
+    for r in range(runs):
+        _say(progress, f"lockstep: run {r + 1}/{runs} (table1, {duration_s:g} s)")
+        rtf.append(lockstep.run(cfg).realtime_factor)
+    ticks = round(cfg.duration_s / cfg.dt)
+    med = spread(rtf)
+    _say(progress, "lockstep: split of one run")
+    return {
+        "scenario": "table1",
+        "duration_s": cfg.duration_s,
+        "runs": runs,
+        "realtime_factor": med,
+        "us_per_tick": spread([1e6 * cfg.duration_s / f / ticks for f in rtf], 1),
+        "target": 10.0,
+        "stretch": 20.0,
+        "target_met": med["median"] >= 10.0,
+        "split_cpu_us_per_tick": lockstep_split(cfg),
+    }
+
+
+def lockstep_split(cfg) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """Thread-CPU µs per tick of each part of a lockstep tick (the parts are wrapped in timers,
+    which add about 1 µs per call; 'total' is the unwrapped-equivalent sum)."""
+    from sim import lockstep
+    from sim.scenario import build_console, build_slave
+
+    acc: defaultdict[str, float] = defaultdict(float)
+    clock = time.thread_time
+
+    def timed(obj: Any, name: str, key: str) -> None:
+        f = getattr(obj, name)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t0 = clock()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                acc[key] += clock() - t0
+
+        setattr(obj, name, wrapper)
+
+    def console(c):  # type: ignore[no-untyped-def]
+        station, dev = build_console(c)
+        timed(station, "step", "console.step")
+        timed(station.impedance, "step", "console.step/impedance")
+        timed(station.braic, "step", "console.step/braic")
+        timed(dev, "read", "master.read")
+        timed(dev, "write", "master.write")
+        timed(dev.surgeon, "step", "master.write/surgeon")
+        return station, dev
+
+    def slave(c):  # type: ignore[no-untyped-def]
+        station, dev = build_slave(c)
+        timed(station, "step", "slave.step")
+        timed(station.impedance, "step", "slave.step/impedance")
+        timed(station.braic, "step", "slave.step/braic")
+        timed(dev, "read", "slave.read")
+        timed(dev, "write", "slave.write")
+        timed(dev.heart, "state", "slave.write/heart")
+        return station, dev
+
+    saved = lockstep.build_console, lockstep.build_slave
+    lockstep.build_console, lockstep.build_slave = console, slave  # type: ignore[assignment]
+    try:
+        c0 = clock()
+        lockstep.run(cfg)
+        total = clock() - c0
+    finally:
+        lockstep.build_console, lockstep.build_slave = saved
+    ticks = round(cfg.duration_s / cfg.dt)
+    out = {k: round(1e6 * v / ticks, 1) for k, v in acc.items()}
+    top = sum(v for k, v in acc.items() if "/" not in k)
+    out["loop_rest"] = round(1e6 * (total - top) / ticks, 1)
+    out["total"] = round(1e6 * total / ticks, 1)
+    return out

@@ -1,0 +1,96 @@
+"""`bht bench`: the CPU benchmarks on tiny sizes, checked against independent facts (a ratio is the
+ratio of the figures it names, a realtime factor matches the wall clock around the run, every
+figure's min <= median <= max), the table and docs regeneration, and one-line errors."""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from bht.bench import cli, compute
+
+
+def _spread_ok(s: dict) -> bool:
+    return s["min"] <= s["median"] <= s["max"]
+
+
+def test_station_steps_report_both_stations_with_ordered_percentiles():
+    r = compute.station_steps(0.6, 2)
+    for role in ("console", "slave"):
+        assert _spread_ok(r[role]["p50_us"]) and _spread_ok(r[role]["p99_us"])
+        assert 0 < r[role]["p50_us"]["median"] <= r[role]["p99_us"]["median"]
+    assert r["steps_per_run"] == 600 - 60
+
+
+def test_dof_growth_ratio_is_the_ratio_of_its_figures():
+    r = compute.dof_growth(300, 1)
+    ratio = r["ratio_7dof_to_3dof_p50"]["median"]
+    assert ratio == pytest.approx(
+        r["7dof"]["p50_us"]["median"] / r["3dof"]["p50_us"]["median"], rel=0.02
+    )
+    assert r["target_met"] == (ratio <= 3.0)
+
+
+def test_lockstep_speed_matches_the_wall_clock():
+    t0 = time.perf_counter()
+    r = compute.lockstep_speed(0.5, 1)
+    wall = time.perf_counter() - t0  # includes the split run and the set-up: an upper bound
+    assert 0.5 / wall <= r["realtime_factor"]["median"]
+    split = r["split_cpu_us_per_tick"]
+    parts = (
+        "console.step",
+        "slave.step",
+        "master.read",
+        "master.write",
+        "slave.read",
+        "slave.write",
+    )
+    assert split["total"] == pytest.approx(
+        sum(split[p] for p in parts) + split["loop_rest"], abs=0.5
+    )
+
+
+def test_table_and_docs_regeneration(tmp_path):
+    res = {"mode": "quick", "machine": cli.machine(), "lockstep": compute.lockstep_speed(0.3, 1)}
+    res["machine"]["loadavg_end"] = [1.0, 1.0, 1.0]
+    text = cli.format_table(res)
+    assert "lockstep realtime factor" in text and res["machine"]["date"] in text
+    doc = tmp_path / "b.md"
+    doc.write_text(f"intro\n{cli.BEGIN}\nold\n{cli.END}\nkeys\n")
+    cli.write_docs(doc, res, text)
+    out = doc.read_text()
+    assert out.startswith("intro\n") and out.endswith(f"{cli.END}\nkeys\n") and "old" not in out
+    assert text in out
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--only", "steps"], ["--only", "steps", "valid: step, dof"]),
+        (["--docs", "/nonexistent/x.md"], ["/nonexistent"]),
+    ],
+)
+def test_bad_arguments_give_one_line_errors(argv, words, tmp_path):
+    p = subprocess.run(
+        [sys.executable, "-m", "bht.cli", "bench", *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode != 0
+    err = p.stderr.strip()
+    assert len(err.splitlines()) == 1 and all(w in err for w in words), err
+
+
+def test_docs_without_markers_is_refused_before_running(tmp_path):
+    doc = tmp_path / "b.md"
+    doc.write_text("no markers\n")
+    t0 = time.monotonic()
+    p = subprocess.run(
+        [sys.executable, "-m", "bht.cli", "bench", "--docs", str(doc)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode != 0 and "markers" in p.stderr and time.monotonic() - t0 < 30
