@@ -7,6 +7,7 @@ ExperimentConfig; any key can be overridden with `--set dotted.key=value`.
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -150,9 +151,15 @@ SCENARIOS["table2"]["slave"]["impedance"]["c"] = 2 * 0.7 * (0.011 * 100.0) ** 0.
 
 
 def _merge(base: dict, extra: dict) -> dict:
-    out = dict(base)
+    """A new nested dict: base updated by extra. Nothing of either is shared with the result, so
+    writing an override into it cannot change SCENARIOS (it once did, leaking into later loads)."""
+    out = copy.deepcopy(base)
     for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = (
+            _merge(out[k], v)
+            if isinstance(v, dict) and isinstance(out.get(k), dict)
+            else copy.deepcopy(v)
+        )
     return out
 
 

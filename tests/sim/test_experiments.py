@@ -244,3 +244,14 @@ def test_design_file_is_accepted(tmp_path):
     cfg = load_config(str(toml), ["duration_s=1"])
     assert cfg.slave.impedance.k == (100.0,)
     assert cfg.master.impedance.m[0] == pytest.approx(4.0 / (2 * math.pi * 60 / 60 / 10) ** 2)
+
+
+def test_an_override_does_not_leak_into_later_loads():
+    """load_config once wrote overrides into the SCENARIOS table itself (a shallow merge), so a
+    test that changed a gain changed it for every later load in the same process."""
+    before = load_config("table1").model_dump()
+    changed = load_config(
+        "table1", ["slave.gains.adaptation.gamma=30", "heart.rate_bpm=90", "tissue.stiffness=500"]
+    )
+    assert changed.heart.rate_bpm == 90 and changed.tissue.stiffness == 500
+    assert load_config("table1").model_dump() == before
