@@ -199,9 +199,17 @@ class Bilateral(Frozen):
 # ---------------------------------------------------------------------------------------------
 # robust_gain_max keeps the boundary layer of tanh discrete-time stable on the light arm alone
 # (a damper c on mass m sampled at dt needs c dt < 2 m): the master handle weighs ~13 g along x
-# without the hand (no motor armature modelled), the slave tip ~0.3 kg. See docs/gains.md.
+# without the hand (no motor armature modelled; limit 26 N s/m), the slave tip 0.123 kg in its
+# light direction (limit 246 N s/m). The slave's gamma lets mu_hat reach its cap within a run, and
+# its dead-zone sits above the force-noise floor of eps (0.28 mm/s). See docs/gains.md.
 MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=15.0)
-SLAVE_GAINS = Gains(eta1=60.0, eta2=900.0, eta3=60.0, robust_gain_max=100.0)
+SLAVE_GAINS = Gains(
+    eta1=60.0,
+    eta2=900.0,
+    eta3=60.0,
+    robust_gain_max=120.0,
+    adaptation=Adaptation(gamma=10.0, dead_zone=5e-4),
+)
 
 _TABLE1_MASTER = Impedance.scalar(16.0, 11.2, 4.0)
 _TABLE1_SLAVE = Impedance.scalar(0.04, 2.8, 100.0)

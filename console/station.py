@@ -192,7 +192,7 @@ class ConsoleStation:
         """
         h = self.safety.workspace_half
         e = self.imp_state.e.tolist()
-        if all(-h <= x <= h for x in e):
+        if -h <= min(e) and max(e) <= h:  # (a NaN state faults on the torque check instead)
             return
         ed, a = self.imp_state.e_dot.tolist(), self.imp_out.a.tolist()
         for j, x in enumerate(e):

@@ -80,9 +80,11 @@ def test_dfr_fails_manual_compensation(runs):
 def test_sliding_surfaces_converge_and_gains_stay_bounded(runs, name):
     r, m = runs[name]
     first_s = eps_rms_window(r.slave, SL, "eps_s", 0.0, 1.0)
-    # converges to the tanh boundary layer around tremor, friction and disturbance (measured on
-    # table1: slave 9.1 -> 2.5 mm/s, master 4.4 -> 2.0 mm/s); the 10x needs a true sgn
-    assert m["eps_slave_rms_final"] <= first_s / 2.0
+    # eps settles on the floor d / K of the tanh boundary layer (K = M_x eta3 + slope mu_hat, capped
+    # by robust_gain_max for discrete-time stability; docs/gains.md). Measured, first second ->
+    # final: slave 7.3 -> 1.5 mm/s (table1) ... 7.5 -> 0.6 (slave-sluggish), 5-13x; master
+    # 4.4 -> 2.0 mm/s, 2.1-2.3x (its cap, 15 N s/m on a 13 g handle, bounds K). Not the 10x.
+    assert m["eps_slave_rms_final"] <= first_s / 4.0
     if name != "dfr":
         first_m = eps_rms_window(r.console, CL, "eps_m", 0.0, 1.0)
         assert m["eps_master_rms_final"] <= first_m / 2.0
