@@ -166,26 +166,28 @@ def lockstep_split(cfg) -> dict[str, float]:  # type: ignore[no-untyped-def]
 
         setattr(obj, name, wrapper)
 
-    def console(c):  # type: ignore[no-untyped-def]
-        station, dev = build_console(c)
-        timed(station, "step", "console.step")
-        timed(station.impedance, "step", "console.step/impedance")
-        timed(station.braic, "step", "console.step/braic")
-        timed(dev, "read", "master.read")
-        timed(dev, "write", "master.write")
-        timed(dev.surgeon, "step", "master.write/surgeon")
-        return station, dev
+    parts = {  # station: its parts; device: its parts (key prefix, attribute path)
+        "console": (("impedance", "braic"), "master", (("surgeon", "step"),)),
+        "slave": (("impedance", "braic"), "slave", (("heart", "state"),)),
+    }
 
-    def slave(c):  # type: ignore[no-untyped-def]
-        station, dev = build_slave(c)
-        timed(station, "step", "slave.step")
-        timed(station.impedance, "step", "slave.step/impedance")
-        timed(station.braic, "step", "slave.step/braic")
-        timed(dev, "read", "slave.read")
-        timed(dev, "write", "slave.write")
-        timed(dev.heart, "state", "slave.write/heart")
-        return station, dev
+    def instrumented(build, role: str):  # type: ignore[no-untyped-def]
+        inner, dev_name, dev_parts = parts[role]
 
+        def make(c):  # type: ignore[no-untyped-def]
+            station, dev = build(c)
+            timed(station, "step", f"{role}.step")
+            for attr in inner:
+                timed(getattr(station, attr), "step", f"{role}.step/{attr}")
+            timed(dev, "read", f"{dev_name}.read")
+            timed(dev, "write", f"{dev_name}.write")
+            for attr, method in dev_parts:
+                timed(getattr(dev, attr), method, f"{dev_name}.write/{attr}")
+            return station, dev
+
+        return make
+
+    console, slave = instrumented(build_console, "console"), instrumented(build_slave, "slave")
     saved = lockstep.build_console, lockstep.build_slave
     lockstep.build_console, lockstep.build_slave = console, slave  # type: ignore[assignment]
     try:
