@@ -535,10 +535,23 @@ ROUTER_DEFAULT = {
 }
 
 
+ROUTER_RT_PRIORITY = 10  # the stations' default --rt-priority
+
+
 def run_router(args: argparse.Namespace) -> int:
-    """A Zenoh router session opened from Python (mode router), until SIGINT/SIGTERM."""
+    """A Zenoh router session opened from Python (mode router), until SIGINT/SIGTERM.
+
+    The process gets the stations' real-time treatment before Zenoh starts its threads (they
+    inherit it): SCHED_FIFO at the stations' priority where permitted (`raise_thread_priority`),
+    1 µs timer slack. Measured on this 2-core VM, console -> router -> slave at 1 kHz (stations
+    SCHED_FIFO, 4 x 3000 messages, same run): with 2 / 4 CPU-bound processes beside them the p99
+    fell from 1.3 / 2.2 ms to 0.40 / 0.38 ms (the router no longer waits behind the load), idle
+    from 0.82 to 0.66 ms; the p50 rose by 13-25 % (an RT thread woken by an RT thread of the same
+    priority is placed on the other CPU, a costly cross-vCPU wake-up here).
+    """
     import zenoh
 
+    from bht.realtime import raise_thread_priority, tune_process_for_realtime
     from common.errors import ConfigError
 
     stop = threading.Event()
@@ -560,10 +573,13 @@ def run_router(args: argparse.Namespace) -> int:
         cfg.insert_json5("mode", '"router"')
     except zenoh.ZError as exc:
         raise ConfigError(f"zenoh router config: {exc}") from None
+    tune_process_for_realtime()
+    rt = raise_thread_priority(getattr(args, "rt_priority", ROUTER_RT_PRIORITY))
     session = zenoh.open(cfg)
     try:
         print(
-            f"bht router: zid {session.zid()}, listening on {cfg.get_json('listen/endpoints')}",
+            f"bht router: zid {session.zid()}, listening on {cfg.get_json('listen/endpoints')}"
+            f", {rt}",
             file=sys.stderr,
             flush=True,
         )

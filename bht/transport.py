@@ -5,6 +5,14 @@ scouting off and explicit endpoints (the console listens on tcp/127.0.0.1:7450, 
 on :7451 and connects to the console), `transport/unicast/lowlatency: true` with QoS off,
 express puts, a 1 s link lease so a hung peer is noticed in about 0.75 s.
 
+Zenoh's receive runtime runs one worker thread instead of two (``ZENOH_RUNTIME`` default
+`ZENOH_RUNTIME_DEFAULT`, set when a station opens its session unless the environment already
+sets ``ZENOH_RUNTIME``): with two, a received sample woke the idle sibling worker too (eventfd
+writes and cross-CPU wake-ups in a perf profile of the receiver); with one the one-way latency
+p50 was 5-9 % lower in 4 of 4 same-run comparisons on this 2-core machine, and 152 -> 140 µs in
+`bht.bench.transport` (3000 messages x 4, two runs each). A killed peer is still seen gone at
+once (its liveliness token's DELETE arrived 3 ms after SIGKILL, as with two threads).
+
 A subscriber's callback runs on Zenoh's receive thread: it only stores the raw payload with its
 receive time (`Mailbox`); the control thread takes the latest one each tick and decodes it there.
 A newer message overwrites an unread older one (latest value wins; the overwritten ones are
@@ -14,6 +22,7 @@ counted, never queued).
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -25,6 +34,8 @@ from common import wire
 from common.errors import ConfigError
 
 DEFAULT_PORTS = {"console": 7450, "slave": 7451}
+# Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
+ZENOH_RUNTIME_DEFAULT = "(rx: (worker_threads: 1))"
 PEER_OF = {"console": "slave", "slave": "console"}
 
 
@@ -154,6 +165,7 @@ class StationTransport:
         self._keep: list = []
 
     def open(self) -> StationTransport:
+        os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)  # before Zenoh's runtimes
         s = self._session = zenoh.open(self.config)
         own, peer = self.role, self.peer
         sample_key = {"console": wire.key_master, "slave": wire.key_slave}

@@ -8,9 +8,10 @@ send|recv --path P``), all started in one invocation so the ratios compare like 
   peer configs of `make_config` (lowlatency, QoS off, express puts, a callback subscriber on
   Zenoh's receive thread storing into a `Mailbox`); the sender is the console, the receiver the
   slave, on free loopback ports;
-* ``zenoh_router``: the same through a real ``bht router`` process (its built-in config), both
-  ends clients with deploy/zenoh/console-via-router.json5 and slave-via-router.json5 (queued
-  transport, QoS on), as the project deploys a router (console -> router -> slave);
+* ``zenoh_router``: the same through a real ``bht router`` process (its built-in config, and
+  SCHED_FIFO like the stations), both ends clients with deploy/zenoh/console-via-router.json5
+  and slave-via-router.json5 (queued transport, QoS on), as the project deploys a router
+  (console -> router -> slave);
 * ``udp``: a plain AF_INET datagram socket on 127.0.0.1, blocking ``recv`` on a receive thread:
   the floor for Python here;
 * ``zmq``: a pyzmq PUB (sender) / SUB (receiver) pair over tcp://127.0.0.1, blocking ``recv``
@@ -38,6 +39,11 @@ One repeat sends, per path, a warm-up (discarded: Zenoh's routes and ZeroMQ's su
 settle) then ``messages`` measured samples; the paths take turns (the order rotates each repeat)
 so slow drifts of the machine's load hit all of them. A figure is the median over repeats with
 its min and max (`bht.bench.stats`); a ratio to UDP is taken per repeat, then spread.
+
+What ran is recorded with the figures: per path ``settings`` (the receiver's RT policy; for
+Zenoh the session's effective `SETTING_KEYS`, its endpoints, the sample publisher's express /
+congestion control / priority and the subscriber handler; for the router path also the
+router's config and RT policy) and the top-level ``zenoh_version``.
 
 Parent <-> child protocol (lines on the child's stdin / stdout): the child prints ``ready
 [PORT]``; ``arm FIRST N`` -> ``armed`` (the receiver keeps seqs FIRST..FIRST+N-1); ``send FIRST N
@@ -158,13 +164,15 @@ def _serve(handle: Callable[[list[str]], str | None]) -> None:
             _say(reply)
 
 
-def _receiver(rec: Recorder) -> Callable[[list[str]], str | None]:
+def _receiver(rec: Recorder, settings: dict | None = None) -> Callable[[list[str]], str | None]:
+    """settings: what this end ran with, added to every report (JSON-serialisable)."""
+
     def handle(words: list[str]) -> str | None:
         if words[0] == "arm":
             rec.arm(int(words[1]), int(words[2]))
             return "armed"
         if words[0] == "report":
-            return "report " + json.dumps(rec.report())
+            return "report " + json.dumps(rec.report() | {"settings": settings or {}})
         raise BenchError(f"receiver: unknown command {words[0]!r}; valid: arm, report, quit")
 
     return handle
@@ -211,7 +219,7 @@ def _child_udp(role: str, args: argparse.Namespace) -> None:
         th.start()
         _say(f"ready {port}")
         try:
-            _serve(_receiver(rec))
+            _serve(_receiver(rec, {"rt_policy": args.rt_policy}))
         finally:
             stop.set()
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as wake:
@@ -251,7 +259,7 @@ def _child_zmq(role: str, args: argparse.Namespace) -> None:
         th.start()
         _say(f"ready {port}")
         try:
-            _serve(_receiver(rec))
+            _serve(_receiver(rec, {"rt_policy": args.rt_policy}))
         finally:
             stop.set()
             th.join(2.0)
@@ -286,7 +294,59 @@ def _child_zenoh(role: str, args: argparse.Namespace) -> None:
         if not tp.wait_for_peer(READY_TIMEOUT_S / 2):
             raise BenchError(f"{args.path} {station}: no peer within {READY_TIMEOUT_S / 2:g} s")
         _say("ready")
-        _serve(_sender(tp.publish) if role == "send" else _receiver(rec))
+        if role == "send":
+            _serve(_sender(tp.publish))
+        else:
+            _serve(_receiver(rec, zenoh_settings(tp) | {"rt_policy": args.rt_policy}))
+
+
+# the Zenoh settings a report records: the ones that change latency, loss or failure detection
+SETTING_KEYS = (
+    "mode",
+    "transport/unicast/lowlatency",
+    "transport/unicast/qos/enabled",
+    "transport/unicast/max_links",
+    "transport/link/tx/queue/batching",
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+    "transport/link/tx/lease",
+    "transport/link/tx/keep_alive",
+    "transport/shared_memory/enabled",
+    "scouting/multicast/enabled",
+)
+
+
+def config_settings(cfg) -> dict:
+    """SETTING_KEYS of a zenoh.Config as the session reads them (defaults filled in)."""
+    return {k: json.loads(cfg.get_json(k)) for k in SETTING_KEYS}
+
+
+def zenoh_settings(tp) -> dict:
+    """What an open `StationTransport` runs with: its config, its sample publisher, its handler."""
+    pub = tp._pub
+    return {
+        "zenoh_version": _zenoh_version(),
+        "config": config_settings(tp.config),
+        "endpoints": {
+            k: json.loads(tp.config.get_json(f"{k}/endpoints")) for k in ("listen", "connect")
+        },
+        "publisher": {
+            "express": True,  # StationTransport.open declares it so (not readable back)
+            "congestion_control": str(pub.congestion_control),
+            "priority": str(pub.priority),
+            "payload": "bytes",
+        },
+        "subscriber": "zenoh.handlers.Callback(Mailbox.callback, indirect=False)",
+        "zenoh_runtime_env": os.environ.get("ZENOH_RUNTIME"),  # worker threads per runtime
+    }
+
+
+def _zenoh_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("eclipse-zenoh")
+    except PackageNotFoundError:  # pragma: no cover - zenoh from a source tree
+        return "unknown"
 
 
 def child_main(args: argparse.Namespace) -> int:
@@ -295,7 +355,7 @@ def child_main(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends us (EOF, then SIGTERM)
     tune_process_for_realtime()
-    raise_thread_priority(RT_PRIORITY)  # before the sockets' threads start, as in the stations
+    args.rt_policy = raise_thread_priority(RT_PRIORITY)  # before the sockets' threads start
     try:
         if args.path == "udp":
             _child_udp(args.role, args)
@@ -329,6 +389,7 @@ class Child:
         self.out: queue.Queue[str | None] = queue.Queue()
         self.err: queue.Queue[str | None] = queue.Queue()
         self.err_tail: deque[str] = deque(maxlen=5)
+        self.settings: dict = {}  # what the process reported it runs with (the router's RT policy)
         for stream, q in ((self.proc.stdout, self.out), (self.proc.stderr, self.err)):
             threading.Thread(target=self._pump, args=(stream, q), daemon=True).start()
 
@@ -418,7 +479,8 @@ def _start(kids: list[Child], limit_s: float) -> dict[str, tuple[Child, Child]]:
         [sys.executable, "-m", "bht.cli", "router", "--listen", ep(p_router),
          "--duration", f"{limit_s:.0f}"],
     )  # fmt: skip
-    router.expect("bht router: zid", READY_TIMEOUT_S, stream="err")
+    zid_line = router.expect("bht router: zid", READY_TIMEOUT_S, stream="err")
+    router.settings = {"rt_policy": zid_line.rsplit(", ", 1)[-1]}
     peer = ("--session", session)
     zp = ("zenoh_peer", *peer)
     zr = ("zenoh_router", *peer, "--connect", ep(p_router))
@@ -487,6 +549,7 @@ def run(
     try:
         say(f"transport: starting {2 * len(PATHS) + 1} processes")
         pairs = _start(kids, limit_s)
+        router = router_settings(next(k for k in kids if k.name == "router"))
         seq = 1
         for r in range(reps):
             order = PATHS[r % len(PATHS) :] + PATHS[: r % len(PATHS)]
@@ -499,10 +562,24 @@ def run(
                     raise BenchError(f"transport bench: {p} receiver got none of {n} messages")
     finally:
         _stop_all(kids)
-    return _summary(runs, n, reps, warm, codec, load_before)
+    return _summary(runs, n, reps, warm, codec, load_before, router)
 
 
-def _summary(runs: dict, n: int, reps: int, warm: int, codec: list, load_before: float) -> dict:
+def router_settings(router: Child) -> dict:
+    """The `bht router` the bench ran: its built-in config's settings and its RT policy."""
+    import zenoh
+
+    from bht.demo import ROUTER_DEFAULT
+
+    cfg = zenoh.Config.from_json5(json.dumps(ROUTER_DEFAULT))
+    return {"config": config_settings(cfg), "config_source": "bht.demo.ROUTER_DEFAULT"} | (
+        router.settings
+    )
+
+
+def _summary(
+    runs: dict, n: int, reps: int, warm: int, codec: list, load_before: float, router: dict
+) -> dict:
     paths = {}
     for p, rs in runs.items():
         recv = [{f"recv_{k}": v for k, v in r["recv"].items()} for r in rs]
@@ -516,7 +593,9 @@ def _summary(runs: dict, n: int, reps: int, warm: int, codec: list, load_before:
             "lost": n * reps - received,
             "rejected": max(r["rejected"] for r in rs),
             "sender_deadline_misses": sum(r["sender_deadline_misses"] for r in rs),
+            "settings": rs[-1]["settings"],  # the receiver's; the sender's differs in endpoints
         }
+    paths["zenoh_router"]["settings"]["router"] = router
     udp = [r["done"]["p50_us"] for r in runs["udp"]]
     ratio = {
         p: spread((r["done"]["p50_us"] / u for r, u in zip(runs[p], udp, strict=True)), 3)
@@ -533,6 +612,7 @@ def _summary(runs: dict, n: int, reps: int, warm: int, codec: list, load_before:
         "paths": paths,
         "ratio_to_udp_p50": ratio,
         "target_zenoh_p50_le_2x_udp": bool(ratio["zenoh_peer"]["median"] <= 2.0),
+        "zenoh_version": paths["zenoh_peer"]["settings"].get("zenoh_version"),
         "load_avg_1m": {"before": load_before, "after": os.getloadavg()[0]},
         "cpus": os.cpu_count(),
     }

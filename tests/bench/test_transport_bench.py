@@ -71,6 +71,26 @@ def test_ratios_are_those_of_the_reported_p50s(result):
     assert res["target_zenoh_p50_le_2x_udp"] is target
 
 
+def test_the_settings_that_ran_are_recorded(result):
+    res, _ = result
+    assert res["zenoh_version"]
+    peer = res["paths"]["zenoh_peer"]["settings"]
+    assert peer["config"]["transport/unicast/lowlatency"] is True  # the stations' peer default
+    assert peer["config"]["transport/unicast/qos/enabled"] is False
+    assert peer["publisher"]["express"] is True
+    assert "DROP" in peer["publisher"]["congestion_control"]
+    assert peer["endpoints"]["listen"] and peer["endpoints"]["connect"]
+    via = res["paths"]["zenoh_router"]["settings"]
+    assert via["config"]["mode"] == "client"
+    assert via["config"]["transport/unicast/lowlatency"] is False  # never lowlatency via a router
+    assert via["router"]["config"]["mode"] == "router"
+    assert via["router"]["config"]["transport/unicast/lowlatency"] is False
+    for name, p in res["paths"].items():
+        # the RT policy each receiver got (SCHED_FIFO where permitted), and the router's
+        assert p["settings"]["rt_policy"], name
+    assert via["router"]["rt_policy"] in ("SCHED_FIFO 10", "nice -10", "none (not permitted)")
+
+
 def test_a_failing_child_gives_one_clear_error():
     code = "import sys; print('error: port taken', file=sys.stderr); sys.exit(3)"
     kid = transport.Child("udp receiver", [sys.executable, "-c", code])
