@@ -8,7 +8,7 @@ docs/gains.md and kept in the presets below.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
@@ -32,9 +32,35 @@ PerAxis = Annotated[tuple[PositiveFloat, ...], BeforeValidator(_as_tuple), Field
 
 
 class Frozen(BaseModel):
-    """Base: immutable, no unknown fields, no NaN/Inf."""
+    """Base: immutable, no unknown fields, no NaN/Inf.
+
+    A nested model given as a partial dict updates that field's *default*, not the nested class's
+    defaults: with ``safety: SafetyConfig = MASTER_SAFETY``, ``{"safety": {"link_timeout_s": 0.15}}``
+    keeps the master's torque and force limits (it once silently fell back to the generic ones).
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _partial_dicts_update_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for name, field in cls.model_fields.items():
+            value, default = out.get(name), field.default
+            if isinstance(value, dict) and isinstance(default, BaseModel):
+                out[name] = _deep_update(default.model_dump(), value)
+        return out
+
+
+def _deep_update(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = (
+            _deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        )
+    return out
 
 
 def per_axis(value: float | tuple[float, ...], n: int) -> np.ndarray:

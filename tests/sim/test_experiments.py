@@ -257,3 +257,16 @@ def test_an_override_does_not_leak_into_later_loads():
     )
     assert changed.heart.rate_bpm == 90 and changed.tissue.stiffness == 500
     assert load_config("table1").model_dump() == before
+
+
+def test_a_partial_override_of_a_nested_default_keeps_its_other_values():
+    """`master.safety.link_timeout_s=0.15` once rebuilt master.safety from SafetyConfig's class
+    defaults, silently dropping the master's own limits (tau_max 1 N m, f_max 8.5 N, a 9 cm box)
+    for the generic ones; the same for master.plant."""
+    base = load_config("table1")
+    cfg = load_config(
+        "table1", ["master.safety.link_timeout_s=0.15", "master.plant.disturbance=0.004"]
+    )
+    assert cfg.master.safety == base.master.safety.model_copy(update={"link_timeout_s": 0.15})
+    assert cfg.master.plant == base.master.plant.model_copy(update={"disturbance": 0.004})
+    assert cfg.master.safety.tau_max == 1.0 and cfg.master.safety.workspace_half == 0.09
