@@ -31,6 +31,11 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument(
+        "--parallel",
+        action="store_true",
+        help="step the slave side in a second process (same results, about 1.6x faster on 2 cores)",
+    )
     return run
 
 
@@ -96,7 +101,14 @@ def run(args: argparse.Namespace) -> int:
             bar.n = round(done * cfg.dt, 3)
             bar.refresh()
 
-    result = run_lockstep(cfg, progress)
+    if args.parallel:
+        from sim import parallel
+
+        if not parallel.available():
+            raise ConfigError("--parallel needs an x86-64 machine with two cores (use the default)")
+        result = parallel.run_parallel(cfg, progress)
+    else:
+        result = run_lockstep(cfg, progress)
     if bar is not None:
         bar.close()
     metrics = compute_metrics(
@@ -117,7 +129,10 @@ def run(args: argparse.Namespace) -> int:
         write_figures(args.out, cfg.scenario, result.console, result.slave, reg, result.hold_window)
     if not args.no_rrd:
         write_recording(args.out / "recording.rrd", result)
-    _print_summary(metrics, args.out)
+    written = ["metrics.json", "console.npy", "slave.npy"]
+    written += [] if args.no_plots else ["figures"]
+    written += [] if args.no_rrd else ["recording.rrd"]
+    _print_summary(metrics, args.out, written)
     return 0
 
 
@@ -127,7 +142,7 @@ def _registration(result) -> np.ndarray:
     return SL.get(result.slave, "kp_x_m")[0]  # k_p x_m = 0 at t = 0: the registration point
 
 
-def _print_summary(m: dict, out: Path) -> None:
+def _print_summary(m: dict, out: Path, written: list[str]) -> None:
     def f(key: str, unit: str = "", fmt: str = ".3f") -> str:
         v = m[key]
         return "n/a" if v is None else f"{v:{fmt}}{unit}"
@@ -148,4 +163,4 @@ def _print_summary(m: dict, out: Path) -> None:
         f"  heartbeat at the hand: {f('hf_attenuation_db', ' dB', '.1f')} attenuation "
         f"(hf rms k_f f_env vs f_sur)"
     )
-    print(f"  written to {out}/ (metrics.json, figures, recording.rrd)")
+    print(f"  written to {out}/ ({', '.join(written)})")

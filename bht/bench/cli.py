@@ -278,6 +278,15 @@ def format_table(res: dict) -> str:
             )
         )
         rows.append(("lockstep µs per 1 ms tick", _m(ls, "us_per_tick"), "≤ 100", ""))
+        if ls.get("two_process_realtime_factor"):
+            rows.append(
+                (
+                    "lockstep realtime factor, two processes (`--parallel`, same tables)",
+                    _m(ls, "two_process_realtime_factor", "×", 2),
+                    "≥ 10×",
+                    _ok(ls["two_process_target_met"]),
+                )
+            )
     m = res["machine"]
     head = (
         f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}, "

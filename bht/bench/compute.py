@@ -121,18 +121,23 @@ def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
 # ---- 5. lockstep simulation --------------------------------------------------------------------
 def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> dict:
     """Realtime factor of sim.lockstep.run(table1) per run, and one split of its CPU per tick."""
-    from sim import lockstep
+    from sim import lockstep, parallel
     from sim.scenario import load_config
 
     cfg = load_config("table1", [f"duration_s={duration_s}"])
-    rtf = []
-    for r in range(runs):
+    rtf, rtf2 = [], []
+    two = parallel.available()
+    for r in range(runs):  # the two runners take turns, so load drifts hit both
         _say(progress, f"lockstep: run {r + 1}/{runs} (table1, {duration_s:g} s)")
         rtf.append(lockstep.run(cfg).realtime_factor)
+        if two:
+            rtf2.append(parallel.run_parallel(cfg).realtime_factor)
     ticks = round(cfg.duration_s / cfg.dt)
     med = spread(rtf)
     _say(progress, "lockstep: split of one run")
     return {
+        "two_process_realtime_factor": spread(rtf2) if two else None,
+        "two_process_target_met": (spread(rtf2)["median"] >= 10.0) if two else None,
         "scenario": "table1",
         "duration_s": cfg.duration_s,
         "runs": runs,

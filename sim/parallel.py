@@ -1,0 +1,200 @@
+"""Lockstep across two processes: the console side and the slave side step at once, same results.
+
+`sim.lockstep.run` steps both sides in one process. A message sent at tick i is first seen at
+tick i + d (d >= 1, the link delay), so tick i of one side needs only ticks <= i - d of the other:
+the two sides can run concurrently, each on its own core, d ticks apart at most. This module does
+that with the very same station and device classes: the parent process runs the master and the
+console station, a forked child the slave device and the slave station. Each side publishes its
+sample for tick i into a slot of a shared-memory ring and then its tick counter; the other side
+waits (spins, then yields) until the counter shows the tick it needs. Every random stream is the
+component's own (sim.scenario seeds each from cfg.seed), so the tables are bit-identical to
+`sim.lockstep.run` (tests/sim/test_parallel.py checks it).
+
+Ordering: a sample is written before the counter that announces it. x86-64 keeps stores in
+order, which this relies on; on other architectures `available()` is False and callers use the
+one-process runner. A child that dies or raises stops the parent with its error; Ctrl-C stops both.
+"""
+
+from __future__ import annotations
+
+import mmap
+import multiprocessing as mp
+import os
+import platform
+import time
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+
+from common.messages import MasterSample, OperatingState, SlaveSample
+from console.station import LAYOUT as CONSOLE_LAYOUT
+from sim.lockstep import TRUTH_FIELDS, RunResult
+from sim.scenario import ExperimentConfig, build_console, build_slave
+from slave_station.station import LAYOUT as SLAVE_LAYOUT
+
+MSG = 12  # floats per sample: seq, t_send, state, then three 3-vectors
+_SPIN = 2000  # polls before yielding the CPU
+_CHILD_CHECK_S = 0.5  # how often a waiting parent checks that the child is alive
+_STALL_S = 60.0  # a side waiting this long for the other gives up
+
+
+def available() -> bool:
+    """Two processes only help on a machine with two cores, and need x86-64 store ordering."""
+    return (
+        platform.machine() in ("x86_64", "AMD64")
+        and (os.cpu_count() or 1) >= 2
+        and "fork" in mp.get_all_start_methods()
+    )
+
+
+class _Shared:
+    """Anonymous shared mapping (inherited across fork): counters, two rings, the slave's tables."""
+
+    def __init__(self, n: int, cap: int) -> None:
+        self.cap = cap
+        sizes = {
+            "ctrl": 4,  # done ticks of console, slave; error flag of the child; spare
+            "to_slave": cap * MSG,
+            "to_console": cap * MSG,
+            "slave": n * SLAVE_LAYOUT.width,
+            "truth": n * len(TRUTH_FIELDS),
+        }
+        self._mm = mmap.mmap(-1, 8 * sum(sizes.values()))
+        flat = np.frombuffer(self._mm, dtype=np.float64)
+        self.views: dict[str, np.ndarray] = {}
+        i = 0
+        for name, size in sizes.items():
+            self.views[name] = flat[i : i + size]
+            i += size
+        self.ctrl = self.views["ctrl"]
+        self.to_slave = self.views["to_slave"].reshape(cap, MSG)
+        self.to_console = self.views["to_console"].reshape(cap, MSG)
+        self.slave = self.views["slave"].reshape(n, SLAVE_LAYOUT.width)
+        self.truth = self.views["truth"].reshape(n, len(TRUTH_FIELDS))
+
+    def close(self) -> None:
+        del self.ctrl, self.to_slave, self.to_console, self.slave, self.truth
+        self.views.clear()
+        try:
+            self._mm.close()
+        except BufferError:  # a view is still referenced (e.g. by a traceback): unmapped with it
+            pass
+
+
+def _pack(slot: np.ndarray, msg: MasterSample | SlaveSample) -> None:
+    a, b, c = msg[3], msg[4], msg[5]
+    slot[:] = [msg.seq, msg.t_send, int(msg.state), *a.tolist(), *b.tolist(), *c.tolist()]
+
+
+def _unpack(slot: np.ndarray, cls: type[MasterSample] | type[SlaveSample]):  # type: ignore[no-untyped-def]
+    v = slot.tolist()
+    return cls(
+        int(v[0]),
+        v[1],
+        OperatingState(int(v[2])),
+        np.array(v[3:6]),
+        np.array(v[6:9]),
+        np.array(v[9:12]),
+    )
+
+
+def _wait(ctrl: np.ndarray, idx: int, need: float, alive: Callable[[], bool]) -> None:
+    """Until ctrl[idx] >= need: spin, then yield; raise if the other side is gone or stalls."""
+    if ctrl[idx] >= need:
+        return
+    for _ in range(_SPIN):
+        if ctrl[idx] >= need:
+            return
+    t0 = t_check = time.monotonic()
+    while ctrl[idx] < need:
+        os.sched_yield()
+        now = time.monotonic()
+        if now - t_check > _CHILD_CHECK_S:
+            t_check = now
+            if ctrl[2] != 0.0 or not alive():
+                raise RuntimeError("the slave-side process stopped (see its error above)")
+            if now - t0 > _STALL_S:
+                raise RuntimeError(f"the other side made no progress for {_STALL_S:g} s")
+
+
+def run_parallel(
+    cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None
+) -> RunResult:
+    """Like sim.lockstep.run, with the slave side in a forked child process."""
+    if not available():
+        raise RuntimeError("two-process lockstep needs x86-64, two cores and fork")
+    n = int(round(cfg.duration_s / cfg.dt))
+    d = max(1, int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt)))
+    sh = _Shared(n, 2 * d + 2)  # a slot is rewritten only after its reader took it (skew <= d)
+    ctx = mp.get_context("fork")
+    child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d), daemon=True)
+    console, mdev = build_console(cfg)
+    c_tab = np.empty((n, CONSOLE_LAYOUT.width))
+    child.start()
+    try:
+        t0 = time.perf_counter()
+        _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress)
+        _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
+        wall = time.perf_counter() - t0
+        child.join(timeout=30)
+        if child.exitcode != 0:
+            raise RuntimeError(f"the slave-side process exited with code {child.exitcode}")
+        return RunResult(cfg, c_tab, sh.slave.copy(), sh.truth.copy(), mdev.hold_window, wall)
+    finally:
+        if child.is_alive():
+            child.terminate()
+            child.join(timeout=5)
+            if child.is_alive():
+                child.kill()
+                child.join()
+        sh.close()
+
+
+def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:  # type: ignore[no-untyped-def]
+    ctrl, out_ring, in_ring, cap = sh.ctrl, sh.to_slave, sh.to_console, sh.cap
+    read, write, step = mdev.read, mdev.write, console.step
+    dt = cfg.dt
+    for i in range(n):
+        msg = None
+        if i >= d:
+            _wait(ctrl, 1, i - d + 1, alive)  # the slave has published tick i - d
+            msg = _unpack(in_ring[(i - d) % cap], SlaveSample)
+        tau, out, row = step(i * dt, read(), msg)
+        _pack(out_ring[i % cap], out)
+        ctrl[0] = i + 1
+        c_tab[i] = row
+        write(tau)
+        if progress is not None and (i + 1) % 500 == 0:
+            progress(i + 1, n)
+
+
+def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int) -> None:
+    ctrl = sh.ctrl
+    try:
+        parent = os.getppid()
+        slave, sdev = build_slave(cfg)
+        out_ring, in_ring, cap = sh.to_console, sh.to_slave, sh.cap
+        read, write, step, truth = sdev.read, sdev.write, slave.step, sdev.truth
+        s_tab, t_tab = sh.slave, sh.truth
+        dt = cfg.dt
+
+        def alive() -> bool:
+            return os.getppid() == parent
+
+        for i in range(n):
+            msg = None
+            if i >= d:
+                _wait(ctrl, 0, i - d + 1, alive)
+                msg = _unpack(in_ring[(i - d) % cap], MasterSample)
+            tau, out, row = step(i * dt, read(), msg)
+            _pack(out_ring[i % cap], out)
+            s_tab[i] = row
+            t_tab[i] = truth()
+            write(tau)
+            ctrl[1] = i + 1
+    except BaseException:
+        traceback.print_exc()
+        ctrl[2] = 1.0
+        os._exit(1)
+    os._exit(0)

@@ -1,0 +1,55 @@
+"""The two-process lockstep (sim.parallel) gives the very tables of the one-process runner, bit for
+bit, with and without link delay; a failing slave side stops the run with an error and leaves no
+process behind."""
+
+import time
+
+import numpy as np
+import psutil
+import pytest
+
+from sim import lockstep, parallel
+from sim.scenario import load_config
+
+pytestmark = pytest.mark.skipif(not parallel.available(), reason="needs x86-64, 2 cores, fork")
+
+
+@pytest.mark.parametrize("extra", [[], ["teleop.link_delay_ms=5"]])
+def test_tables_are_bit_identical_to_the_one_process_runner(extra):
+    cfg = load_config("table1", ["duration_s=2.5", *extra])
+    a, b = lockstep.run(cfg), parallel.run_parallel(cfg)
+    for name in ("console", "slave", "truth"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape
+        assert np.array_equal(x, y, equal_nan=True), name
+    assert a.hold_window == b.hold_window
+
+
+def test_a_failing_slave_side_raises_and_leaves_no_child(monkeypatch):
+    def boom(cfg):
+        raise ValueError("slave device unavailable")
+
+    monkeypatch.setattr(parallel, "build_slave", boom)
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="slave-side process"):
+        parallel.run_parallel(load_config("table1", ["duration_s=2"]))
+    assert time.monotonic() - t0 < 10.0
+    alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE]
+    assert alive == []
+
+
+def test_experiment_parallel_writes_the_same_metrics(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = {}
+    for flag in ([], ["--parallel"]):
+        d = tmp_path / ("par" if flag else "one")
+        cmd = [sys.executable, "-m", "bht.cli", "experiment", "table1", "--set", "duration_s=3"]
+        cmd += ["--out", str(d), "--no-plots", "--no-rrd", "--no-progress", *flag]
+        subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+        m = json.loads((d / "metrics.json").read_text())
+        m.pop("realtime_factor")
+        out[bool(flag)] = m
+    assert out[True] == out[False]
