@@ -21,6 +21,7 @@ import mmap
 import multiprocessing as mp
 import os
 import platform
+import signal
 import time
 import traceback
 from collections.abc import Callable
@@ -171,6 +172,8 @@ def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:
 
 def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int) -> None:
     ctrl = sh.ctrl
+    # Ctrl-C reaches the whole process group: the parent handles it and stops this child
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         parent = os.getppid()
         slave, sdev = build_slave(cfg)

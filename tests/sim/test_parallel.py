@@ -2,6 +2,7 @@
 bit, with and without link delay; a failing slave side stops the run with an error and leaves no
 process behind."""
 
+import os
 import time
 
 import numpy as np
@@ -53,3 +54,24 @@ def test_experiment_parallel_writes_the_same_metrics(tmp_path):
         m.pop("realtime_factor")
         out[bool(flag)] = m
     assert out[True] == out[False]
+
+
+def test_ctrl_c_stops_both_processes_quietly(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "bht.cli", "experiment", "table1", "--parallel", "--no-progress"]
+    cmd += ["--out", str(tmp_path / "x"), "--no-plots", "--no-rrd"]
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    time.sleep(4.0)  # inside the 40 s run
+    os_children = psutil.Process(p.pid).children(recursive=True)
+    assert os_children, "the slave side runs in a child process"
+    os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
+    _, err = p.communicate(timeout=30)
+    assert p.returncode != 0
+    assert err.decode().count("Traceback") == 0, err.decode()[-2000:]
+    gone, alive = psutil.wait_procs(os_children, timeout=10)
+    assert alive == []
