@@ -403,6 +403,10 @@ class _Run:
             return
         getattr(self.station, cmd)()
         self.commands.append(cmd)
+        if cmd == "engage" and getattr(self.station, "presence", None) is False:
+            _log(
+                self.args, "engage refused: the hand-presence sensor reports no hand on the handle"
+            )
 
     def _receive_state(self) -> None:
         got = self.tp.state_in.take()

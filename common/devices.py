@@ -25,6 +25,9 @@ class Reading:
     q: np.ndarray  # (n,) [rad]
     v: np.ndarray  # (n,) [rad/s]
     force: np.ndarray  # (k,) [N]
+    # Master only: the hand-presence (dead-man) sensor, True while the operator holds the handle;
+    # None for a device without one. The console stops following when it reads False.
+    presence: bool | None = None
 
 
 class Device(Protocol):

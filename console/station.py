@@ -8,8 +8,9 @@ owns the device, the link and time.
 Safety (common.safety): the reflected force k_f f_env is multiplied by a factor that ramps (over
 force_ramp_s) to 1 while ENGAGED with fresh slave samples and to 0 otherwise, so the surgeon's hand
 never feels a force step. A slave sample older than link_timeout_s pauses the console (PAUSED);
-clutch() pauses it on purpose (the master moves freely, the slave holds); engage() resumes. Non-
-finite inputs or torques -> FAULT (zero torque) until reset().
+clutch() pauses it on purpose (the master moves freely, the slave holds); engage() resumes. A
+hand-presence (dead-man) sensor that reads False pauses it too, and engage() is refused until the
+hand is back. Non-finite inputs or torques -> FAULT (zero torque) until reset().
 """
 
 from __future__ import annotations
@@ -109,6 +110,13 @@ class ConsoleStation:
         self._a_filt = np.zeros(3)
         self._last_slave: SlaveSample | None = None
         self._latency = float("nan")
+        self._presence: bool | None = None  # last hand-presence reading (None: no sensor)
+        self.presence_pauses = 0
+
+    @property
+    def presence(self) -> bool | None:
+        """The last hand-presence reading (None: the master has no such sensor)."""
+        return self._presence
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
@@ -121,8 +129,11 @@ class ConsoleStation:
             self.state = S.PAUSED
 
     def engage(self) -> None:
-        """(Re-)engage following; the slave re-indexes its mapping, so nothing jumps."""
-        if self.state in (S.PAUSED, S.ENABLED):
+        """(Re-)engage following; the slave re-indexes its mapping, so nothing jumps.
+
+        Refused while the hand-presence sensor reports no hand on the handle.
+        """
+        if self.state in (S.PAUSED, S.ENABLED) and self._presence is not False:
             self.state = S.ENGAGED
 
     def reset(self) -> None:
@@ -145,6 +156,10 @@ class ConsoleStation:
         if self.state == S.ENGAGED and not fresh and self._heard:
             self.state = S.PAUSED  # link lost: stop reflecting, wait for an explicit engage
             self.link_losses += 1
+        self._presence = reading.presence
+        if reading.presence is False and self.state == S.ENGAGED:
+            self.state = S.PAUSED  # dead-man: the hand left the handle; engage() needs it back
+            self.presence_pauses += 1
         f_sur = reading.force
         if (
             self.state == S.FAULT

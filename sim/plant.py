@@ -146,6 +146,9 @@ class SimMaster(_Plant):
         self._ee_id = model.site(MASTER.ee_site).id
         self._jac = np.zeros((3, model.nv))
         self._hand_xfrc = self.data.xfrc_applied[self.hand_id, :3]  # view
+        # the stylus's hand-presence (dead-man) sensor: the simulated hand holds it throughout;
+        # tests set this False to play a hand that lets go
+        self.hand_present = True
         self._update_force()
 
     @property
@@ -162,9 +165,8 @@ class SimMaster(_Plant):
         self._f_sur = -self._sensor_world(self.GRIP_SENSOR, self.GRIP_SITE)
 
     def read(self) -> Reading:
-        return Reading(
-            self.t, self._qpos_n.copy(), self._qvel_n.copy(), self._f_sur + self._noise(3)
-        )
+        f = self._f_sur + self._noise(3)
+        return Reading(self.t, self._qpos_n.copy(), self._qvel_n.copy(), f, self.hand_present)
 
     def write(self, tau: np.ndarray) -> None:
         pos, vel = self.handle()

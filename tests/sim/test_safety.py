@@ -201,3 +201,47 @@ def test_stiffer_or_faster_heart_stays_bounded_with_alarm(override, must_alarm):
     assert slave.alarm_events == int(np.sum(np.diff(np.r_[0.0, alarm]) > 0))
     assert np.max(np.abs(SL.get(s, "tau_s"))) <= slave.safety.tau_max + 1e-12
     assert (slave.alarm_events >= 1) == must_alarm
+
+
+def test_hand_presence_sensor_pauses_following_and_blocks_engage_until_the_hand_is_back():
+    """Dead-man: at 15 s (in contact, holding) the stylus's presence sensor reads no hand. The
+    console stops following at once, the slave holds its reference (compliant), the reflection
+    ramps out; engage() is refused while the hand is away; with the hand back it re-engages and
+    the slave re-indexes (no reference step)."""
+    cfg = load_config("table1", ["duration_s=22"])
+    console, mdev = build_console(cfg)
+    slave, sdev = build_slave(cfg)
+    to_s, to_c = InProcessLink(1), InProcessLink(1)
+    n = int(round(cfg.duration_s / DT))
+    c_tab, s_tab = np.empty((n, CL.width)), np.empty((n, SL.width))
+    refused = None
+    for i in range(n):
+        t = i * DT
+        if abs(t - 15.0) < DT / 2:
+            mdev.hand_present = False
+        if abs(t - 17.0) < DT / 2:
+            console.engage()  # the surgeon presses engage without holding the stylus
+            refused = console.state
+        if abs(t - 19.0) < DT / 2:
+            mdev.hand_present = True
+        if abs(t - 19.5) < DT / 2:
+            console.engage()
+        tau_m, ms, c_tab[i] = console.step(t, mdev.read(), to_c.receive(i))
+        tau_s, ss, s_tab[i] = slave.step(t, sdev.read(), to_s.receive(i))
+        to_s.send(i, ms)
+        to_c.send(i, ss)
+        mdev.write(tau_m)
+        sdev.write(tau_s)
+    tc, cs = CL.get(c_tab, "t")[:, 0], CL.get(c_tab, "state")[:, 0]
+    ss_, target = SL.get(s_tab, "state")[:, 0], SL.get(s_tab, "kp_x_m")
+    assert np.all(cs[(tc > 14.0) & (tc < 15.0)] == S.ENGAGED)
+    assert np.all(cs[(tc >= 15.0) & (tc < 19.5)] == S.PAUSED)  # at once, and engage refused
+    assert refused == S.PAUSED and console.presence_pauses == 1
+    assert np.all(ss_[(tc > 15.01) & (tc < 19.5)] == S.PAUSED)  # the slave holds
+    assert np.ptp(target[(tc > 15.01) & (tc < 19.5)], axis=0).max() < 1e-9
+    refl = CL.get(c_tab, "reflection")[:, 0]
+    assert refl[(tc > 15.6) & (tc < 19.5)].max() == 0.0  # ramped out within force_ramp_s
+    assert np.all(cs[tc > 19.6] == S.ENGAGED) and np.all(ss_[tc > 19.6] == S.ENGAGED)
+    i_eng = int(np.argmax((tc > 19.5) & (ss_ == S.ENGAGED)))
+    step = np.abs(np.diff(target, axis=0)).max(axis=1)
+    assert step[i_eng - 5 : i_eng + 5].max() < 1e-3  # re-indexed: no reference jump
