@@ -194,7 +194,7 @@ def run_demo(args: argparse.Namespace) -> int:
                 str(out / f"{role}.rrd"),
             ]
             proc = children.start(role, cmd)
-            print(f"bht demo: started {role} (pid {proc.pid})", file=sys.stderr, flush=True)
+            _line(f"bht demo: started {role} (pid {proc.pid})")
         deadline = time.monotonic() + args.duration + 120.0
         failed = _wait(children, stop, deadline)
         if failed or stop.is_set():
@@ -219,6 +219,12 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _line(msg: str) -> None:
+    """One stderr line in one write, while the stations write to the same stream."""
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
 def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
     """Wait for both stations; True if one failed (then the other is stopped)."""
     while children.running():
@@ -226,13 +232,10 @@ def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
             return False
         for role, p in children.procs.items():
             if p.poll() not in (None, 0):
-                print(
-                    f"bht demo: {role} exited with {p.returncode}; stopping the other",
-                    file=sys.stderr,
-                )
+                _line(f"bht demo: {role} exited with {p.returncode}; stopping the other")
                 return True
         if time.monotonic() > deadline:
-            print("bht demo: stations overran their time; stopping them", file=sys.stderr)
+            _line("bht demo: stations overran their time; stopping them")
             return True
     return False
 

@@ -202,7 +202,14 @@ class _Stop:
 
 def _log(args, msg: str) -> None:
     if not getattr(args, "quiet", False):
-        print(msg, file=sys.stderr, flush=True)
+        _line(msg)
+
+
+def _line(msg: str) -> None:
+    """One line to stderr in a single write: the two stations of `bht demo` share the terminal,
+    and print's separate write of the newline let their lines run into each other."""
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
 
 
 def run_station(role: str, args: argparse.Namespace) -> int:
@@ -375,11 +382,7 @@ class _Run:
             n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
             self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
             # a warning, not progress: printed even with --quiet
-            print(
-                f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}",
-                file=sys.stderr,
-                flush=True,
-            )
+            _line(f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}")
 
     def _supervise_peer(self) -> None:
         """Liveliness loss (peer killed) -> the station treats the link as stale at once;

@@ -88,9 +88,10 @@ def test_sigint_to_demo(tmp_path, reaper):
     reaper.append(psutil.Process(proc.pid))
     logs = Lines(proc)
     end = time.monotonic() + 120  # start-up is CPU-bound: slow when other work shares the cores
-    while time.monotonic() < end and sum("running" in x for x in logs.lines) < 2:
+    # counted in the text, not per line: two processes share the pipe
+    while time.monotonic() < end and "".join(logs.lines).count("running") < 2:
         time.sleep(0.1)
-    assert sum("running" in x for x in logs.lines) == 2, "".join(logs.lines)
+    assert "".join(logs.lines).count("running") == 2, "".join(logs.lines)
     tree = [psutil.Process(proc.pid), *descendants(proc.pid)]
     assert len(tree) >= 5  # demo, 2 stations, 2 loggers
     time.sleep(1.0)
