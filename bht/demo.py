@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument
+from bht.stations import write_line
 from common.errors import BhtError
 
 ROLES = ("console", "slave")
@@ -194,7 +195,7 @@ def run_demo(args: argparse.Namespace) -> int:
                 str(out / f"{role}.rrd"),
             ]
             proc = children.start(role, cmd)
-            _line(f"bht demo: started {role} (pid {proc.pid})")
+            write_line(f"bht demo: started {role} (pid {proc.pid})")
         deadline = time.monotonic() + args.duration + 120.0
         failed = _wait(children, stop, deadline)
         if failed or stop.is_set():
@@ -219,12 +220,6 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _line(msg: str) -> None:
-    """One stderr line in one write, while the stations write to the same stream."""
-    sys.stderr.write(msg + "\n")
-    sys.stderr.flush()
-
-
 def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
     """Wait for both stations; True if one failed (then the other is stopped)."""
     while children.running():
@@ -232,10 +227,10 @@ def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
             return False
         for role, p in children.procs.items():
             if p.poll() not in (None, 0):
-                _line(f"bht demo: {role} exited with {p.returncode}; stopping the other")
+                write_line(f"bht demo: {role} exited with {p.returncode}; stopping the other")
                 return True
         if time.monotonic() > deadline:
-            _line("bht demo: stations overran their time; stopping them")
+            write_line("bht demo: stations overran their time; stopping them")
             return True
     return False
 

@@ -266,15 +266,8 @@ class _Logger:
                 self._send_scene(float(t[k]), rows[k, self.s0 + 1 :])
 
     def _send_scene(self, t: float, flat: np.ndarray) -> None:
-        rr = self.rr
         self.rec.set_time(TIMELINE, duration=t)
-        j = 0
-        for suffix, n in self.scene:
-            pts = flat[j : j + 3 * n].reshape(n, 3)
-            j += 3 * n
-            path = f"{self.world}/{suffix}"
-            self.rec.log(path, rr.LineStrips3D([pts], radii=0.004))
-            self.rec.log(f"{path}/joints", rr.Points3D(pts, radii=0.007))
+        log_scene(self.rec, self.world, self.scene, flat)
         self.scenes += 1
 
     def _log_styles(self) -> None:
@@ -288,6 +281,20 @@ class _Logger:
             for a in range(width):
                 style = rr.SeriesLines(names=[f"{name} {AXES[a]}"], colors=[_lighter(base, a)])
                 self.rec.log(f"{self.root}/{name}/{AXES[a]}", style, static=True)
+
+
+def log_scene(rec, world: str, layout, flat: np.ndarray) -> None:
+    """Log the 3-D scene of one tick: per (entity suffix, points) of `layout`, its slice of the
+    flat point buffer (bht.stations.SceneSampler) as a line strip with its joints."""
+    import rerun as rr
+
+    j = 0
+    for suffix, n in layout:
+        pts = flat[j : j + 3 * n].reshape(n, 3)
+        j += 3 * n
+        path = f"{world}/{suffix}"
+        rec.log(path, rr.LineStrips3D([pts], radii=0.004))
+        rec.log(f"{path}/joints", rr.Points3D(pts, radii=0.007))
 
 
 def _role_color(name: str, role: str) -> tuple[int, int, int]:

@@ -202,10 +202,10 @@ class _Stop:
 
 def _log(args, msg: str) -> None:
     if not getattr(args, "quiet", False):
-        _line(msg)
+        write_line(msg)
 
 
-def _line(msg: str) -> None:
+def write_line(msg: str) -> None:
     """One line to stderr in a single write: the two stations of `bht demo` share the terminal,
     and print's separate write of the newline let their lines run into each other."""
     sys.stderr.write(msg + "\n")
@@ -382,7 +382,7 @@ class _Run:
             n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
             self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
             # a warning, not progress: printed even with --quiet
-            _line(f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}")
+            write_line(f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}")
 
     def _supervise_peer(self) -> None:
         """Liveliness loss (peer killed) -> the station treats the link as stale at once;
@@ -502,18 +502,18 @@ class SceneSampler:
     def __init__(self, role: str, device) -> None:
         from sim.robots import MASTER, SLAVE
 
-        self.model, self.data = getattr(device, "model", None), getattr(device, "data", None)
+        model, data = getattr(device, "model", None), getattr(device, "data", None)
         self.layout: list[tuple[str, int]] = []
-        if self.model is None or self.data is None:
+        if model is None or data is None:
             return
         spec = MASTER if role == "console" else SLAVE
-        self._site = self.model.site(spec.ee_site).id
-        bodies, b = [], int(self.model.site_bodyid[self._site])
+        self._site = model.site(spec.ee_site).id
+        bodies, b = [], int(model.site_bodyid[self._site])
         while b > 0:
             bodies.append(b)
-            b = int(self.model.body_parentid[b])
+            b = int(model.body_parentid[b])
         self._bodies = np.array(bodies[::-1], dtype=int)  # root to tip
-        self._xpos, self._site_xpos = self.data.xpos, self.data.site_xpos  # views (never move)
+        self._xpos, self._site_xpos = data.xpos, data.site_xpos  # views (never move)
         n_arm = len(bodies) + 1  # the bodies' origins, then the site
         self._offset = MASTER_OFFSET if role == "console" else np.zeros(3)
         self._surface = getattr(device, "tissue_surface_x", None) if role == "slave" else None

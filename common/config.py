@@ -7,6 +7,7 @@ docs/gains.md and kept in the presets below.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Annotated, Any, Literal
 
@@ -50,15 +51,20 @@ class Frozen(BaseModel):
         for name, field in cls.model_fields.items():
             value, default = out.get(name), field.default
             if isinstance(value, dict) and isinstance(default, BaseModel):
-                out[name] = _deep_update(default.model_dump(), value)
+                out[name] = deep_merge(default.model_dump(), value)
         return out
 
 
-def _deep_update(base: dict, extra: dict) -> dict:
-    out = dict(base)
+def deep_merge(base: dict, extra: dict) -> dict:
+    """A new nested dict: base updated by extra, key by key. Nothing of either is shared with the
+    result, so writing into it cannot change them (overrides once leaked into sim.scenario's
+    table this way)."""
+    out = copy.deepcopy(base)
     for k, v in extra.items():
         out[k] = (
-            _deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+            deep_merge(out[k], v)
+            if isinstance(v, dict) and isinstance(out.get(k), dict)
+            else copy.deepcopy(v)
         )
     return out
 

@@ -181,13 +181,13 @@ class ConsoleStation:
             tau, x, xd, eps, J_inv = out.tau, out.x, out.x_dot, out.eps, out.J_inv
             a_est = self.imp_out.a
         else:
-            x, xd, _, _ = self.dyn.kinematics(reading.q, reading.v)
+            x, xd, J, _ = self.dyn.kinematics(reading.q, reading.v)
             tau = dfr.master_torque(
                 self.dyn, reading.q, reading.v, self.beta0, f_reflect, self.cfg.scaling.k_f
             )
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
-            J_inv = self.dyn.task_inverse(self.dyn.jacobian(reading.q))
+            J_inv = self.dyn.task_inverse(J)
         tau = saturate_torque(tau, J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)

@@ -7,7 +7,6 @@ ExperimentConfig; any key can be overridden with `--set dotted.key=value`.
 
 from __future__ import annotations
 
-import copy
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -23,6 +22,7 @@ from common.config import (
     Impedance,
     Scaling,
     Side,
+    deep_merge,
     describe_validation_error,
 )
 from common.dynamics import RobotDynamics
@@ -150,19 +150,6 @@ SCENARIOS: dict[str, dict] = {
 SCENARIOS["table2"]["slave"]["impedance"]["c"] = 2 * 0.7 * (0.011 * 100.0) ** 0.5
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    """A new nested dict: base updated by extra. Nothing of either is shared with the result, so
-    writing an override into it cannot change SCENARIOS (it once did, leaking into later loads)."""
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        out[k] = (
-            _merge(out[k], v)
-            if isinstance(v, dict) and isinstance(out.get(k), dict)
-            else copy.deepcopy(v)
-        )
-    return out
-
-
 def _valid_keys(
     model: type[BaseModel], path: list[str]
 ) -> tuple[type[BaseModel] | None, list[str]]:
@@ -217,7 +204,7 @@ def load_config(
     if name_or_path is None:
         name_or_path = "table1"
     if name_or_path in SCENARIOS:
-        data = _merge({"scenario": name_or_path}, SCENARIOS[name_or_path])
+        data = deep_merge({"scenario": name_or_path}, SCENARIOS[name_or_path])
     else:
         p = Path(name_or_path)
         if p.suffix != ".toml" and not p.exists():
@@ -232,8 +219,8 @@ def load_config(
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
         _check_keys(file_data, ExperimentConfig)
-        base = _merge({"scenario": p.stem}, SCENARIOS["table1"])
-        data = _merge(base, file_data)
+        base = deep_merge({"scenario": p.stem}, SCENARIOS["table1"])
+        data = deep_merge(base, file_data)
     for item in overrides:
         path, value = parse_override(item)
         node = data

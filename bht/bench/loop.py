@@ -500,33 +500,21 @@ def _scalar_paths(role: str, fields) -> list[tuple[str, int]]:
     return out
 
 
-def _log_scene(rec, role: str, device) -> None:
-    """The 3-D scene as the logger process logs it (bht.rerun_sink._Logger._send_scene)."""
-    import rerun as rr
-
-    from bht.stations import SceneSampler
-
-    sampler = SceneSampler(role, device)  # built per call, as the name look-ups were before
-    flat, i = sampler(), 0
-    for name, n_pts in sampler.layout:
-        pts = flat[i : i + 3 * n_pts].reshape(n_pts, 3)
-        i += 3 * n_pts
-        rec.log(f"bht/bench/{name}", rr.LineStrips3D([pts], radii=0.004))
-        rec.log(f"bht/bench/{name}/joints", rr.Points3D(pts, radii=0.007))
-
-
 def _time_rr_log(rec, role, device, paths, row, n: int) -> dict:
     """One rec.log of rr.Scalars per scalar entity per tick, the scene every 40th."""
     import rerun as rr
 
-    from bht.stations import SCENE_PERIOD_TICKS
+    from bht.rerun_sink import log_scene
+    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler
+
+    sample_scene = SceneSampler(role, device)
 
     def tick(k: int, now: float) -> None:
         rec.set_time("time", duration=now)
         for path, i in paths:
             rec.log(path, rr.Scalars(row[i]))
         if k % SCENE_PERIOD_TICKS == 0:
-            _log_scene(rec, role, device)
+            log_scene(rec, "bht/bench", sample_scene.layout, sample_scene())
 
     return _paced(n, tick)[0]
 
@@ -536,8 +524,10 @@ def _time_batched(rec, role, device, paths, row, n: int) -> dict:
     logged every 40th."""
     import rerun as rr
 
-    from bht.stations import SCENE_PERIOD_TICKS
+    from bht.rerun_sink import log_scene
+    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler
 
+    sample_scene = SceneSampler(role, device)
     times = np.empty(BATCH_TICKS)
     block = np.empty((BATCH_TICKS, row.size))
 
@@ -550,7 +540,7 @@ def _time_batched(rec, role, device, paths, row, n: int) -> dict:
                 rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=block[:, i]))
         if k % SCENE_PERIOD_TICKS == 0:
             rec.set_time("time", duration=now)
-            _log_scene(rec, role, device)
+            log_scene(rec, "bht/bench", sample_scene.layout, sample_scene())
 
     return _paced(n, tick)[0]
 

@@ -195,6 +195,27 @@ def _sender(send: Callable[[bytes], None]) -> Callable[[list[str]], str | None]:
     return handle
 
 
+def _serve_receiving(
+    rec: Recorder,
+    args: argparse.Namespace,
+    port: int,
+    loop: Callable[[threading.Event], None],
+    name: str,
+    wake: Callable[[], None] = lambda: None,
+) -> None:
+    """Run loop(stop) on a receive thread while answering the parent; then stop (and wake) it."""
+    stop = threading.Event()
+    th = threading.Thread(target=loop, args=(stop,), name=name, daemon=True)
+    th.start()
+    _say(f"ready {port}")
+    try:
+        _serve(_receiver(rec, {"rt_policy": args.rt_policy}))
+    finally:
+        stop.set()
+        wake()
+        th.join(2.0)
+
+
 def _child_udp(role: str, args: argparse.Namespace) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -205,9 +226,9 @@ def _child_udp(role: str, args: argparse.Namespace) -> None:
             return
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-        rec, stop = Recorder(), threading.Event()
+        rec = Recorder()
 
-        def loop() -> None:
+        def loop(stop: threading.Event) -> None:
             while True:
                 buf = sock.recv(256)  # blocking
                 t = time.monotonic()
@@ -215,16 +236,11 @@ def _child_udp(role: str, args: argparse.Namespace) -> None:
                     return
                 rec.record(buf, t)
 
-        th = threading.Thread(target=loop, name="udp-recv", daemon=True)
-        th.start()
-        _say(f"ready {port}")
-        try:
-            _serve(_receiver(rec, {"rt_policy": args.rt_policy}))
-        finally:
-            stop.set()
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as wake:
-                wake.sendto(b"", ("127.0.0.1", port))
-            th.join(2.0)
+        def wake() -> None:  # unblock the recv
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as w:
+                w.sendto(b"", ("127.0.0.1", port))
+
+        _serve_receiving(rec, args, port, loop, "udp-recv", wake)
     finally:
         sock.close()
 
@@ -245,9 +261,9 @@ def _child_zmq(role: str, args: argparse.Namespace) -> None:
         sock.setsockopt(zmq.RCVTIMEO, 100)  # [ms] so the thread sees `stop`
         sock.bind("tcp://127.0.0.1:*")
         port = int(sock.getsockopt(zmq.LAST_ENDPOINT).decode().rsplit(":", 1)[1])
-        rec, stop = Recorder(), threading.Event()
+        rec = Recorder()
 
-        def loop() -> None:
+        def loop(stop: threading.Event) -> None:
             while not stop.is_set():
                 try:
                     buf = sock.recv()
@@ -255,14 +271,7 @@ def _child_zmq(role: str, args: argparse.Namespace) -> None:
                     continue
                 rec.record(buf, time.monotonic())
 
-        th = threading.Thread(target=loop, name="zmq-recv", daemon=True)
-        th.start()
-        _say(f"ready {port}")
-        try:
-            _serve(_receiver(rec, {"rt_policy": args.rt_policy}))
-        finally:
-            stop.set()
-            th.join(2.0)
+        _serve_receiving(rec, args, port, loop, "zmq-recv")
     finally:
         sock.close()
         ctx.term()
