@@ -238,7 +238,10 @@ class ConsoleStation:
         return self._a_filt
 
     def _telemetry(self, t, x, xd, f_sur, eps, tau, fresh) -> None:
-        """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices)."""
+        """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices).
+
+        tests/stations/test_telemetry_rows.py checks that each field holds what it names.
+        """
         kf_f = self.cfg.scaling.k_f  # k_f f_env as measured, before the ramp
         f_env = self.f_env.tolist()
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
