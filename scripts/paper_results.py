@@ -1,22 +1,49 @@
 """Run the five scenarios of Sec. 6 and print the README's results table (markdown).
 
-.venv/bin/python scripts/paper_results.py
+With ``--figures DIR`` it also writes the README's figures there: ``SCENARIO_NAME.png`` for the
+FIGURES below, as `bht experiment` draws them.
+
+.venv/bin/python scripts/paper_results.py [--figures docs/figures]
 """
 
 from __future__ import annotations
 
+import argparse
+import shutil
 import sys
+import tempfile
+from pathlib import Path
 
+from bht.figures import write_figures
 from sim.lockstep import run
 from sim.metrics import compute_metrics
 from sim.scenario import load_config
+from slave_station.station import LAYOUT as SLAVE_LAYOUT
+
+SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
+FIGURES = {"table1": ("positions", "forces", "sliding_surfaces"), "dfr": ("forces",)}
 
 
-def main() -> int:
+def _copy_figures(name: str, r, out: Path) -> None:
+    reg = SLAVE_LAYOUT.get(r.slave, "kp_x_m")[0]  # k_p x_m = 0 at t = 0: the registration point
+    with tempfile.TemporaryDirectory() as tmp:
+        write_figures(Path(tmp), name, r.console, r.slave, reg, r.hold_window)
+        for fig in FIGURES[name]:
+            shutil.copyfile(Path(tmp) / f"{fig}.png", out / f"{name}_{fig}.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--figures", type=Path, help="also write the README's figures to this folder")
+    args = ap.parse_args(argv)
+    if args.figures is not None:
+        args.figures.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name in ("table1", "table2", "slave-sluggish", "master-soft", "dfr"):
+    for name in SCENARIOS:
         cfg = load_config(name)
         r = run(cfg)
+        if args.figures is not None and name in FIGURES:
+            _copy_figures(name, r, args.figures)
         m = compute_metrics(
             name,
             cfg.heart.rate_bpm,
