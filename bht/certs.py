@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from bht.paths import output_dir
 from common.errors import BhtError, ConfigError
 
 IDENTITIES = ("console", "slave", "router", "viewer")
@@ -527,6 +528,9 @@ def run(args: argparse.Namespace) -> int:
         missing = [str(p) for p in ca if not p.is_file()]
         if missing:
             raise CertError(f"--ca {args.ca}: {', '.join(missing)} not found")
+    output_dir(args.out, "--out")
+    if args.zenoh_configs is not None:  # checked before anything is issued
+        output_dir(args.zenoh_configs, "--zenoh-configs")
     paths = issue(args.out, args.days, names, args.ip, args.dns, args.force, ca)
     made = "reused" if ca else "new"
     print(f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep it offline)")

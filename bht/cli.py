@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from bht.paths import describe_os_error
 from common.errors import BhtError
 
 
@@ -79,6 +80,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except BhtError as exc:
         print(f"bht {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a write that failed mid-run (disk full, a folder removed)
+        print(f"bht {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"bht {args.command}: interrupted", file=sys.stderr)

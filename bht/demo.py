@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument
+from bht.paths import output_dir
 from bht.stations import write_line
 from common.errors import BhtError
 
@@ -140,8 +141,7 @@ def run_demo(args: argparse.Namespace) -> int:
     from sim.scenario import load_config
 
     load_config(args.config, args.overrides)  # a bad key or value fails here, in one line
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = output_dir(args.out, "--out")
     for stale in ("console.rrd", "slave.rrd", "recording.rrd", "summary.json"):
         (out / stale).unlink(missing_ok=True)
     session = args.session or f"demo{os.getpid()}"

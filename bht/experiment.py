@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument
+from bht.paths import output_dir
 from common.errors import ConfigError
 
 
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.lockstep import run as run_lockstep
     from sim.metrics import compute_metrics
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    output_dir(args.out, "--out")  # before the run, so that a run is never lost
     bar = None
     if not args.no_progress:
         from tqdm import tqdm

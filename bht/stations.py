@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument
+from bht.paths import describe_os_error, output_dir, output_file
 from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from common import wire
 from common.errors import BhtError
@@ -214,6 +215,10 @@ def write_line(msg: str) -> None:
 
 def run_station(role: str, args: argparse.Namespace) -> int:
     """Process main of one station (see the module docstring)."""
+    if args.out is not None:  # checked first: the results are written only when the run ends
+        output_dir(args.out, "--out")
+    if args.save is not None:
+        output_file(args.save, "--save")
     stop = _Stop()
     stop.install()
     tune_process_for_realtime()
@@ -579,6 +584,9 @@ def _main(role: str, argv) -> int:
         return run_station(role, args)
     except BhtError as exc:
         print(f"bht-{role}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"bht-{role}: error: {describe_os_error(exc)}", file=sys.stderr)
         return 2
 
 

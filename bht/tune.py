@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import bilateral_to_toml, read_toml, validate
+from bht.paths import output_file
 from common.config import PRESETS, Bilateral, HeartBand, Scaling, preset
 from common.design import Assessment, Criteria, assess, bode, design
 from common.errors import ConfigError
@@ -164,6 +165,10 @@ def plot_bode(cfg: Bilateral, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     if not args.design and (args.ks is not None or args.km is not None):
         raise ConfigError("--ks/--km are only used with --design")
+    if args.plot is not None:
+        output_file(args.plot, "--plot")
+    if args.design and args.out is not None:
+        output_file(args.out, "--out")
     cfg = _config(args)
     crit = validate(Criteria, {"tissue_k": args.tissue_k}, "criteria (--tissue-k)")
     result = assess(cfg, cr=crit)

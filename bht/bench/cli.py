@@ -20,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bht.paths import output_file
 from common.errors import BhtError
 
 SECTIONS = ("step", "dof", "transport", "loop", "recording", "lockstep")
@@ -88,9 +89,9 @@ def machine() -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     sections = _sections(args.only)
-    for path in (args.out, args.docs):
-        if path is not None and not path.parent.exists():
-            raise BhtError(f"{path}: folder {path.parent} does not exist")
+    for path, option in ((args.out, "--out"), (args.docs, "--docs")):
+        if path is not None:
+            output_file(path, option)
     if args.docs is not None:
         _check_markers(args.docs)
     say = (

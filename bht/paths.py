@@ -1,0 +1,52 @@
+"""Output paths named on a command line, checked before any work is done.
+
+A command that runs for a while (an experiment, a station, a demo, a benchmark) and only then finds
+that it cannot write its results has lost the run. Each command therefore checks its output paths
+first and names the option and the reason in its one-line error.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from common.errors import BhtError
+
+
+class OutputPathError(BhtError):
+    """An output folder or file named by a command-line option cannot be written."""
+
+
+def output_dir(path: str | Path, option: str) -> Path:
+    """Create the folder `option` names (with its parents) and check that it is writable."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"{option} {p}: exists and is not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(f"{option} {p}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {p}: the folder is not writable")
+    return p
+
+
+def output_file(path: str | Path, option: str) -> Path:
+    """Check that the file `option` names can be written: its folder exists and is writable."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputPathError(f"{option} {p}: is a folder, not a file")
+    folder = p.parent
+    if not folder.is_dir():
+        if folder.exists():
+            raise OutputPathError(f"{option} {p}: {folder} is not a folder")
+        raise OutputPathError(f"{option} {p}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {p}: folder {folder} is not writable")
+    return p
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for an OSError met while writing (disk full, permissions changed mid-run)."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"

@@ -1,0 +1,75 @@
+"""Every command checks its output paths before it works, and says in one line what is wrong.
+
+A station writes --out only when its run ends, and an experiment after 40 simulated seconds: an
+unwritable path found then would lose the run. These run the commands in-process (`bht.cli.main`)
+with a path under a regular file, which no folder can be created in, and with a file where a
+folder is wanted (and the reverse). A run that got as far as working would take seconds; each
+case must return at once with exit code 2.
+"""
+
+import time
+
+import pytest
+
+from bht import cli
+from bht.paths import OutputPathError, describe_os_error, output_dir, output_file
+
+
+@pytest.fixture
+def afile(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("not a folder\n")
+    return f
+
+
+CASES = [
+    # (argv with {f} for a regular file, option named in the error)
+    ("experiment table1 --out {f}", "--out"),
+    ("experiment table1 --out {f}/sub", "--out"),
+    ("demo --duration 1 --out {f}", "--out"),
+    ("console --duration 1 --out {f}/sub", "--out"),
+    ("slave --duration 1 --save {f}/x.rrd", "--save"),
+    ("slave --duration 1 --save {d}", "--save"),
+    ("tune --preset table1 --plot {f}/bode.png", "--plot"),
+    ("tune --design --hr-min 100 --hr-max 180 --ks 100 --km 4 --out {d}", "--out"),
+    ("bench --only dof --quick --out {f}/x.json", "--out"),
+    ("certs --out {f}", "--out"),
+    ("certs --out {d}/pki --zenoh-configs {f}", "--zenoh-configs"),
+]
+
+
+@pytest.mark.parametrize(("argv", "option"), CASES)
+def test_bad_output_path_is_one_line_naming_the_option_before_any_work(
+    argv, option, afile, tmp_path, capsys
+):
+    words = argv.format(f=afile, d=tmp_path).split()
+    t0 = time.monotonic()
+    assert cli.main(words) == 2
+    took = time.monotonic() - t0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"bht {words[0]}: error: {option} "), err[0]
+    assert took < 5.0, f"{took:.1f} s: the command worked before it checked its output"
+
+
+def test_output_dir_creates_parents_and_output_file_accepts_a_new_file(tmp_path):
+    d = output_dir(tmp_path / "a" / "b", "--out")
+    assert d.is_dir()
+    assert output_file(d / "x.json", "--out") == d / "x.json"
+    (d / "x.json").write_text("{}")
+    assert output_file(d / "x.json", "--out") == d / "x.json"  # overwriting is allowed
+
+
+def test_messages_name_the_path_and_the_reason(afile, tmp_path):
+    with pytest.raises(OutputPathError, match=r"^--out .*afile: exists and is not a folder$"):
+        output_dir(afile, "--out")
+    with pytest.raises(OutputPathError, match=r"afile is not a folder$"):
+        output_file(afile / "x.png", "--plot")
+    with pytest.raises(OutputPathError, match=r"folder .*missing does not exist$"):
+        output_file(tmp_path / "missing" / "x.png", "--plot")
+    with pytest.raises(OutputPathError, match=r"is a folder, not a file$"):
+        output_file(tmp_path, "--save")
+    try:
+        (afile / "x").write_text("")
+    except OSError as exc:
+        assert describe_os_error(exc) == f"{afile / 'x'}: Not a directory"
