@@ -550,6 +550,7 @@ def run_router(args: argparse.Namespace) -> int:
     import zenoh
 
     from bht.realtime import raise_thread_priority, tune_process_for_realtime
+    from bht.transport import open_session, zenoh_message
     from common.errors import ConfigError
 
     stop = threading.Event()
@@ -570,10 +571,10 @@ def run_router(args: argparse.Namespace) -> int:
             cfg.insert_json5("listen/endpoints", json.dumps(args.listen))
         cfg.insert_json5("mode", '"router"')
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh router config: {exc}") from None
+        raise ConfigError(f"zenoh router config: {zenoh_message(exc)}") from None
     tune_process_for_realtime()
     rt = raise_thread_priority(getattr(args, "rt_priority", ROUTER_RT_PRIORITY))
-    session = zenoh.open(cfg)
+    session = open_session(cfg, "router")
     try:
         print(
             f"bht router: zid {session.zid()}, listening on {cfg.get_json('listen/endpoints')}"

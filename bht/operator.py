@@ -31,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser):
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
+    from bht.transport import open_session, zenoh_message
+
     try:
         word = wire.decode_operator(args.cmd.encode("ascii", "replace"), args.station)
         key = wire.key_operator(args.session, args.station)
@@ -40,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             conf = zenoh.Config.from_file(args.zenoh_config)
         except Exception as exc:  # zenoh raises its own error type
-            raise ConfigError(f"--zenoh-config {args.zenoh_config!r}: {exc}") from None
+            raise ConfigError(
+                f"--zenoh-config {args.zenoh_config!r}: {zenoh_message(exc)}"
+            ) from None
     else:
         conf = zenoh.Config()
         conf.insert_json5("mode", '"peer"')
@@ -48,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         conf.insert_json5("listen/endpoints", "[]")
         ep = args.connect or DEFAULT_CONNECT[args.station]
         conf.insert_json5("connect/endpoints", f'["{ep}"]')
-    session = zenoh.open(conf)
+    session = open_session(conf, "operator")
     try:
         time.sleep(0.3)  # let the session reach the station before the put
         session.put(key, word.encode("ascii"))

@@ -162,10 +162,10 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
     )
     p.add_argument(
         "--rt-priority",
-        type=int,
+        type=_rt_priority,
         default=10,
         metavar="N",
-        help="SCHED_FIFO priority of the control thread when permitted (0: off)",
+        help="SCHED_FIFO priority of the control thread when permitted, 1-99 (0: off)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -211,6 +211,17 @@ def write_line(msg: str) -> None:
     and print's separate write of the newline let their lines run into each other."""
     sys.stderr.write(msg + "\n")
     sys.stderr.flush()
+
+
+def _rt_priority(text: str) -> int:
+    """--rt-priority: 0 (off) or a Linux SCHED_FIFO priority 1-99."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= 99:
+        raise argparse.ArgumentTypeError(f"must be an integer 0-99 (0: off), got {text!r}")
+    return n
 
 
 def run_station(role: str, args: argparse.Namespace) -> int:

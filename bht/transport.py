@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import threading
 import time
 from collections.abc import Sequence
@@ -31,7 +32,7 @@ from pathlib import Path
 import zenoh
 
 from common import wire
-from common.errors import ConfigError
+from common.errors import BhtError, ConfigError
 
 DEFAULT_PORTS = {"console": 7450, "slave": 7451}
 # Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
@@ -56,6 +57,27 @@ def default_config_dict(role: str, ports: dict[str, int] | None = None) -> dict:
     }
 
 
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
+_JSON5_MESSAGE = re.compile(r'Message \{ msg: "(.*?)", location')
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """A Zenoh error as one line: without the Rust source locations, whitespace collapsed."""
+    text = _RUST_LOCATION.sub("", str(exc))
+    inner = _JSON5_MESSAGE.search(text)  # Json5Err(Message { msg: "...", location: ... })
+    if inner:
+        text = inner.group(1)
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def open_session(config: zenoh.Config, what: str) -> zenoh.Session:
+    """zenoh.open with its failure (a bad or busy endpoint, say) as a one-line BhtError."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise BhtError(f"{what}: Zenoh could not open the session: {zenoh_message(exc)}") from None
+
+
 def make_config(
     role: str,
     path: Path | str | None = None,
@@ -73,12 +95,16 @@ def make_config(
             cfg = zenoh.Config.from_file(str(path))
         else:
             cfg = zenoh.Config.from_json5(json.dumps(default_config_dict(role)))
-        if listen is not None:
-            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-        if connect is not None:
-            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh config {path or '(built-in)'}: {exc}") from None
+        raise ConfigError(f"zenoh config {path or '(built-in)'}: {zenoh_message(exc)}") from None
+    for key, endpoints in (("listen", listen), ("connect", connect)):
+        if endpoints is not None:
+            try:
+                cfg.insert_json5(f"{key}/endpoints", json.dumps(list(endpoints)))
+            except zenoh.ZError as exc:
+                raise ConfigError(
+                    f"{key} endpoints {list(endpoints)}: {zenoh_message(exc)}"
+                ) from None
     return cfg
 
 
@@ -166,7 +192,7 @@ class StationTransport:
 
     def open(self) -> StationTransport:
         os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)  # before Zenoh's runtimes
-        s = self._session = zenoh.open(self.config)
+        s = self._session = open_session(self.config, f"{self.role} {self.name!r}")
         own, peer = self.role, self.peer
         sample_key = {"console": wire.key_master, "slave": wire.key_slave}
         self._pub = s.declare_publisher(sample_key[own](self.name), express=True)

@@ -11,7 +11,7 @@ import zenoh
 from bht import transport
 from bht.transport import Mailbox, StationTransport, default_config_dict, make_config
 from common import wire
-from common.errors import ConfigError
+from common.errors import BhtError, ConfigError
 
 from .conftest import REPO, bht, free_ports
 
@@ -59,6 +59,27 @@ def test_endpoint_overrides_and_errors(tmp_path: Path):
         make_config("console", bad)
     with pytest.raises(ConfigError):
         make_config("bystander")
+
+
+def test_zenoh_errors_are_one_line_naming_what_was_wrong(tmp_path: Path):
+    """Zenoh's errors carry Rust source paths, nested Json5Err(...) and multi-line parse
+    diagrams; what the user reads is one line naming the file or option."""
+    broken = tmp_path / "broken.json5"
+    broken.write_text("{ mode: \n")
+    with pytest.raises(ConfigError) as e:
+        make_config("console", broken)
+    msg = str(e.value)
+    assert msg.startswith(f"zenoh config {broken}: ") and "\n" not in msg and ".rs:" not in msg
+    with pytest.raises(ConfigError) as e:
+        make_config("console", connect=["garbage"])
+    assert str(e.value) == (
+        "connect endpoints ['garbage']: Endpoints must be of the form "
+        "<protocol>/<address>[?<metadata>][#<config>]: garbage"
+    )
+    cfg = make_config("console", listen=["tcp/127.0.0.1:99999"])  # parses; fails on open
+    with pytest.raises(BhtError) as e:
+        transport.open_session(cfg, "console 's1'")
+    assert str(e.value) == "console 's1': Zenoh could not open the session: invalid port value"
 
 
 def test_default_ports_are_distinct():
