@@ -137,7 +137,7 @@ class _Children:
 
 def run_demo(args: argparse.Namespace) -> int:
     if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise BhtError(f"--duration must be > 0 s, got {args.duration}")
+        raise BhtError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
     from sim.scenario import load_config
 
     load_config(args.config, args.overrides)  # a bad key or value fails here, in one line

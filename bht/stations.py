@@ -239,7 +239,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.overrides)
     duration = cfg.duration_s if args.duration is None else args.duration
     if not (duration > 0 and math.isfinite(duration)):
-        raise BhtError(f"--duration must be > 0 s, got {duration}")
+        raise BhtError(f"--duration must be a finite number of seconds > 0, got {duration}")
     station, device = (build_console if role == "console" else build_slave)(cfg)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     tag = f"bht {role}[{os.getpid()}]"
