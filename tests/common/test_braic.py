@@ -34,7 +34,9 @@ def _ref(x0, t, amp=0.01, w=2.0):
     return ImpedanceOutput(x=x, v=v, a=a)
 
 
-def _simulate(spec, gains, T, dt, substeps, beta_err, dist, seed=0, record_v=False, fv=0.0, fc=0.0):
+def _simulate(
+    spec, gains, T, dt, substeps, beta_err, dist, seed=0, record_v=False, fv=0.0, fc=0.0, amp=0.01
+):
     dyn = _dyn(spec)
     model = pin.buildModelFromMJCF(str(spec.mjcf))
     model.gravity.linear = np.array([0.0, 0.0, -9.81])
@@ -60,7 +62,7 @@ def _simulate(spec, gains, T, dt, substeps, beta_err, dist, seed=0, record_v=Fal
 
     for i in range(n):
         t = i * dt
-        ref = _ref(x0, t)
+        ref = _ref(x0, t, amp)
         st, out = ctrl.step(st, q, v, ref, np.zeros(dyn.k))
         cd = dyn.cartesian(q, v)
         bt = st.beta_hat - beta_true
@@ -130,3 +132,80 @@ def test_robust_adaptive_tracking_with_30_percent_error_and_disturbance(arm):
     assert np.max(r["bmax"]) <= 1.5 * np.max(np.abs(r["beta0"])) + 0.05  # the projection box
     assert np.max(r["mu"]) <= gains.adaptation.mu_max
     # mu_hat keeps integrating ||eps||_1 inside the tanh boundary layer (24); the projection bounds it
+
+
+@pytest.mark.parametrize(("fraction", "stable"), [(0.9, True), (1.1, False)])
+def test_robust_term_rings_past_the_closed_form_limit_of_the_bare_handle(fraction, stable):
+    """Why robust_gain_max exists (docs/gains.md), against a closed form.
+
+    Near eps = 0 the robust term mu_hat tanh(slope eps) is a damper b = slope mu_hat per task
+    axis, and the model term adds M_x eta3. Sampled at dt with the torque held, the error along
+    an eigenvector of M_x with mass m obeys eps+ = (1 - dt eta3 - dt b / m) eps, which is stable
+    only while b < m (2 / dt - eta3). The light direction of the master's bare handle (no hand)
+    sets the limit (13.3 g, 26.2 N s/m). Here the paper's fixed slope is kept (no cap), and
+    mu_hat is pinned (gamma tiny) at 0.9x and 1.1x of that limit. Below it the loop holds the
+    handle (eps RMS 0.02 mm/s); above it eps rings at 4 mm/s, with an amplitude that tanh's
+    saturation bounds. A sweep gave 0.02 mm/s at 0.95x and 3.4 mm/s at 1.05x.
+    """
+    base = PRESETS["table1"].master.gains
+    dt = 1e-3
+    dyn = _dyn(MASTER)
+    m_light = float(np.linalg.eigvalsh(dyn.cartesian(MASTER.home_qpos, np.zeros(dyn.n)).M_x)[0])
+    limit = m_light * (2.0 / dt - base.eta3)  # [N s/m]
+    assert 0.005 < m_light < 0.05  # the 13 g handle of docs/gains.md, not a heavy arm
+    mu = fraction * limit / base.tanh_slope
+    gains = base.model_copy(
+        update={
+            "robust_gain_max": None,
+            "adaptation": base.adaptation.model_copy(update={"gamma": 1e-9, "mu0": mu}),
+        }
+    )
+    dist = lambda t: 1e-4 * np.sin(2 * np.pi * 0.7 * t + np.arange(dyn.n))  # noqa: E731
+    r = _simulate(MASTER, gains, T=1.0, dt=dt, substeps=2, beta_err=0.0, dist=dist, amp=0.0)
+    late = r["eps"][500:]  # |eps| over the last 0.5 s [m/s]
+    rms = float(np.sqrt(np.mean(late**2)))
+    if stable:
+        assert rms < 2e-4, rms  # held: a fraction of a mm/s
+        assert np.max(r["err"][500:]) < 1e-4
+    else:
+        assert rms > 2e-3, rms  # rings at several mm/s: tanh's saturation bounds it
+
+
+@pytest.mark.parametrize("b", [4.0, 8.0, 22.0])
+def test_eps_floor_under_a_persistent_disturbance_is_d_over_k(b):
+    """The floor of eps in tanh's boundary layer, against a closed form (docs/gains.md).
+
+    With the model exact and a joint disturbance d_q(t) = A sin(w t + phi_j) that never stops,
+    the loop on the sliding surface is M_x eps' + (M_x eta3 + b) eps = J^-T d_q, with b = slope
+    mu_hat the robust term's gain near eps = 0. In steady state that is the phasor
+    eps = (M_x eta3 + b I + i w M_x)^-1 J^-T A e^{i phi}. eps does not go to 0, and its RMS
+    falls only as 1/K when K grows: the fall of eps over a run is K_final / K_initial, however
+    long it runs. Both adaptations are pinned (H, gamma tiny), so nothing else moves K or learns
+    the disturbance.
+    """
+    base = PRESETS["table1"].master.gains
+    dt, mu, A, w = 1e-3, 0.2, 0.005, 2 * np.pi * 0.7
+    gains = base.model_copy(
+        update={
+            "robust_gain_max": None,
+            "tanh_slope": b / mu,  # slope mu_hat = b; slope |eps| < 0.15: tanh is linear here
+            "adaptation": base.adaptation.model_copy(
+                update={"gamma": 1e-9, "mu0": mu, "H": (1e-9,)}
+            ),
+        }
+    )
+    dyn = _dyn(MASTER)
+    phi = np.arange(dyn.n, dtype=float)
+    periods = 4
+    T = 1.0 + periods / 0.7
+    r = _simulate(
+        MASTER, gains, T=T, dt=dt, substeps=2, beta_err=0.0,
+        dist=lambda t: A * np.sin(w * t + phi), amp=0.0,
+    )  # fmt: skip
+    steady = r["eps"][int(round(1.0 / dt)) :]  # after 1 s, whole periods of d [m/s]
+    cd = dyn.cartesian(MASTER.home_qpos, np.zeros(dyn.n))
+    K = cd.M_x * base.eta3 + b * np.eye(dyn.k)
+    eps_hat = np.linalg.solve(K + 1j * w * cd.M_x, np.linalg.solve(cd.J.T, A * np.exp(1j * phi)))
+    predicted = np.sqrt(0.5 * np.sum(np.abs(eps_hat) ** 2))
+    measured = np.sqrt(np.mean(steady**2))
+    assert measured == pytest.approx(predicted, rel=0.02), (measured, predicted)
