@@ -389,21 +389,10 @@ def _live_metrics(args, out: Path, infos: dict) -> dict:
 def lockstep_metrics(config: str, overrides: list[str], duration: float) -> dict:
     """The same scenario and duration in the lockstep runner (one process, no network)."""
     from sim import lockstep
-    from sim.metrics import compute_metrics
     from sim.scenario import load_config
 
     cfg = load_config(config, [*overrides, f"duration_s={duration}"])
-    r = lockstep.run(cfg)
-    return compute_metrics(
-        cfg.scenario,
-        cfg.heart.rate_bpm,
-        cfg.scaling.k_f,
-        r.console,
-        r.slave,
-        r.hold_window,
-        round(r.realtime_factor, 2),
-        cfg.dt,
-    )
+    return lockstep.run(cfg).metrics()
 
 
 def _clean(x):

@@ -80,7 +80,6 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(str(args.config) if args.config else args.name, args.overrides)
     from bht.figures import write_figures
     from sim.lockstep import run as run_lockstep
-    from sim.metrics import compute_metrics
 
     output_dir(args.out, "--out")  # before the run, so that a run is never lost
     bar = None
@@ -112,16 +111,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_lockstep(cfg, progress)
     if bar is not None:
         bar.close()
-    metrics = compute_metrics(
-        cfg.scenario,
-        cfg.heart.rate_bpm,
-        cfg.scaling.k_f,
-        result.console,
-        result.slave,
-        result.hold_window,
-        round(result.realtime_factor, 2),
-        cfg.dt,
-    )
+    metrics = result.metrics()
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     np.save(args.out / "console.npy", result.console)
     np.save(args.out / "slave.npy", result.slave)

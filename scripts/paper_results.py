@@ -16,7 +16,6 @@ from pathlib import Path
 
 from bht.figures import write_figures
 from sim.lockstep import run
-from sim.metrics import compute_metrics
 from sim.scenario import load_config
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
@@ -44,16 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         r = run(cfg)
         if args.figures is not None and name in FIGURES:
             _copy_figures(name, r, args.figures)
-        m = compute_metrics(
-            name,
-            cfg.heart.rate_bpm,
-            cfg.scaling.k_f,
-            r.console,
-            r.slave,
-            r.hold_window,
-            r.realtime_factor,
-            cfg.dt,
-        )
+        m = r.metrics(realtime_factor=r.realtime_factor)
         rows.append(m)
         print(f"{name}: done ({m['realtime_factor']:.1f}x real time)", file=sys.stderr)
     t1 = rows[0]

@@ -54,6 +54,23 @@ class RunResult:
     def realtime_factor(self) -> float:
         return self.config.duration_s / self.wall_s if self.wall_s > 0 else float("inf")
 
+    def metrics(self, realtime_factor: float | None = None) -> dict[str, object]:
+        """The run's metrics.json (sim.metrics); realtime_factor: this run's, rounded, if None."""
+        from sim.metrics import compute_metrics
+
+        cfg = self.config
+        rtf = round(self.realtime_factor, 2) if realtime_factor is None else realtime_factor
+        return compute_metrics(
+            cfg.scenario,
+            cfg.heart.rate_bpm,
+            cfg.scaling.k_f,
+            self.console,
+            self.slave,
+            self.hold_window,
+            rtf,
+            cfg.dt,
+        )
+
 
 def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks."""

@@ -14,7 +14,7 @@ import pytest
 
 from console.station import LAYOUT as CL
 from sim.lockstep import run
-from sim.metrics import KEYS, compute_metrics, eps_rms_window
+from sim.metrics import KEYS, eps_rms_window
 from sim.scenario import load_config
 from slave_station.station import LAYOUT as SL
 
@@ -23,17 +23,7 @@ SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
 
 
 def _metrics(result):
-    cfg = result.config
-    return compute_metrics(
-        cfg.scenario,
-        cfg.heart.rate_bpm,
-        cfg.scaling.k_f,
-        result.console,
-        result.slave,
-        result.hold_window,
-        0.0,
-        cfg.dt,
-    )
+    return result.metrics(realtime_factor=0.0)
 
 
 @pytest.fixture(scope="module")
