@@ -111,12 +111,21 @@ def run(args: argparse.Namespace) -> int:
         result = run_lockstep(cfg, progress)
     if bar is not None:
         bar.close()
+    if result.interrupted:  # Ctrl-C: keep what was simulated
+        what = "writing what was simulated" if result.ticks else "nothing to write"
+        print(
+            f"bht experiment: interrupted at {result.simulated_s:.3f} s of {cfg.duration_s:g} s; "
+            f"{what}",
+            file=sys.stderr,
+        )
+        if not result.ticks:
+            return 130
     metrics = result.metrics()
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     np.save(args.out / "console.npy", result.console)
     np.save(args.out / "slave.npy", result.slave)
     if not args.no_plots:
-        reg = result.slave[0, 1:3] * 0 + _registration(result)
+        reg = _registration(result)
         write_figures(args.out, cfg.scenario, result.console, result.slave, reg, result.hold_window)
     if not args.no_rrd:
         write_recording(args.out / "recording.rrd", result)
@@ -124,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     written += [] if args.no_plots else ["figures"]
     written += [] if args.no_rrd else ["recording.rrd"]
     _print_summary(metrics, args.out, written)
-    return 0
+    return 130 if result.interrupted else 0
 
 
 def _registration(result) -> np.ndarray:

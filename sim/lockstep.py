@@ -49,10 +49,19 @@ class RunResult:
     truth: np.ndarray  # (T, len(TRUTH_FIELDS))
     hold_window: tuple[float, float] | None
     wall_s: float
+    interrupted: bool = False  # Ctrl-C: the tables hold the ticks completed before it
+
+    @property
+    def ticks(self) -> int:
+        return len(self.console)
+
+    @property
+    def simulated_s(self) -> float:
+        return self.ticks * self.config.dt
 
     @property
     def realtime_factor(self) -> float:
-        return self.config.duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+        return self.simulated_s / self.wall_s if self.wall_s > 0 else float("inf")
 
     def metrics(self, realtime_factor: float | None = None) -> dict[str, object]:
         """The run's metrics.json (sim.metrics); realtime_factor: this run's, rounded, if None."""
@@ -73,7 +82,11 @@ class RunResult:
 
 
 def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
-    """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks."""
+    """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks.
+
+    Ctrl-C (KeyboardInterrupt) ends the run early: the result then holds the ticks completed
+    before it, with ``interrupted`` set, so that a long run is not lost.
+    """
     console, mdev = build_console(cfg)
     slave, sdev = build_slave(cfg)
     n = int(round(cfg.duration_s / cfg.dt))
@@ -87,19 +100,27 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     c_step, s_step, s_truth = console.step, slave.step, sdev.truth
     dt = cfg.dt
     t0 = time.perf_counter()
-    for i in range(n):
-        t = i * dt
-        rm, rs = m_read(), s_read()
-        tau_m, ms, row_m = c_step(t, rm, to_console.receive(i))
-        tau_s, ss, row_s = s_step(t, rs, to_slave.receive(i))
-        to_slave.send(i, ms)
-        to_console.send(i, ss)
-        c_tab[i] = row_m
-        s_tab[i] = row_s
-        truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
-        m_write(tau_m)
-        s_write(tau_s)
-        if progress is not None and (i + 1) % 500 == 0:
-            progress(i + 1, n)
+    done = 0  # ticks whose three rows are written
+    try:
+        for i in range(n):
+            t = i * dt
+            rm, rs = m_read(), s_read()
+            tau_m, ms, row_m = c_step(t, rm, to_console.receive(i))
+            tau_s, ss, row_s = s_step(t, rs, to_slave.receive(i))
+            to_slave.send(i, ms)
+            to_console.send(i, ss)
+            c_tab[i] = row_m
+            s_tab[i] = row_s
+            truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
+            done = i + 1
+            m_write(tau_m)
+            s_write(tau_s)
+            if progress is not None and done % 500 == 0:
+                progress(done, n)
+    except KeyboardInterrupt:
+        wall = time.perf_counter() - t0
+        return RunResult(
+            cfg, c_tab[:done], s_tab[:done], truth[:done], mdev.hold_window, wall, True
+        )
     wall = time.perf_counter() - t0
     return RunResult(cfg, c_tab, s_tab, truth, mdev.hold_window, wall)

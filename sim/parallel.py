@@ -122,7 +122,10 @@ def _wait(ctrl: np.ndarray, idx: int, need: float, alive: Callable[[], bool]) ->
 def run_parallel(
     cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None
 ) -> RunResult:
-    """Like sim.lockstep.run, with the slave side in a forked child process."""
+    """Like sim.lockstep.run, with the slave side in a forked child process.
+
+    Ctrl-C, as in sim.lockstep.run, ends the run with the ticks both sides completed.
+    """
     if not available():
         raise RuntimeError("two-process lockstep needs x86-64, two cores and fork")
     n = int(round(cfg.duration_s / cfg.dt))
@@ -135,8 +138,18 @@ def run_parallel(
     child.start()
     try:
         t0 = time.perf_counter()
-        _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress)
-        _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
+        try:
+            _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress)
+            _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
+        except KeyboardInterrupt:
+            wall = time.perf_counter() - t0
+            child.terminate()  # it ignores SIGINT; its rows up to ctrl[1] are complete
+            child.join(timeout=5)
+            k = int(min(sh.ctrl[0], sh.ctrl[1]))  # ticks both sides finished
+            return RunResult(
+                cfg, c_tab[:k].copy(), sh.slave[:k].copy(), sh.truth[:k].copy(),
+                mdev.hold_window, wall, True,
+            )  # fmt: skip
         wall = time.perf_counter() - t0
         child.join(timeout=30)
         if child.exitcode != 0:
@@ -163,8 +176,8 @@ def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:
             msg = _unpack(in_ring[(i - d) % cap], SlaveSample)
         tau, out, row = step(i * dt, read(), msg)
         _pack(out_ring[i % cap], out)
+        c_tab[i] = row  # before the counter: a run stopped by Ctrl-C keeps ctrl[0] whole rows
         ctrl[0] = i + 1
-        c_tab[i] = row
         write(tau)
         if progress is not None and (i + 1) % 500 == 0:
             progress(i + 1, n)

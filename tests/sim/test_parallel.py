@@ -71,7 +71,12 @@ def test_ctrl_c_stops_both_processes_quietly(tmp_path):
     assert os_children, "the slave side runs in a child process"
     os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
     _, err = p.communicate(timeout=30)
-    assert p.returncode != 0
+    assert p.returncode == 130
     assert err.decode().count("Traceback") == 0, err.decode()[-2000:]
     gone, alive = psutil.wait_procs(os_children, timeout=10)
     assert alive == []
+    # what was simulated before Ctrl-C is written (tests/sim/test_interrupt.py checks the rows)
+    assert "interrupted at" in err.decode()
+    rows = np.load(tmp_path / "x" / "console.npy").shape[0]
+    assert 0 < rows < 40_000
+    assert np.load(tmp_path / "x" / "slave.npy").shape[0] == rows
