@@ -37,7 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bht.paths import output_dir
+from bht.paths import check_output_dir, output_dir
 from common.errors import BhtError, ConfigError
 
 IDENTITIES = ("console", "slave", "router", "viewer")
@@ -528,9 +528,10 @@ def run(args: argparse.Namespace) -> int:
         missing = [str(p) for p in ca if not p.is_file()]
         if missing:
             raise CertError(f"--ca {args.ca}: {', '.join(missing)} not found")
+    check_output_dir(args.out, "--out")  # both checked before anything is created or issued
+    if args.zenoh_configs is not None:
+        check_output_dir(args.zenoh_configs, "--zenoh-configs")
     output_dir(args.out, "--out")
-    if args.zenoh_configs is not None:  # checked before anything is issued
-        output_dir(args.zenoh_configs, "--zenoh-configs")
     paths = issue(args.out, args.days, names, args.ip, args.dns, args.force, ca)
     made = "reused" if ca else "new"
     print(f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep it offline)")

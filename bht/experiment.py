@@ -67,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     from sim.scenario import SCENARIOS, load_config
 
     if args.list:
+        if args.name is not None or args.config is not None:
+            raise ConfigError("--list takes no scenario NAME or --config FILE")
         for name, data in SCENARIOS.items():
             print(f"{name:15s} {data['description']}")
         return 0

@@ -17,11 +17,24 @@ class OutputPathError(BhtError):
     """An output folder or file named by a command-line option cannot be written."""
 
 
-def output_dir(path: str | Path, option: str) -> Path:
-    """Create the folder `option` names (with its parents) and check that it is writable."""
+def check_output_dir(path: str | Path, option: str) -> Path:
+    """Check, creating nothing, that the folder `option` names exists or can be created."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{option} {p}: exists and is not a folder")
+    base = p
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise OutputPathError(f"{option} {p}: cannot create the folder ({base} is not a folder)")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {p}: folder {base} is not writable")
+    return p
+
+
+def output_dir(path: str | Path, option: str) -> Path:
+    """Create the folder `option` names (with its parents) and check that it is writable."""
+    p = check_output_dir(path, option)
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

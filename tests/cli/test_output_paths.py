@@ -52,6 +52,13 @@ def test_bad_output_path_is_one_line_naming_the_option_before_any_work(
     assert took < 5.0, f"{took:.1f} s: the command worked before it checked its output"
 
 
+def test_certs_creates_nothing_when_one_of_its_folders_is_bad(afile, tmp_path, capsys):
+    new = tmp_path / "pki"
+    assert cli.main(["certs", "--out", str(new), "--zenoh-configs", str(afile)]) == 2
+    assert "--zenoh-configs" in capsys.readouterr().err
+    assert not new.exists()
+
+
 def test_output_dir_creates_parents_and_output_file_accepts_a_new_file(tmp_path):
     d = output_dir(tmp_path / "a" / "b", "--out")
     assert d.is_dir()
