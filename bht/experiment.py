@@ -127,8 +127,10 @@ def run(args: argparse.Namespace) -> int:
     np.save(args.out / "console.npy", result.console)
     np.save(args.out / "slave.npy", result.slave)
     if not args.no_plots:
-        reg = _registration(result)
-        write_figures(args.out, cfg.scenario, result.console, result.slave, reg, result.hold_window)
+        write_figures(
+            args.out, cfg.scenario, result.console, result.slave, result.registration,
+            result.hold_window,
+        )  # fmt: skip
     if not args.no_rrd:
         write_recording(args.out / "recording.rrd", result)
     written = ["metrics.json", "console.npy", "slave.npy"]
@@ -136,12 +138,6 @@ def run(args: argparse.Namespace) -> int:
     written += [] if args.no_rrd else ["recording.rrd"]
     _print_summary(metrics, args.out, written)
     return 130 if result.interrupted else 0
-
-
-def _registration(result) -> np.ndarray:
-    from slave_station.station import LAYOUT as SL
-
-    return SL.get(result.slave, "kp_x_m")[0]  # k_p x_m = 0 at t = 0: the registration point
 
 
 def _print_summary(m: dict, out: Path, written: list[str]) -> None:

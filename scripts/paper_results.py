@@ -17,16 +17,14 @@ from pathlib import Path
 from bht.figures import write_figures
 from sim.lockstep import run
 from sim.scenario import load_config
-from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
 SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
 FIGURES = {"table1": ("positions", "forces", "sliding_surfaces"), "dfr": ("forces",)}
 
 
 def _copy_figures(name: str, r, out: Path) -> None:
-    reg = SLAVE_LAYOUT.get(r.slave, "kp_x_m")[0]  # k_p x_m = 0 at t = 0: the registration point
     with tempfile.TemporaryDirectory() as tmp:
-        write_figures(Path(tmp), name, r.console, r.slave, reg, r.hold_window)
+        write_figures(Path(tmp), name, r.console, r.slave, r.registration, r.hold_window)
         for fig in FIGURES[name]:
             shutil.copyfile(Path(tmp) / f"{fig}.png", out / f"{name}_{fig}.png")
 

@@ -60,6 +60,11 @@ class RunResult:
         return self.ticks * self.config.dt
 
     @property
+    def registration(self) -> np.ndarray:
+        """Where k_p x_m = 0 maps in the slave's workspace: the slave's reference at t = 0 (k,)."""
+        return SLAVE_LAYOUT.get(self.slave, "kp_x_m")[0]
+
+    @property
     def realtime_factor(self) -> float:
         return self.simulated_s / self.wall_s if self.wall_s > 0 else float("inf")
 
@@ -100,7 +105,7 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     c_step, s_step, s_truth = console.step, slave.step, sdev.truth
     dt = cfg.dt
     t0 = time.perf_counter()
-    done = 0  # ticks whose three rows are written
+    done, interrupted = 0, False  # done: ticks whose three rows are written
     try:
         for i in range(n):
             t = i * dt
@@ -118,9 +123,8 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
             if progress is not None and done % 500 == 0:
                 progress(done, n)
     except KeyboardInterrupt:
-        wall = time.perf_counter() - t0
-        return RunResult(
-            cfg, c_tab[:done], s_tab[:done], truth[:done], mdev.hold_window, wall, True
-        )
+        interrupted = True
     wall = time.perf_counter() - t0
-    return RunResult(cfg, c_tab, s_tab, truth, mdev.hold_window, wall)
+    return RunResult(
+        cfg, c_tab[:done], s_tab[:done], truth[:done], mdev.hold_window, wall, interrupted
+    )

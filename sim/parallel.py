@@ -141,11 +141,9 @@ def run_parallel(
         try:
             _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress)
             _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # the child ignores SIGINT; `finally` stops it
             wall = time.perf_counter() - t0
-            child.terminate()  # it ignores SIGINT; its rows up to ctrl[1] are complete
-            child.join(timeout=5)
-            k = int(min(sh.ctrl[0], sh.ctrl[1]))  # ticks both sides finished
+            k = int(min(sh.ctrl[0], sh.ctrl[1]))  # ticks both sides finished: their rows are whole
             return RunResult(
                 cfg, c_tab[:k].copy(), sh.slave[:k].copy(), sh.truth[:k].copy(),
                 mdev.hold_window, wall, True,
