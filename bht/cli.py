@@ -20,6 +20,19 @@ class OneLineParser(argparse.ArgumentParser):
 Command = Callable[[argparse.Namespace], int]
 
 
+def report_errors(prog: str, call: Callable[[], int]) -> int:
+    """Run a command; a BhtError, or an OSError met while writing (disk full, a folder removed),
+    becomes one line ``prog: error: ...`` on stderr and exit code 2."""
+    try:
+        return int(call())
+    except BhtError as exc:
+        message = str(exc)
+    except OSError as exc:
+        message = describe_os_error(exc)
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
 def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]]:
     from bht import certs, tune
 
@@ -77,13 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
-    except BhtError as exc:
-        print(f"bht {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a write that failed mid-run (disk full, a folder removed)
-        print(f"bht {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
-        return 2
+        return report_errors(f"bht {args.command}", lambda: args.func(args))
     except KeyboardInterrupt:
         print(f"bht {args.command}: interrupted", file=sys.stderr)
         return 130

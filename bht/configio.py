@@ -28,6 +28,13 @@ def add_override_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def check_duration(seconds: float, option: str = "--duration") -> float:
+    """A run length given on the command line: finite and > 0 s."""
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise ConfigError(f"{option} must be a finite number of seconds > 0, got {seconds}")
+    return seconds
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bht.configio import add_override_argument
+from bht.configio import add_override_argument, check_duration
 from bht.paths import output_dir
 from bht.stations import write_line
 from common.errors import BhtError
@@ -136,8 +136,7 @@ class _Children:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise BhtError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+    check_duration(args.duration)
     from sim.scenario import load_config
 
     load_config(args.config, args.overrides)  # a bad key or value fails here, in one line

@@ -39,9 +39,7 @@ def output_dir(path: str | Path, option: str) -> Path:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputPathError(f"{option} {p}: cannot create the folder ({exc.strerror})") from None
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise OutputPathError(f"{option} {p}: the folder is not writable")
-    return p
+    return p  # writable: check_output_dir checked it, or the folder it was created in
 
 
 def output_file(path: str | Path, option: str) -> Path:

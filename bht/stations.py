@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bht.configio import add_override_argument
-from bht.paths import describe_os_error, output_dir, output_file
+from bht.configio import add_override_argument, check_duration
+from bht.paths import output_dir, output_file
 from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from common import wire
 from common.errors import BhtError
@@ -238,8 +238,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config, args.overrides)
     duration = cfg.duration_s if args.duration is None else args.duration
-    if not (duration > 0 and math.isfinite(duration)):
-        raise BhtError(f"--duration must be a finite number of seconds > 0, got {duration}")
+    check_duration(duration)
     station, device = (build_console if role == "console" else build_slave)(cfg)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     tag = f"bht {role}[{os.getpid()}]"
@@ -586,19 +585,12 @@ def main_slave(argv: list[str] | None = None) -> int:
 
 
 def _main(role: str, argv) -> int:
-    from bht.cli import OneLineParser
+    from bht.cli import OneLineParser, report_errors
 
     p = OneLineParser(prog=f"bht-{role}", description=__doc__.split("\n")[0])
     add_station_arguments(p, role)
     args = p.parse_args(argv)
-    try:
-        return run_station(role, args)
-    except BhtError as exc:
-        print(f"bht-{role}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"bht-{role}: error: {describe_os_error(exc)}", file=sys.stderr)
-        return 2
+    return report_errors(f"bht-{role}", lambda: run_station(role, args))
 
 
 if __name__ == "__main__":  # pragma: no cover
