@@ -261,7 +261,9 @@ def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_ree
     """Cut the router <-> slave veth for 3.5 s while engaged and pressing on the beating tissue
     (table1's tool is in contact from ~6 s), restore it, then engage again from the console
     host (`bht operator console engage`, the surgeon's pedal)."""
-    duration, t_cut_after, hold_cut = 18.0, 9.5, 3.5  # 3.5 s: retraction under way at restore
+    # 3.5 s: retraction under way at restore; 26 s: the link may take up to 8 s to come back
+    # (waited for below) and the re-engage then needs the operator's start-up and 2 s to watch
+    duration, t_cut_after, hold_cut = 26.0, 9.5, 3.5
     have_operator = importlib.util.find_spec("bht.operator") is not None
     imp = Impairment(delay_ms=5.0, jitter_ms=1.0, loss_pct=1.0)
     ev: dict[str, float | None] = {}
@@ -336,6 +338,7 @@ def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_ree
         assert np.all(st[k_back:] == PAUSED)
         return
     assert op is not None and op.returncode == 0, op.stderr[-1500:] if op else ""
+    assert res["info"]["console"]["link"]["operator_commands"] == ["engage"]
     t_eng = first(t, st == ENGAGED, ev["engage"])
     assert t_eng is not None, "the slave re-engaged after the console's engage"
     k = int(np.searchsorted(t, t_eng))
@@ -346,4 +349,3 @@ def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_ree
         f"largest reference step in the 2 s after it {step_mm:.3f} mm"
     )
     assert step_mm < 1.0
-    assert res["info"]["console"]["link"]["operator_commands"] == ["engage"]
