@@ -167,6 +167,13 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         metavar="N",
         help="SCHED_FIFO priority of the control thread when permitted, 1-99 (0: off)",
     )
+    p.add_argument(
+        "--spin-wait",
+        action="store_true",
+        help="busy-wait the whole control period instead of sleeping: tick work as fast as "
+        "back-to-back (about half the time after a sleep, scripts/tick_wake_cost.py) but one "
+        "core 100%% busy; for a core reserved for the station (isolcpus), not a shared one",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -252,6 +259,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         "duration_s": duration,
         "station_id": args.station_id,
         "peer_id": args.peer_id,
+        "spin_wait": args.spin_wait,
     }
     run: _Run | None = None
     sink = _open_sink(role, args, station, device) if (args.connect or args.save) else None
@@ -315,7 +323,8 @@ class _Run:
         self.seq = wire.SequenceFilter()
         self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
         self.counters = LinkCounters()
-        self.ticker = Ticker(cfg.dt)
+        # --spin-wait: spin the whole period (a sleeping thread wakes to cold caches)
+        self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
         self.layout = Layout([*station.layout.fields, *LINK_FIELDS])
         self.n_station = station.layout.width
         self.row = self.layout.row()
