@@ -10,7 +10,7 @@ import json
 import os
 import subprocess
 
-from .conftest import PY, REPO, free_ports
+from .conftest import bht, free_ports
 
 DURATION = 3.0
 
@@ -18,17 +18,16 @@ DURATION = 3.0
 def _console_cpu_s(tmp_path, tag: str, *extra: str) -> tuple[float, dict]:
     listen, nobody = free_ports(2)
     out = tmp_path / tag
-    cmd = [PY, "-m", "bht.cli", "console", "--duration", str(DURATION), "--wait-peer", "0",
-           "--quiet", "--session", f"spin{tag}", "--zenoh-listen", f"tcp/127.0.0.1:{listen}",
-           "--zenoh-connect", f"tcp/127.0.0.1:{nobody}", "--out", str(out), *extra]  # fmt: skip
-    p = subprocess.Popen(cmd, cwd=REPO, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    p = bht("console", "--duration", str(DURATION), "--wait-peer", "0", "--quiet", "--session",
+            f"spin{tag}", "--zenoh-listen", f"tcp/127.0.0.1:{listen}", "--zenoh-connect",
+            f"tcp/127.0.0.1:{nobody}", "--out", str(out), *extra, stdout=subprocess.DEVNULL)  # fmt: skip
     try:
         _, status, usage = os.wait4(p.pid, 0)
     finally:
         if p.poll() is None:
             p.kill()
     p.returncode = os.waitstatus_to_exitcode(status)
-    assert p.returncode == 0, p.stderr.read().decode()[-2000:]
+    assert p.returncode == 0, p.stderr.read()[-2000:]
     info = json.loads((out / "console.json").read_text())
     return usage.ru_utime + usage.ru_stime, info
 
