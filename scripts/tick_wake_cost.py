@@ -27,6 +27,10 @@ def main() -> None:
     ap.add_argument("role", nargs="?", default="console", choices=("console", "slave"))
     ap.add_argument("--ticks", type=int, default=3000, help="ticks per schedule and repeat")
     args = ap.parse_args()
+    if args.ticks < 100:
+        ap.error(
+            f"--ticks must be at least 100 (percentiles of fewer say little), got {args.ticks}"
+        )
     cfg = load_config("table1", [])
     station, device = (build_console if args.role == "console" else build_slave)(cfg)
     t_sim = 0.0
