@@ -23,11 +23,12 @@ from typing import Any
 from bht.paths import output_file
 from common.errors import BhtError
 
-SECTIONS = ("step", "dof", "transport", "loop", "recording", "lockstep")
+SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
 SIZES = {
+    "models": ((5000, 2), (20000, 5)),  # calls, runs
     "step": ((4.0, 2), (20.0, 5)),  # lockstep seconds of table1, runs
     "dof": ((2000, 2), (10000, 5)),  # steps, runs
     "lockstep": ((5.0, 2), (40.0, 3)),  # simulated seconds, runs
@@ -107,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
     for name in sections:
         t0 = time.monotonic()
         say(f"{name} ...")
-        if name == "step":
+        if name == "models":
+            res["sim_models"] = compute.sim_models(*SIZES["models"][q], progress=say)
+        elif name == "step":
             res["control_step"] = compute.station_steps(*SIZES["step"][q], progress=say)
         elif name == "dof":
             res["dof_growth"] = compute.dof_growth(*SIZES["dof"][q], progress=say)
@@ -158,6 +161,16 @@ def _ok(flag: Any) -> str:
 def format_table(res: dict) -> str:
     """Markdown table of the headline figures: figure, median [min-max], target, verdict."""
     rows: list[tuple[str, str, str, str]] = []
+    sm = res.get("sim_models")
+    if sm:
+        tg = sm["targets"]
+        for key, label, target, ok in (
+            ("heart_state", "heart state(), µs/call", tg["heart_state_us"], tg["heart_ok"]),
+            ("heart_state_hrv_resp", "heart state() with HRV + respiration, µs/call",
+             tg["heart_state_us"], tg["heart_ok"]),
+            ("surgeon_step", "surgeon step(), µs/call", tg["surgeon_step_us"], tg["surgeon_ok"]),
+        ):  # fmt: skip
+            rows.append((label, _m(sm, key, digits=2), f"≤ {target:g}", _ok(ok)))
     cs = res.get("control_step")
     if cs:
         for role, label in (("console", "3-DOF master (console)"), ("slave", "2-DOF slave")):
@@ -228,6 +241,15 @@ def format_table(res: dict) -> str:
                     f"{_num(pooled['period_jitter_p50_us'])} / {_num(jit)}",
                     "p99 ≤ 300",
                     _ok(jit <= 300.0),
+                )
+            )
+            lat = pooled["latency_p99_us"]
+            rows.append(
+                (
+                    f"{label}: one-way latency of the samples it takes, p50 / p99 µs",
+                    f"{_num(pooled['latency_p50_us'])} / {_num(lat)}",
+                    "p99 ≤ 2000",
+                    _ok(lat <= 2000.0),
                 )
             )
     rc = res.get("recording")

@@ -1,5 +1,9 @@
 """CPU-bound benchmarks of issue 6: control step per station, growth with DOF, lockstep speed.
 
+* **Simulated patient and surgeon** (`sim_models`): `HeartMotion.state` (fixed rate, and with
+  heart-rate variability and respiration) and `Surgeon.step`, µs per call, against their targets
+  (10 and 100 µs).
+
 * **Control step** (item 1): `ConsoleStation.step` and `SlaveStation.step` (dynamics, regressor,
   impedance model, BRAIC law, adaptation, safety layer, telemetry row) timed with perf_counter
   inside a lockstep table1 run, so every step sees the inputs it sees in the experiment (free
@@ -29,6 +33,47 @@ Progress = Callable[[str], None] | None
 def _say(progress: Progress, msg: str) -> None:
     if progress is not None:
         progress(msg)
+
+
+# ---- 0. the simulated patient and surgeon, per call ----------------------------------------------
+HEART_TARGET_US = 10.0  # HeartMotion.state: a small share of a 1 ms lockstep tick
+SURGEON_TARGET_US = 100.0  # Surgeon.step
+
+
+def sim_models(calls: int, runs: int, progress: Progress = None) -> dict:
+    """µs per call of the heart (plain and with HRV + respiration) and of the surgeon model."""
+    from sim.heart import HeartConfig, HeartMotion
+    from sim.surgeon import Surgeon, SurgeonConfig
+
+    dt = 1e-3
+    hearts = {
+        "heart_state": HeartConfig(),
+        "heart_state_hrv_resp": HeartConfig(hrv_fraction=0.05, respiration_mm=2.0),
+    }
+    per: dict[str, list[float]] = defaultdict(list)
+    clock = time.perf_counter
+    for r in range(runs):
+        _say(progress, f"sim models: run {r + 1}/{runs} ({calls} calls each)")
+        for name, cfg in hearts.items():
+            heart = HeartMotion(cfg, 0)
+            t0 = clock()
+            for i in range(calls):
+                heart.state(i * dt)
+            per[name].append((clock() - t0) / calls * 1e6)
+        s = Surgeon(SurgeonConfig(), np.random.default_rng(0), dt, np.zeros(3))
+        x, v, f = np.zeros(3), np.zeros(3), np.array([-1.0, 0.0, 0.0])
+        t0 = clock()
+        for i in range(calls):
+            s.step(i * dt, x, v, f)
+        per["surgeon_step"].append((clock() - t0) / calls * 1e6)
+    out: dict[str, Any] = {k: spread(v, digits=2) for k, v in per.items()}
+    out["targets"] = {
+        "heart_state_us": HEART_TARGET_US,
+        "surgeon_step_us": SURGEON_TARGET_US,
+        "heart_ok": max(out[k]["median"] for k in hearts) <= HEART_TARGET_US,
+        "surgeon_ok": out["surgeon_step"]["median"] <= SURGEON_TARGET_US,
+    }
+    return out
 
 
 # ---- 1. control step per station ---------------------------------------------------------------

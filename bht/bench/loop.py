@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -59,6 +60,7 @@ ROLES = ("console", "slave")
 CONFIG = "table1"
 MISS_FRACTION_TARGET = 0.005
 JITTER_P99_TARGET_US = 300.0
+LATENCY_P99_TARGET_US = 2000.0  # one-way, sender's tick start to the receiver's take
 FULL_RUNS, FULL_DURATION_S = 3, 20.0
 QUICK_RUNS, QUICK_DURATION_S = 1, 8.0
 SIZE_RUN_S = {True: 4.0, False: 20.0}  # dedicated recording-size run, when no loop result
@@ -176,7 +178,9 @@ def run_pair(duration_s: float, d: Path) -> dict:
     for role in ROLES:
         info = json.loads((d / f"{role}.json").read_text())
         info["rrd_bytes"] = (d / f"{role}.rrd").stat().st_size
-        info["starts"] = np.load(d / f"{role}_link.npy")[:, 0]
+        link = np.load(d / f"{role}_link.npy")
+        info["starts"] = link[:, 0]
+        info["latency_ms"] = link[:, 2]  # NaN on ticks with no fresh sample
         out[role] = info
     out["merged_bytes"] = _merged_bytes([d / f"{r}.rrd" for r in ROLES], d / "merged.rrd")
     return out
@@ -239,6 +243,7 @@ def run_loop(
         "targets": {
             "miss_fraction_max": MISS_FRACTION_TARGET,
             "period_jitter_p99_max_us": JITTER_P99_TARGET_US,
+            "latency_p99_max_us": LATENCY_P99_TARGET_US,
             "judged_on": "pooled",
             "met": met,
         },
@@ -286,6 +291,7 @@ def _station_figures(role: str, results: list[dict]) -> dict:
     fig["targets"] = {
         "miss_fraction_ok": pooled["miss_fraction"] <= MISS_FRACTION_TARGET,
         "period_jitter_p99_ok": pooled["period_jitter_p99_us"] <= JITTER_P99_TARGET_US,
+        "latency_p99_ok": pooled["latency_p99_us"] <= LATENCY_P99_TARGET_US,
     }
     return fig
 
@@ -303,6 +309,9 @@ def _pooled(role: str, results: list[dict]) -> dict:
         if s.size > 1:
             jit.append(np.abs(np.diff(s) - r[role]["dt"]))
     j = np.concatenate(jit) if jit else np.zeros(1)
+    lat = np.concatenate([r[role]["latency_ms"] for r in results]) * 1e-3  # [s]
+    lat = lat[np.isfinite(lat)]
+    pl = percentiles_us(lat, (50, 99)) if lat.size else {"p50_us": math.nan, "p99_us": math.nan}
     cycles = sum(r[role]["loop"]["cycles"] for r in results)
     misses = sum(r[role]["loop"]["deadline_misses"] for r in results)
     skipped = sum(r[role]["loop"]["skipped"] for r in results)
@@ -315,6 +324,8 @@ def _pooled(role: str, results: list[dict]) -> dict:
         "period_jitter_p50_us": round(p["p50_us"], 2),
         "period_jitter_p99_us": round(p["p99_us"], 2),
         "period_jitter_max_us": round(p["p100_us"], 2),
+        "latency_p50_us": round(pl["p50_us"], 2),
+        "latency_p99_us": round(pl["p99_us"], 2),
     }
 
 

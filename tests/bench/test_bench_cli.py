@@ -67,7 +67,7 @@ def test_table_and_docs_regeneration(tmp_path):
 @pytest.mark.parametrize(
     "argv, words",
     [
-        (["--only", "steps"], ["--only", "steps", "valid: step, dof"]),
+        (["--only", "steps"], ["--only", "steps", "valid: models, step, dof"]),
         (["--docs", "/nonexistent/x.md"], ["/nonexistent"]),
     ],
 )
@@ -86,11 +86,11 @@ def test_bad_arguments_give_one_line_errors(argv, words, tmp_path):
 def test_docs_without_markers_is_refused_before_running(tmp_path):
     doc = tmp_path / "b.md"
     doc.write_text("no markers\n")
-    t0 = time.monotonic()
     p = subprocess.run(
         [sys.executable, "-m", "bht.cli", "bench", "--docs", str(doc)],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=600,  # a hang guard: the whole bench would run for minutes
     )
-    assert p.returncode != 0 and "markers" in p.stderr and time.monotonic() - t0 < 30
+    assert p.returncode != 0 and "markers" in p.stderr
+    assert "[bench]" not in p.stderr, "a section started before the refusal"

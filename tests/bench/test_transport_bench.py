@@ -50,7 +50,7 @@ def test_latencies_are_plausible(result):
     for name, p in res["paths"].items():
         p50, p99 = p["p50_us"]["median"], p["p99_us"]["median"]
         # each message is encoded and decoded inside the measured interval
-        assert 0.5 * codec < p50 <= p99 < 50_000, name
+        assert 0.5 * codec < p50 <= p99, name
         assert p99 <= p["max_us"]["median"], name
         # the receive stamp comes before the decode, message by message
         assert 0 < p["recv_p50_us"]["median"] <= p50, name

@@ -57,17 +57,16 @@ def test_the_command_reaches_a_listening_station_exactly_once():
 def test_with_no_station_listening_nothing_is_sent_and_the_error_names_the_key():
     (port,) = free_ports(1)
     key = wire.key_operator("op2", "slave")
-    t0 = time.monotonic()
+    # the subprocess timeout (30 s) only guards against a hang; the wait itself is --wait, named
+    # in the message
     r = _operator("slave", "reset", "--session", "op2", "--connect", f"tcp/127.0.0.1:{port}",
                   "--wait", "0.5")  # fmt: skip
-    took = time.monotonic() - t0
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [
         f"bht operator: error: no slave station of session 'op2' is listening on {key} after "
         "0.5 s; nothing was sent (is it running, with this --session, and is the endpoint or "
         "config the one it uses?)"
     ]
-    assert took < 10.0, f"gave up after {took:.1f} s"
 
 
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "601"])

@@ -3,11 +3,13 @@
 A station writes --out only when its run ends, and an experiment after 40 simulated seconds: an
 unwritable path found then would lose the run. These run the commands in-process (`bht.cli.main`)
 with a path under a regular file, which no folder can be created in, and with a file where a
-folder is wanted (and the reverse). A run that got as far as working would take seconds; each
-case must return at once with exit code 2.
+folder is wanted (and the reverse). Each case must return with exit code 2 before any work: the
+command's Python function calls are counted (sys.setprofile, after a first call has done the
+imports), and parsing plus the path checks take about 5 000 calls where building one station
+alone takes far more; the folder holds nothing new afterwards.
 """
 
-import time
+import sys
 
 import pytest
 
@@ -43,13 +45,36 @@ def test_bad_output_path_is_one_line_naming_the_option_before_any_work(
     argv, option, afile, tmp_path, capsys
 ):
     words = argv.format(f=afile, d=tmp_path).split()
-    t0 = time.monotonic()
-    assert cli.main(words) == 2
-    took = time.monotonic() - t0
+    before = sorted(tmp_path.rglob("*"))
+    assert cli.main(words) == 2  # imports, once
+    capsys.readouterr()
+    calls = _calls(lambda: cli.main(words))
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert err[0].startswith(f"bht {words[0]}: error: {option} "), err[0]
-    assert took < 5.0, f"{took:.1f} s: the command worked before it checked its output"
+    assert calls[1] < CALL_BUDGET, (
+        f"{calls[1]} calls: the command worked before it checked its output"
+    )
+    assert calls[0] == 2 and sorted(tmp_path.rglob("*")) == before
+
+
+CALL_BUDGET = 50_000  # ~10x what parsing and the output checks take
+
+
+def _calls(fn):
+    """(fn's result, the number of Python function calls it made)."""
+    n = 0
+
+    def count(frame, event, arg):
+        nonlocal n
+        n += event == "call"
+
+    sys.setprofile(count)
+    try:
+        out = fn()
+    finally:
+        sys.setprofile(None)
+    return out, n
 
 
 def test_certs_creates_nothing_when_one_of_its_folders_is_bad(afile, tmp_path, capsys):

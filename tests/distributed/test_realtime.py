@@ -50,6 +50,15 @@ def test_ticks_on_absolute_deadlines():
     assert s.work_p50_us == pytest.approx(300.0, abs=3.0)
 
 
+def test_spin_wait_never_sleeps_and_keeps_the_deadlines():
+    """--spin-wait is Ticker(dt, spin_s=dt): the whole wait is a busy-wait on the clock."""
+    c = FakeClock()
+    tk = Ticker(1e-3, clock=c, sleep=c.sleep, spin_s=1e-3)
+    starts = np.array(run(tk, c, [300e-6] * 50))
+    assert c.sleeps == []
+    np.testing.assert_allclose(starts, 100.0 + np.arange(50) * 1e-3, atol=3e-6)
+
+
 def test_late_tick_catches_up_and_counts_misses():
     c = FakeClock()
     tk = Ticker(1e-3, clock=c, sleep=c.sleep, spin_s=50e-6)

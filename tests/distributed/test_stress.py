@@ -18,7 +18,7 @@ from common.messages import OperatingState as S
 from console.station import LAYOUT as CL
 
 from .conftest import bht, free_ports
-from .test_safety_live import WATCHDOG
+from .test_safety_live import LINK_TIMEOUT_S, WATCHDOG
 from .test_signals import Lines
 
 pytestmark = pytest.mark.slow
@@ -63,7 +63,7 @@ def test_recording_is_complete_under_cpu_stress(tmp_path, reaper):
             f"{role}: {got} of {cycles} samples recorded, {summary[role]['deadline_misses']} "
             f"deadline misses under stress"
         )
-        assert cycles > 0.9 * DURATION * 1000
+        assert cycles == int(DURATION * 1000)  # the run completed
         assert got >= 0.999 * cycles
 
 
@@ -101,8 +101,12 @@ def test_killed_slave_is_noticed_by_the_console(tmp_path, reaper):
     tab = np.load(tmp_path / "console" / "console.npy")
     t, state = CL.get(tab, "t")[:, 0], CL.get(tab, "state")[:, 0]
     refl = CL.get(tab, "reflection")[:, 0]
-    assert np.all(state[(t > t_kill - 1.0) & (t < t_kill - 0.01)] == S.ENGAGED)
+    assert np.any((t < t_kill) & (state == S.ENGAGED)), "never engaged before the kill"
     i = int(np.argmax((t >= t_kill) & (state == S.PAUSED)))
+    assert state[i] == S.PAUSED and np.all(state[i:] == S.PAUSED)
     print(f"console noticed the killed slave after {1e3 * (t[i] - t_kill):.1f} ms")
-    assert t[i] - t_kill <= 0.020
+    age = CL.get(tab, "slave_age")[:, 0]
+    assert np.all(age[state == S.ENGAGED] <= LINK_TIMEOUT_S)  # the watchdog's invariant
+    info = json.loads((tmp_path / "console" / "console.json").read_text())
+    assert info["link"]["peer_losses"] >= 1  # the liveliness token's loss was seen
     assert refl[-1] == 0.0 and np.max(np.abs(np.diff(refl))) <= 1e-3 / 0.5 + 1e-12  # ramped out

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -191,15 +189,3 @@ def test_bad_config_names_the_field(field: str, value: float) -> None:
 def test_config_is_frozen() -> None:
     with pytest.raises(ValidationError):
         HeartConfig().rate_bpm = 80.0  # type: ignore[misc]
-
-
-def test_state_call_cost() -> None:
-    n = 20_000
-    for cfg in (HeartConfig(), HeartConfig(hrv_fraction=0.05, respiration_mm=2.0)):
-        heart = HeartMotion(cfg, 0)
-        t0 = time.perf_counter()
-        for i in range(n):
-            heart.state(i * 1e-3)
-        us = (time.perf_counter() - t0) / n * 1e6
-        print(f"\nstate(): {us:.2f} us/call (hrv={cfg.hrv_fraction}, resp={cfg.respiration_mm})")
-        assert us < 50.0  # target < 10 us; loose bound for a noisy shared machine

@@ -31,10 +31,9 @@ def test_a_failing_slave_side_raises_and_leaves_no_child(monkeypatch):
         raise ValueError("slave device unavailable")
 
     monkeypatch.setattr(parallel, "build_slave", boom)
-    t0 = time.monotonic()
+    # the child's death is seen (that message), not the parent's stall timeout ("made no progress")
     with pytest.raises(RuntimeError, match="slave-side process"):
         parallel.run_parallel(load_config("table1", ["duration_s=2"]))
-    assert time.monotonic() - t0 < 10.0
     alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE]
     assert alive == []
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -437,15 +436,3 @@ def test_bad_constructor_arguments() -> None:
         Surgeon(cfg, np.random.default_rng(0), DT, np.zeros(2))
     with pytest.raises(ConfigError, match="tremor_high_hz"):
         Surgeon(SurgeonConfig(tremor_high_hz=60.0), np.random.default_rng(0), 0.01, np.zeros(3))
-
-
-def test_step_cost() -> None:
-    s = Surgeon(SurgeonConfig(), np.random.default_rng(0), DT, np.zeros(3))
-    x, v, f = np.zeros(3), np.zeros(3), np.array([-1.0, 0.0, 0.0])
-    n = 20_000
-    t0 = time.perf_counter()
-    for i in range(n):
-        s.step(i * DT, x, v, f)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nSurgeon.step(): {us:.1f} us/call")
-    assert us < 100.0  # loose bound for a noisy shared machine
