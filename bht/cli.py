@@ -6,31 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from bht.paths import describe_os_error
-from common.errors import BhtError
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """ArgumentParser whose usage errors are a single line on stderr (exit code 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-Command = Callable[[argparse.Namespace], int]
-
-
-def report_errors(prog: str, call: Callable[[], int]) -> int:
-    """Run a command; a BhtError, or an OSError met while writing (disk full, a folder removed),
-    becomes one line ``prog: error: ...`` on stderr and exit code 2."""
-    try:
-        return int(call())
-    except BhtError as exc:
-        message = str(exc)
-    except OSError as exc:
-        message = describe_os_error(exc)
-    print(f"{prog}: error: {message}", file=sys.stderr)
-    return 2
+from bht.cliutil import Command, OneLineParser, report_errors
 
 
 def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]]:

@@ -23,7 +23,6 @@ import argparse
 import json
 import math
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -35,40 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
+from bht.cliutil import write_line
 from bht.configio import add_override_argument, check_duration
 from bht.paths import output_dir
-from bht.stations import write_line
+from bht.procs import free_ports, rerun_exe
 from common.errors import BhtError
+from runtime.zenoh_transport import ROUTER_DEFAULT
 
 ROLES = ("console", "slave")
 LOOP_KEYS = ("cycles", "deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us")
 LINK_KEYS = ("latency_p50_us", "latency_p99_us", "messages_sent", "messages_received")
 STOP_GRACE_S = 15.0  # a station gets this long to flush and exit after SIGTERM
-
-
-def rerun_exe() -> str:
-    """The `rerun` CLI of this environment (next to the Python executable), else on PATH."""
-    local = Path(sys.executable).parent / "rerun"
-    if local.exists():
-        return str(local)
-    found = shutil.which("rerun")
-    if not found:
-        raise BhtError("the `rerun` command was not found (install rerun-sdk)")
-    return found
-
-
-def free_ports(n: int) -> list[int]:
-    """n distinct free TCP ports on 127.0.0.1 (bound briefly, then released)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket()
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 # ----------------------------------------------------------------------------------------- demo
@@ -502,25 +478,6 @@ def add_router_arguments(p: argparse.ArgumentParser):
     return run_router
 
 
-ROUTER_DEFAULT = {
-    "mode": "router",
-    "listen": {"endpoints": ["tcp/127.0.0.1:7447"]},
-    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
-    # the same as deploy/zenoh/router.json5 and the stations' via-router configs: the queued
-    # transport (lowlatency puts blocked on a cut link), puts dropped rather than blocking
-    "transport": {
-        "unicast": {"lowlatency": False, "qos": {"enabled": True}},
-        "link": {
-            "tx": {
-                "lease": 1000,
-                "keep_alive": 4,
-                "queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}},
-            }
-        },
-    },
-}
-
-
 ROUTER_RT_PRIORITY = 10  # the stations' default --rt-priority
 
 
@@ -537,9 +494,9 @@ def run_router(args: argparse.Namespace) -> int:
     """
     import zenoh
 
-    from bht.realtime import raise_thread_priority, tune_process_for_realtime
-    from bht.transport import open_session, zenoh_message
     from common.errors import ConfigError
+    from runtime.realtime import raise_thread_priority, tune_process_for_realtime
+    from runtime.zenoh_transport import open_session, zenoh_message
 
     stop = threading.Event()
     got: list[int] = []

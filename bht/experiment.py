@@ -45,8 +45,8 @@ def write_recording(path: Path, result) -> None:
     (bht/<scenario>/<station>/<field>[/<axis>]) and blueprint, so it opens like a live run."""
     import rerun as rr
 
-    from bht.rerun_sink import APP_ID, blueprint, entity_root, series_columns
     from console.station import LAYOUT as CL
+    from runtime.rerun_sink import APP_ID, blueprint, entity_root, series_columns
     from slave_station.station import LAYOUT as SL
 
     session = result.config.scenario

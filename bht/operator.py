@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser):
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from bht.transport import open_session, zenoh_message
+    from runtime.zenoh_transport import open_session, zenoh_message
 
     if not (math.isfinite(args.wait) and 0.0 < args.wait <= 600.0):
         raise ConfigError(f"--wait must be a number of seconds in (0, 600]; got {args.wait}")

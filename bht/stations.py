@@ -7,7 +7,7 @@
 
 Each process builds its station and simulated device with sim.scenario (the same classes the
 lockstep runner steps), declares its Zenoh publishers, subscribers and liveliness token, waits
-for the peer's token (`--wait-peer`), then runs the loop of bht.realtime at 1/dt on absolute
+for the peer's token (`--wait-peer`), then runs the loop of runtime.realtime at 1/dt on absolute
 deadlines of time.monotonic. One tick:
 
     take the newest peer payload (if any) -> decode + validate (common.wire) -> read the device
@@ -35,37 +35,22 @@ import signal
 import sys
 import threading
 import uuid
-from collections import Counter
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bht.cliutil import OneLineParser, report_errors, write_line
 from bht.configio import add_override_argument, check_duration
 from bht.paths import output_dir, output_file
-from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
-from common import wire
 from common.errors import BhtError
-from common.messages import OperatingState
-from common.telemetry import Layout
+from console.role import CONSOLE
+from runtime.loop import LINK_FIELDS, LINK_LAYOUT, StationLoop
+from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
+from sim.scene import SceneSampler
+from slave_station.role import SLAVE
 
-DEFAULT_IDS = {"console": 1, "slave": 2}
-STATE_PERIOD_TICKS = 100  # operating_state is announced every 100 ms
-SCENE_PERIOD_TICKS = 40  # 3-D scene at 25 Hz
-MASTER_OFFSET = np.array([0.0, 0.45, 0.0])  # where the master is drawn in the shared 3-D view [m]
-
-# Link and loop telemetry appended to the station's own row (the station rows carry `latency`,
-# the age of the latest peer sample at the tick; `link/latency_ms` is the one-way transport latency
-# of the sample taken this tick: receive time minus send time, NaN when none arrived).
-LINK_FIELDS = (
-    ("link/up", 1),  # 1 while the peer's liveliness token exists
-    ("link/latency_ms", 1),
-    ("link/rejected", 1),  # cumulative count of rejected messages
-    ("link/peer_state", 1),  # last operating state announced by the peer (-1: none)
-    ("loop/lateness_us", 1),  # tick start minus its deadline
-    ("loop/work_us", 1),  # read -> step -> publish -> write
-)
-LINK_LAYOUT = Layout([("t", 1), *LINK_FIELDS])
+ROLES = {"console": CONSOLE, "slave": SLAVE}
+DEFAULT_IDS = {r: spec.station_id for r, spec in ROLES.items()}
 
 
 def add_arguments_for(role: str):
@@ -177,17 +162,6 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
-@dataclass
-class LinkCounters:
-    rejected: Counter = field(default_factory=Counter)
-    accepted: int = 0
-    peer_state: int = -1
-
-    @property
-    def rejected_total(self) -> int:
-        return sum(self.rejected.values())
-
-
 class _Stop:
     """SIGINT/SIGTERM set a flag; the loop stops at the next tick boundary."""
 
@@ -213,13 +187,6 @@ def _log(args, msg: str) -> None:
         write_line(msg)
 
 
-def write_line(msg: str) -> None:
-    """One line to stderr in a single write: the two stations of `bht demo` share the terminal,
-    and print's separate write of the newline let their lines run into each other."""
-    sys.stderr.write(msg + "\n")
-    sys.stderr.flush()
-
-
 def _rt_priority(text: str) -> int:
     """--rt-priority: 0 (off) or a Linux SCHED_FIFO priority 1-99."""
     try:
@@ -240,7 +207,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     stop = _Stop()
     stop.install()
     tune_process_for_realtime()
-    from bht.transport import StationTransport, make_config
+    from runtime.zenoh_transport import StationTransport, make_config
     from sim.scenario import build_console, build_slave, load_config
 
     cfg = load_config(args.config, args.overrides)
@@ -278,13 +245,10 @@ def run_station(role: str, args: argparse.Namespace) -> int:
                 return 3
             run = _Run(role, args, cfg, station, device, tp, stop.event, sink)
             _log(args, f"{tag}: running {duration:g} s at {1 / cfg.dt:g} Hz")
-            run.loop(int(round(duration / cfg.dt)))
+            run.run(int(round(duration / cfg.dt)))
             stopped = "duration" if stop.signum is None else signal.Signals(stop.signum).name
             result["stopped_by"] = stopped
-            result.update(run.summary(tp))
-            if role == "console":
-                hw = getattr(device, "hold_window", None)
-                result["hold_window"] = None if hw is None else [float(hw[0]), float(hw[1])]
+            result.update(run.summary())
         return stop.code
     except BaseException as exc:
         result["error"] = repr(exc)
@@ -309,204 +273,67 @@ def _one_line(r: dict) -> str:
 
 
 class _Run:
-    """The control loop of one station and everything it records."""
+    """The station's StationLoop paced by the real-time Ticker, and what the process reports."""
 
     def __init__(self, role, args, cfg, station, device, tp, stop: threading.Event, sink) -> None:
-        self.role, self.args, self.cfg = role, args, cfg
-        self.station, self.device, self.tp, self.stop = station, device, tp, stop
-        self.sink = sink
-        self.dt = cfg.dt
-        if role == "console":
-            self.decode, self.encode = wire.decode_slave, wire.encode_master
-        else:
-            self.decode, self.encode = wire.decode_master, wire.encode_slave
-        self.seq = wire.SequenceFilter()
-        self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
-        self.counters = LinkCounters()
-        # --spin-wait: spin the whole period (a tick after a sleep runs 1.7-2.3x slower)
+        self.spec, self.args, self.tp, self.stop = ROLES[role], args, tp, stop
+        self.station, self.device, self.sink = station, device, sink
+        # --spin-wait: spin the whole period instead of sleeping (docs/benchmarks.md)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
-        self.layout = Layout([*station.layout.fields, *LINK_FIELDS])
-        self.n_station = station.layout.width
-        self.row = self.layout.row()
-        self.table: np.ndarray = np.empty((0, station.layout.width))
-        self.link: np.ndarray = np.empty((0, LINK_LAYOUT.width))
         self.epoch = float("nan")
-        self.state_seq = 0
-        self._peer_alive = False
-        self._logged: dict[str, float] = {}  # reason -> last log time [s]
-        self._logged_count: dict[str, int] = {}
-        self.peer_losses = 0
-        self.commands: list[str] = []
+        self.loop: StationLoop | None = None
 
-    def loop(self, n: int) -> None:
-        self.table = np.full((n, self.n_station), np.nan)
-        self.link = np.full((n, LINK_LAYOUT.width), np.nan)
-        tp, st, dev, tk, row = self.tp, self.station, self.device, self.ticker, self.row
-        nst = self.n_station
-        sample_scene = SceneSampler(self.role, dev)
+    def run(self, n: int) -> None:
+        tk, stop = self.ticker, self.stop
+        self.loop = loop = StationLoop(
+            self.spec, self.station, self.device, self.tp, n,
+            station_id=self.args.station_id, peer_id=self.args.peer_id, clock=tk.clock,
+            sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
+            warn=write_line, info=lambda m: _log(self.args, m),
+        )  # fmt: skip
         gc.collect()
         gc.freeze()  # setup objects leave the collector's view: collections stay short
         self.epoch = tk.start()
         if self.sink is not None:
             self.sink.set_epoch(self.epoch)
-        done = 0
+        tick = loop.tick
         for k in range(n):
-            if self.stop.is_set():
+            if stop.is_set():
                 break
             now = tk.wait()
-            sample, lat = self._receive()
-            self._supervise_peer()
-            reading = dev.read()
-            tau, out, srow = st.step(now, reading, sample)
-            tp.publish(self.encode(out, self.args.station_id))
-            dev.write(tau)
-            if k % STATE_PERIOD_TICKS == 0:
-                self._announce(now, out.state)
-            work = tk.clock() - now
-            self.table[k] = srow
-            lr = self.link[k]
-            lr[0] = now
-            lr[1] = 1.0 if tp.watch.alive else 0.0
-            lr[2] = lat * 1e3
-            lr[3] = self.counters.rejected_total
-            lr[4] = self.counters.peer_state
-            lr[5] = tk.last_lateness * 1e6
-            lr[6] = work * 1e6
-            if self.sink is not None:
-                row[:nst] = srow
-                row[nst:] = lr[1:]
-                scene = sample_scene() if k % SCENE_PERIOD_TICKS == 0 else None
-                self.sink.push(now, row, scene)
+            tick(k, now, tk.last_lateness)
             tk.done()
-            done = k + 1
         gc.unfreeze()
-        self.table, self.link = self.table[:done], self.link[:done]
 
-    def _receive(self):
-        got = self.tp.sample_in.take()
-        self._receive_state()
-        if got is None:
-            return None, math.nan
-        buf, t_recv = got
-        try:
-            sample = self.decode(buf, self.args.peer_id)
-            self.seq.check(sample.seq)
-            self.stale.check(sample.t_send, t_recv)
-        except wire.WireError as exc:
-            self._reject(exc, t_recv)
-            return None, math.nan
-        self.counters.accepted += 1
-        return sample, t_recv - sample.t_send
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.loop is None:
+            return np.empty((0, self.spec.layout.width)), np.empty((0, LINK_LAYOUT.width))
+        return self.loop.tables()
 
-    def _reject(self, exc: wire.WireError, now: float) -> None:
-        """Count a rejected message by reason; log it at most once per second per reason."""
-        c = self.counters
-        c.rejected[exc.reason] += 1
-        if now - self._logged.get(exc.reason, -math.inf) >= 1.0:
-            n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
-            self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
-            # a warning, not progress: printed even with --quiet
-            write_line(f"bht {self.role}: rejected {n} message(s) ({exc.reason}): {exc}")
-
-    def _supervise_peer(self) -> None:
-        """Liveliness loss (peer killed) -> the station treats the link as stale at once;
-        operator commands (pedal / buttons) -> engage, clutch, reset."""
-        alive = self.tp.watch.alive
-        if self._peer_alive and not alive:
-            self.station.peer_lost()
-            self.peer_losses += 1
-        elif alive and not self._peer_alive and self.peer_losses:
-            # the peer came back (a restarted process counts from seq 1 again)
-            self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
-            self.stale.reset()
-        self._peer_alive = alive
-        got = self.tp.operator_in.take()
-        if got is None:
-            return
-        try:
-            cmd = wire.decode_operator(got[0], self.role)
-        except wire.WireError as exc:
-            self._reject(exc, got[1])
-            return
-        getattr(self.station, cmd)()
-        self.commands.append(cmd)
-        if cmd == "engage" and getattr(self.station, "presence", None) is False:
-            _log(
-                self.args, "engage refused: the hand-presence sensor reports no hand on the handle"
-            )
-
-    def _receive_state(self) -> None:
-        got = self.tp.state_in.take()
-        if got is None:
-            return
-        try:
-            msg = wire.decode_state(got[0], self.tp.peer, self.args.peer_id)
-        except wire.WireError as exc:
-            self._reject(exc, got[1])
-            return
-        self.counters.peer_state = int(msg.state)
-
-    def _announce(self, now: float, state: OperatingState) -> None:
-        self.state_seq += 1
-        self.tp.publish_state(wire.encode_state(self.state_seq, now, state, self.args.station_id))
-
-    def summary(self, tp) -> dict:
-        stats = self.ticker.stats()
-        lat = self.link[:, 2] if self.link.size else np.zeros(0)
-        lat = lat[np.isfinite(lat)] * 1e3  # [us]
-        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: math.nan)
-        c = self.counters
-        out = {
+    def summary(self) -> dict:
+        assert self.loop is not None
+        link = self.loop.link_summary()
+        link["peer_liveliness_changes"] = self.tp.watch.changes
+        return {
             "epoch": self.epoch,
-            "loop": stats.to_dict(),
-            "link": {
-                "latency_p50_us": pct(50),
-                "latency_p99_us": pct(99),
-                "latency_max_us": float(lat.max()) if lat.size else math.nan,
-                "messages_sent": tp.sent,
-                "messages_received": tp.sample_in.received,
-                "messages_accepted": c.accepted,
-                "messages_overwritten": tp.sample_in.overwritten,
-                "seq_gaps": self.seq.gaps,
-                "rejected_total": c.rejected_total,
-                "rejected": dict(c.rejected),
-                "peer_alive_at_end": tp.watch.alive,
-                "peer_liveliness_changes": tp.watch.changes,
-                "peer_losses": self.peer_losses,
-                "operator_commands": list(self.commands),
-                "link_up_fraction": float(np.mean(self.link[:, 1])) if self.link.size else 0.0,
-            },  # fmt: skip
-            "station": _station_summary(self.station, self.table),
-            "fields": self.station.layout.names(),
+            "loop": self.ticker.stats().to_dict(),
+            "link": link,
+            "station": self.loop.station_summary(),
+            "fields": self.spec.layout.names(),
             "link_fields": LINK_LAYOUT.names(),
+            **self.spec.summary_extras(self.station, self.device),
         }
-        return out
-
-
-def _station_summary(station, table: np.ndarray) -> dict:
-    """Safety counters of the station and the share of ticks spent in each operating state."""
-    out = {k: getattr(station, k) for k in ("link_losses", "alarm_events") if hasattr(station, k)}
-    out["final_state"] = OperatingState(int(station.state)).name
-    if "state" in station.layout.slices and len(table):
-        states = station.layout.get(table, "state")[:, 0]
-        out["state_fraction"] = {
-            OperatingState(int(v)).name: float(np.mean(states == v)) for v in np.unique(states)
-        }
-    return out
 
 
 def _open_sink(role: str, args, station, device):
-    from bht.rerun_sink import TelemetrySink
+    from runtime.rerun_sink import TelemetrySink  # imports rerun: only when a sink is asked for
 
-    offsets = {}
-    if role == "slave":
-        reg = np.asarray(station.registration)
-        offsets = {"x_s": reg, "x_imp_s": reg, "kp_x_m": reg}
-    scene = SceneSampler(role, device).layout
+    spec = ROLES[role]
     sink = TelemetrySink(
-        args.session, role, [*station.layout.fields, *LINK_FIELDS],
+        args.session, role, [*spec.layout.fields, *LINK_FIELDS],
         recording_id=args.recording_id or str(uuid.uuid4()), connect=args.connect,
-        save=args.save, send_blueprint=role == "console", offsets=offsets, scene=scene,
+        save=args.save, send_blueprint=spec.send_blueprint, offsets=spec.sink_offsets(station),
+        scene=SceneSampler(role, device).layout,
     )  # fmt: skip
     if not sink.wait_ready():
         sink.close()
@@ -514,60 +341,12 @@ def _open_sink(role: str, args, station, device):
     return sink
 
 
-class SceneSampler:
-    """The 3-D scene (line strips of the robot links and the tissue surface) from a MuJoCo device.
-
-    The kinematic-tree walk and the name look-ups happen once here; a call copies the points by
-    precomputed indices into one flat buffer (a few µs on the control thread, where building the
-    scene by names cost about 150 µs every SCENE_PERIOD_TICKS). `layout` is (entity, points) per
-    strip, in the order of the flat buffer. A device without MuJoCo data has no scene.
-    """
-
-    def __init__(self, role: str, device) -> None:
-        from sim.robots import MASTER, SLAVE
-
-        model, data = getattr(device, "model", None), getattr(device, "data", None)
-        self.layout: list[tuple[str, int]] = []
-        if model is None or data is None:
-            return
-        spec = MASTER if role == "console" else SLAVE
-        self._site = model.site(spec.ee_site).id
-        bodies, b = [], int(model.site_bodyid[self._site])
-        while b > 0:
-            bodies.append(b)
-            b = int(model.body_parentid[b])
-        self._bodies = np.array(bodies[::-1], dtype=int)  # root to tip
-        self._xpos, self._site_xpos = data.xpos, data.site_xpos  # views (never move)
-        n_arm = len(bodies) + 1  # the bodies' origins, then the site
-        self._offset = MASTER_OFFSET if role == "console" else np.zeros(3)
-        self._surface = getattr(device, "tissue_surface_x", None) if role == "slave" else None
-        self.layout = [("world/master" if role == "console" else "world/slave", n_arm)]
-        if self._surface is not None:
-            self.layout.append(("world/tissue", 5))
-        self._flat = np.empty(3 * sum(n for _, n in self.layout))
-        self._arm = self._flat[: 3 * n_arm].reshape(n_arm, 3)
-        self._tissue = self._flat[3 * n_arm :].reshape(-1, 3)
-
-    def __call__(self) -> np.ndarray | None:
-        if not self.layout:
-            return None
-        arm = self._arm
-        arm[:-1] = self._xpos[self._bodies]
-        arm[-1] = self._site_xpos[self._site]
-        arm += self._offset
-        if self._surface is not None:
-            sx, y0, h = self._surface(), float(self._site_xpos[self._site, 1]), 0.04
-            self._tissue[:] = [
-                [sx, y0 - h, -h], [sx, y0 + h, -h], [sx, y0 + h, h], [sx, y0 - h, h], [sx, y0 - h, -h]
-            ]  # fmt: skip
-        return self._flat
-
-
 def _write_out(out: Path, role: str, result: dict, run: _Run | None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     if run is not None:
-        np.save(out / f"{role}.npy", run.table)
-        np.save(out / f"{role}_link.npy", run.link)
+        table, link = run.tables()
+        np.save(out / f"{role}.npy", table)
+        np.save(out / f"{role}_link.npy", link)
     (out / f"{role}.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
 
 
@@ -594,8 +373,6 @@ def main_slave(argv: list[str] | None = None) -> int:
 
 
 def _main(role: str, argv) -> int:
-    from bht.cli import OneLineParser, report_errors
-
     p = OneLineParser(prog=f"bht-{role}", description=__doc__.split("\n")[0])
     add_station_arguments(p, role)
     args = p.parse_args(argv)

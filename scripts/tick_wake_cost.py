@@ -5,7 +5,7 @@ read -> step -> write as `bht console` / `bht slave` time their `loop/work_us`, 
 run alternately (twice each) so that the machine's load affects all alike:
 
 * back-to-back: the next tick starts as soon as the last ends (as the lockstep runner does);
-* 1 kHz, sleep: `bht.realtime.Ticker` as the stations run it (sleep, then spin the last 50 µs);
+* 1 kHz, sleep: `runtime.realtime.Ticker` as the stations run it (sleep, then spin the last 50 µs);
 * 1 kHz, spin: the same Ticker spinning the whole period (spin_s = dt), which keeps the core busy.
 
     python scripts/tick_wake_cost.py [console|slave] [--ticks N]
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from bht.realtime import Ticker
+from runtime.realtime import Ticker
 from sim.scenario import build_console, build_slave, load_config
 
 

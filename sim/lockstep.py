@@ -1,8 +1,11 @@
 """Lockstep runner: both stations and both simulated devices stepped together in one process.
 
-The console and slave station classes are the very ones the real-time processes run; here the
-link is an in-process queue with an optional delay of N control periods (at least one: a sample
-published at tick i is first seen at tick i + 1, as over a real link). Deterministic for a seed.
+Two `runtime.loop.StationLoop`s, the very loop the real-time processes run, over the in-process
+transport (runtime.transport.InProcessTransport): the samples travel as wire bytes through the
+codec and the receive filters, with an optional delay of N control periods (at least one: a
+sample published at tick i is first seen at tick i + 1, as over a real link). Simulated time
+starts at t = 0; on the wire it is offset by WIRE_OFFSET_S, as a zero send time is invalid there.
+Deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -15,13 +18,17 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from console.station import LAYOUT as CONSOLE_LAYOUT
+from console.role import CONSOLE
+from runtime.loop import StationLoop
+from runtime.transport import InProcessTransport
 from sim.scenario import ExperimentConfig, build_console, build_slave
+from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
 T = TypeVar("T")
 
 TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
+WIRE_OFFSET_S = 1.0  # [s] simulated time 0 is 1 s on the wire (send times must be > 0)
 
 
 class InProcessLink(Generic[T]):
@@ -95,36 +102,30 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     console, mdev = build_console(cfg)
     slave, sdev = build_slave(cfg)
     n = int(round(cfg.duration_s / cfg.dt))
-    c_tab = np.empty((n, CONSOLE_LAYOUT.width))
-    s_tab = np.empty((n, SLAVE_LAYOUT.width))
-    truth = np.empty((n, len(TRUTH_FIELDS)))
     delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
-    to_slave: InProcessLink = InProcessLink(delay)
-    to_console: InProcessLink = InProcessLink(delay)
-    m_read, m_write, s_read, s_write = mdev.read, mdev.write, sdev.read, sdev.write
-    c_step, s_step, s_truth = console.step, slave.step, sdev.truth
-    dt = cfg.dt
+    to_c, to_s = InProcessTransport.pair("console", "slave", delay)
+    cl = StationLoop(CONSOLE, console, mdev, to_c, n, wire_offset_s=WIRE_OFFSET_S)
+    sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S)
+    truth = np.empty((n, len(TRUTH_FIELDS)))
+    s_truth, dt = sdev.truth, cfg.dt
     t0 = time.perf_counter()
     done, interrupted = 0, False  # done: ticks whose three rows are written
     try:
         for i in range(n):
             t = i * dt
-            rm, rs = m_read(), s_read()
-            tau_m, ms, row_m = c_step(t, rm, to_console.receive(i))
-            tau_s, ss, row_s = s_step(t, rs, to_slave.receive(i))
-            to_slave.send(i, ms)
-            to_console.send(i, ss)
-            c_tab[i] = row_m
-            s_tab[i] = row_s
+            t_wire = t + WIRE_OFFSET_S
+            to_c.deliver(i, t_wire)
+            to_s.deliver(i, t_wire)
+            tau_m = cl.sense(i, t)
+            tau_s = sl.sense(i, t)
             truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
             done = i + 1
-            m_write(tau_m)
-            s_write(tau_s)
+            cl.actuate(tau_m)
+            sl.actuate(tau_s)
             if progress is not None and done % 500 == 0:
                 progress(done, n)
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - t0
-    return RunResult(
-        cfg, c_tab[:done], s_tab[:done], truth[:done], mdev.hold_window, wall, interrupted
-    )
+    c_tab, s_tab = cl.table[:done], sl.table[:done]
+    return RunResult(cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted)

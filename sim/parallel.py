@@ -3,12 +3,14 @@
 `sim.lockstep.run` steps both sides in one process. A message sent at tick i is first seen at
 tick i + d (d >= 1, the link delay), so tick i of one side needs only ticks <= i - d of the other:
 the two sides can run concurrently, each on its own core, d ticks apart at most. This module does
-that with the very same station and device classes: the parent process runs the master and the
-console station, a forked child the slave device and the slave station. Each side publishes its
-sample for tick i into a slot of a shared-memory ring and then its tick counter; the other side
-waits (spins, then yields) until the counter shows the tick it needs. Every random stream is the
-component's own (sim.scenario seeds each from cfg.seed), so the tables are bit-identical to
-`sim.lockstep.run` (tests/sim/test_parallel.py checks it).
+that with the very same station loop (runtime.loop.StationLoop), station and device classes: the
+parent process runs the master and the console station, a forked child the slave device and the
+slave station. Each side publishes its sample for tick i, as wire bytes, into a slot of a
+shared-memory ring and then its tick counter; the other side waits (spins, then yields) until the
+counter shows the tick it needs. Every random stream is the component's own (sim.scenario seeds
+each from cfg.seed), so the tables are bit-identical to `sim.lockstep.run`
+(tests/sim/test_parallel.py checks it). Operating-state announcements are not carried: they feed
+only the link telemetry, which a RunResult does not hold.
 
 Ordering: a sample is written before the counter that announces it. x86-64 keeps stores in
 order, which this relies on; on other architectures `available()` is False and callers use the
@@ -28,13 +30,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-from common.messages import MasterSample, OperatingState, SlaveSample
-from console.station import LAYOUT as CONSOLE_LAYOUT
-from sim.lockstep import TRUTH_FIELDS, RunResult
+from common import wire
+from console.role import CONSOLE
+from runtime.loop import StationLoop
+from runtime.transport import Mailbox
+from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult
 from sim.scenario import ExperimentConfig, build_console, build_slave
+from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
-MSG = 12  # floats per sample: seq, t_send, state, then three 3-vectors
+SLOT = max(wire.MASTER.size, wire.SLAVE.size)  # bytes per ring slot (a sample's wire bytes)
 _SPIN = 2000  # polls before yielding the CPU
 _CHILD_CHECK_S = 0.5  # how often a waiting parent checks that the child is alive
 _STALL_S = 60.0  # a side waiting this long for the other gives up
@@ -56,8 +61,10 @@ class _Shared:
         self.cap = cap
         sizes = {
             "ctrl": 4,  # done ticks of console, slave; error flag of the child; spare
-            "to_slave": cap * MSG,
-            "to_console": cap * MSG,
+            "to_slave": cap * SLOT // 8,
+            "to_console": cap * SLOT // 8,
+            "to_slave_len": cap,
+            "to_console_len": cap,
             "slave": n * SLAVE_LAYOUT.width,
             "truth": n * len(TRUTH_FIELDS),
         }
@@ -69,13 +76,18 @@ class _Shared:
             self.views[name] = flat[i : i + size]
             i += size
         self.ctrl = self.views["ctrl"]
-        self.to_slave = self.views["to_slave"].reshape(cap, MSG)
-        self.to_console = self.views["to_console"].reshape(cap, MSG)
+        self.to_slave = self.views["to_slave"].view(np.uint8).reshape(cap, SLOT)
+        self.to_console = self.views["to_console"].view(np.uint8).reshape(cap, SLOT)
+        self.to_slave_len, self.to_console_len = (
+            self.views["to_slave_len"],
+            self.views["to_console_len"],
+        )
         self.slave = self.views["slave"].reshape(n, SLAVE_LAYOUT.width)
         self.truth = self.views["truth"].reshape(n, len(TRUTH_FIELDS))
 
     def close(self) -> None:
         del self.ctrl, self.to_slave, self.to_console, self.slave, self.truth
+        del self.to_slave_len, self.to_console_len
         self.views.clear()
         try:
             self._mm.close()
@@ -83,21 +95,33 @@ class _Shared:
             pass
 
 
-def _pack(slot: np.ndarray, msg: MasterSample | SlaveSample) -> None:
-    a, b, c = msg[3], msg[4], msg[5]
-    slot[:] = [msg.seq, msg.t_send, int(msg.state), *a.tolist(), *b.tolist(), *c.tolist()]
+class _RingTransport:
+    """runtime.transport.Transport over the shared rings: this side's sample of tick i goes into
+    slot i % cap of its out ring; `receive(i)` waits for the other side's tick i - d and puts it
+    into the mailbox, as the in-process transport delivers it d ticks late."""
 
+    def __init__(self, peer, out_ring, out_len, in_ring, in_len, ctrl, peer_idx, d, alive) -> None:  # type: ignore[no-untyped-def]
+        self.peer, self.peer_alive, self.sent = peer, True, 0
+        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), Mailbox()
+        self._out, self._out_len, self._in, self._in_len = out_ring, out_len, in_ring, in_len
+        self._ctrl, self._peer_idx, self._d, self._alive = ctrl, peer_idx, d, alive
+        self._cap, self._tick = len(out_ring), 0
 
-def _unpack(slot: np.ndarray, cls: type[MasterSample] | type[SlaveSample]):  # type: ignore[no-untyped-def]
-    v = slot.tolist()
-    return cls(
-        int(v[0]),
-        v[1],
-        OperatingState(int(v[2])),
-        np.array(v[3:6]),
-        np.array(v[6:9]),
-        np.array(v[9:12]),
-    )
+    def receive(self, i: int, t_recv: float) -> None:
+        self._tick = i
+        if i >= self._d:
+            _wait(self._ctrl, self._peer_idx, i - self._d + 1, self._alive)
+            k = (i - self._d) % self._cap
+            self.sample_in.put(self._in[k, : int(self._in_len[k])].tobytes(), t_recv)
+
+    def publish(self, payload: bytes) -> None:
+        k = self._tick % self._cap
+        self._out[k, : len(payload)] = np.frombuffer(payload, dtype=np.uint8)
+        self._out_len[k] = len(payload)
+        self.sent += 1
+
+    def publish_state(self, payload: bytes) -> None:
+        pass  # not carried (see the module docstring)
 
 
 def _wait(ctrl: np.ndarray, idx: int, need: float, alive: Callable[[], bool]) -> None:
@@ -134,7 +158,7 @@ def run_parallel(
     ctx = mp.get_context("fork")
     child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d), daemon=True)
     console, mdev = build_console(cfg)
-    c_tab = np.empty((n, CONSOLE_LAYOUT.width))
+    c_tab = np.empty((n, CONSOLE.layout.width))
     child.start()
     try:
         t0 = time.perf_counter()
@@ -164,19 +188,17 @@ def run_parallel(
 
 
 def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:  # type: ignore[no-untyped-def]
-    ctrl, out_ring, in_ring, cap = sh.ctrl, sh.to_slave, sh.to_console, sh.cap
-    read, write, step = mdev.read, mdev.write, console.step
-    dt = cfg.dt
+    tp = _RingTransport("slave", sh.to_slave, sh.to_slave_len, sh.to_console, sh.to_console_len,
+                        sh.ctrl, 1, d, alive)  # fmt: skip
+    loop = StationLoop(CONSOLE, console, mdev, tp, n, wire_offset_s=WIRE_OFFSET_S)
+    loop.table = c_tab  # rows land in the caller's table
+    ctrl, dt = sh.ctrl, cfg.dt
     for i in range(n):
-        msg = None
-        if i >= d:
-            _wait(ctrl, 1, i - d + 1, alive)  # the slave has published tick i - d
-            msg = _unpack(in_ring[(i - d) % cap], SlaveSample)
-        tau, out, row = step(i * dt, read(), msg)
-        _pack(out_ring[i % cap], out)
-        c_tab[i] = row  # before the counter: a run stopped by Ctrl-C keeps ctrl[0] whole rows
-        ctrl[0] = i + 1
-        write(tau)
+        t = i * dt
+        tp.receive(i, t + WIRE_OFFSET_S)
+        tau = loop.sense(i, t)
+        ctrl[0] = i + 1  # after the row: a run stopped by Ctrl-C keeps ctrl[0] whole rows
+        loop.actuate(tau)
         if progress is not None and (i + 1) % 500 == 0:
             progress(i + 1, n)
 
@@ -188,24 +210,21 @@ def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int) -> None:
     try:
         parent = os.getppid()
         slave, sdev = build_slave(cfg)
-        out_ring, in_ring, cap = sh.to_console, sh.to_slave, sh.cap
-        read, write, step, truth = sdev.read, sdev.write, slave.step, sdev.truth
-        s_tab, t_tab = sh.slave, sh.truth
-        dt = cfg.dt
 
         def alive() -> bool:
             return os.getppid() == parent
 
+        tp = _RingTransport("console", sh.to_console, sh.to_console_len, sh.to_slave,
+                            sh.to_slave_len, ctrl, 0, d, alive)  # fmt: skip
+        loop = StationLoop(SLAVE, slave, sdev, tp, n, wire_offset_s=WIRE_OFFSET_S)
+        loop.table = sh.slave
+        truth, t_tab, dt = sdev.truth, sh.truth, cfg.dt
         for i in range(n):
-            msg = None
-            if i >= d:
-                _wait(ctrl, 0, i - d + 1, alive)
-                msg = _unpack(in_ring[(i - d) % cap], MasterSample)
-            tau, out, row = step(i * dt, read(), msg)
-            _pack(out_ring[i % cap], out)
-            s_tab[i] = row
+            t = i * dt
+            tp.receive(i, t + WIRE_OFFSET_S)
+            tau = loop.sense(i, t)
             t_tab[i] = truth()
-            write(tau)
+            loop.actuate(tau)
             ctrl[1] = i + 1
     except BaseException:
         traceback.print_exc()

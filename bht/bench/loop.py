@@ -4,7 +4,7 @@
 the command lines of `bht demo`: free loopback ports, one Rerun recording id, `--save` to a .rrd
 in a temporary folder, so Zenoh and the Rerun logger processes really run). Full mode: 3 runs of
 20 s (60 s of loop per station in all); quick: 1 run of 8 s. Per station, each figure is the spread
-(median/min/max) over runs of the station's own loop statistics (bht.realtime.LoopStats), and
+(median/min/max) over runs of the station's own loop statistics (runtime.realtime.LoopStats), and
 `pooled` gives the same figures over all runs together (jitter recomputed from the tick start
 times of every run's `<role>_link.npy`): the "over 60 s" figure of the issue, on which the targets
 (miss fraction <= 0.5 %, period jitter p99 <= 300 us) are judged.
@@ -20,7 +20,7 @@ times of every run's `<role>_link.npy`): the "over 60 s" figure of the issue, on
 * ``per_tick``: what the control thread spends per tick to log, measured in this process with
   time.perf_counter around the station's logging block (the row copy, the 3-D scene every 40th
   tick, `TelemetrySink.push` into the shared-memory ring; the sink's logger process runs and
-  writes a .rrd meanwhile), paced at 1 kHz by bht.realtime.Ticker as in a station. Baselines in
+  writes a .rrd meanwhile), paced at 1 kHz by runtime.realtime.Ticker as in a station. Baselines in
   the same run, same rows and entity paths, to a Rerun file sink: ``rr_log`` (one `rec.log` of
   `rr.Scalars` per scalar entity per tick, plus the scene) and ``send_columns_50`` (rows buffered
   in numpy in the control thread and sent every 50 ticks with one `rec.send_columns` per entity:
@@ -100,8 +100,8 @@ def _terminate_as_exit() -> Iterator[None]:
 
 @contextmanager
 def _control_priority(rt_priority: int = 10) -> Iterator[str]:
-    """The calling thread gets the stations' control-thread policy (bht.realtime), then back."""
-    from bht.realtime import raise_thread_priority
+    """The calling thread gets the stations' control-thread policy (runtime.realtime), then back."""
+    from runtime.realtime import raise_thread_priority
 
     tid = threading.get_native_id()
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
@@ -151,7 +151,7 @@ def run_pair(duration_s: float, d: Path) -> dict:
     start times (`starts`, s); `wall_s` (launch to both exited); `merged_bytes` (rrd optimize).
     Raises BhtError if a station fails; never leaves a child running.
     """
-    from bht.demo import free_ports
+    from bht.procs import free_ports
 
     session, rid = f"bench{os.getpid()}{uuid.uuid4().hex[:6]}", str(uuid.uuid4())
     ports = free_ports(2)
@@ -197,7 +197,7 @@ def _wait_pair(procs: dict[str, subprocess.Popen], deadline: float) -> None:
 
 
 def _merged_bytes(parts: list[Path], dst: Path) -> int | None:
-    from bht.demo import rerun_exe
+    from bht.procs import rerun_exe
 
     r = subprocess.run(
         [rerun_exe(), "rrd", "optimize", *map(str, parts), "-o", str(dst)],
@@ -381,7 +381,7 @@ def _size(files: list[dict], source: str) -> dict:
 
 def _per_tick(role: str, n: int, n_runs: int, progress: Progress) -> dict:
     """Cost of the station's logging block vs. rerun called on the control thread."""
-    from bht.stations import LINK_FIELDS
+    from runtime.loop import LINK_FIELDS
     from sim.scenario import build_console, build_slave, load_config
 
     cfg = load_config(CONFIG, [])
@@ -431,10 +431,10 @@ WARMUP_TICKS = 50  # run, not timed (first-touch of the ring pages, caches)
 
 
 def _paced(n: int, tick: Callable[[int, float], None]) -> tuple[dict, str]:
-    """Time tick(k, now) for k < n at 1 kHz on bht.realtime.Ticker, with the stations'
+    """Time tick(k, now) for k < n at 1 kHz on runtime.realtime.Ticker, with the stations'
     control-thread policy; returns the summary in us and the policy applied."""
-    from bht.realtime import Ticker
-    from bht.stations import SCENE_PERIOD_TICKS
+    from runtime.loop import SCENE_PERIOD_TICKS
+    from runtime.realtime import Ticker
 
     cost = np.empty(n)
     with _control_priority() as policy:
@@ -465,7 +465,9 @@ def _summary_us(seconds: np.ndarray) -> dict[str, float]:
 
 def _time_sink(role, args, station, device, row, n: int) -> tuple[dict, str]:
     """The logging block of bht.stations._Run.loop (row copy, scene, TelemetrySink.push)."""
-    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler, _open_sink
+    from bht.stations import _open_sink
+    from runtime.loop import SCENE_PERIOD_TICKS
+    from sim.scene import SceneSampler
 
     sink = _open_sink(role, args, station, device)
     sample_scene = SceneSampler(role, device)
@@ -491,7 +493,7 @@ def _time_sink(role, args, station, device, row, n: int) -> tuple[dict, str]:
 def _recording(path: Path):
     import rerun as rr
 
-    from bht.rerun_sink import APP_ID
+    from runtime.rerun_sink import APP_ID
 
     rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
     rec.set_sinks(rr.FileSink(str(path)))
@@ -500,7 +502,7 @@ def _recording(path: Path):
 
 def _scalar_paths(role: str, fields) -> list[tuple[str, int]]:
     """(entity path, column of the row) of every scalar the sink logs (the row has no `t`)."""
-    from bht.rerun_sink import AXES, entity_root
+    from runtime.rerun_sink import AXES, entity_root
 
     root, out, i = entity_root("bench", role), [], 0
     for name, width in fields:
@@ -515,8 +517,9 @@ def _time_rr_log(rec, role, device, paths, row, n: int) -> dict:
     """One rec.log of rr.Scalars per scalar entity per tick, the scene every 40th."""
     import rerun as rr
 
-    from bht.rerun_sink import log_scene
-    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler
+    from runtime.loop import SCENE_PERIOD_TICKS
+    from runtime.rerun_sink import log_scene
+    from sim.scene import SceneSampler
 
     sample_scene = SceneSampler(role, device)
 
@@ -535,8 +538,9 @@ def _time_batched(rec, role, device, paths, row, n: int) -> dict:
     logged every 40th."""
     import rerun as rr
 
-    from bht.rerun_sink import log_scene
-    from bht.stations import SCENE_PERIOD_TICKS, SceneSampler
+    from runtime.loop import SCENE_PERIOD_TICKS
+    from runtime.rerun_sink import log_scene
+    from sim.scene import SceneSampler
 
     sample_scene = SceneSampler(role, device)
     times = np.empty(BATCH_TICKS)

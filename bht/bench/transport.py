@@ -4,7 +4,7 @@ UDP and ZeroMQ, between two processes at 1 kHz with the real messages.
 Paths, each a sender process and a receiver process (``python -m bht.bench.transport --role
 send|recv --path P``), all started in one invocation so the ratios compare like with like:
 
-* ``zenoh_peer``: the stations' own transport, `bht.transport.StationTransport` with the built-in
+* ``zenoh_peer``: the stations' own transport, `runtime.zenoh_transport.StationTransport` with the built-in
   peer configs of `make_config` (lowlatency, QoS off, express puts, a callback subscriber on
   Zenoh's receive thread storing into a `Mailbox`); the sender is the console, the receiver the
   slave, on free loopback ports;
@@ -18,7 +18,7 @@ send|recv --path P``), all started in one invocation so the ratios compare like 
   on a receive thread: what a user might pick instead.
 
 Every message, on every path: the sender ticks at 1 kHz on absolute deadlines of
-time.monotonic (`bht.realtime.Ticker`), stamps ``t_send = time.monotonic()``, builds a
+time.monotonic (`runtime.realtime.Ticker`), stamps ``t_send = time.monotonic()``, builds a
 `common.messages.MasterSample` and encodes it with `common.wire.encode_master` (104 bytes), then
 sends it; the receiver decodes and validates it with `common.wire.decode_master` and stamps
 ``t_done``. The latency is ``t_done - t_send`` (one host: CLOCK_MONOTONIC is one clock for all
@@ -179,7 +179,7 @@ def _receiver(rec: Recorder, settings: dict | None = None) -> Callable[[list[str
 
 
 def _sender(send: Callable[[bytes], None]) -> Callable[[list[str]], str | None]:
-    from bht.realtime import Ticker
+    from runtime.realtime import Ticker
 
     def handle(words: list[str]) -> str | None:
         if words[0] != "send":
@@ -278,7 +278,7 @@ def _child_zmq(role: str, args: argparse.Namespace) -> None:
 
 
 def _child_zenoh(role: str, args: argparse.Namespace) -> None:
-    from bht.transport import Mailbox, StationTransport, make_config
+    from runtime.zenoh_transport import Mailbox, StationTransport, make_config
 
     station = "console" if role == "send" else "slave"
     path = None if args.path == "zenoh_peer" else DEPLOY / f"{station}-via-router.json5"
@@ -360,7 +360,7 @@ def _zenoh_version() -> str:
 
 def child_main(args: argparse.Namespace) -> int:
     """Process main of one benchmark end (`--role send|recv --path P`)."""
-    from bht.realtime import raise_thread_priority, tune_process_for_realtime
+    from runtime.realtime import raise_thread_priority, tune_process_for_realtime
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends us (EOF, then SIGTERM)
     tune_process_for_realtime()
@@ -473,7 +473,7 @@ def _child_argv(role: str, path: str, *extra: str) -> list[str]:
 
 def _start(kids: list[Child], limit_s: float) -> dict[str, tuple[Child, Child]]:
     """Router, then every receiver and sender; returns {path: (sender, receiver)} once all ready."""
-    from bht.demo import free_ports
+    from bht.procs import free_ports
 
     p_send, p_recv, p_router = free_ports(3)
     ep = "tcp/127.0.0.1:{}".format
@@ -578,12 +578,13 @@ def router_settings(router: Child) -> dict:
     """The `bht router` the bench ran: its built-in config's settings and its RT policy."""
     import zenoh
 
-    from bht.demo import ROUTER_DEFAULT
+    from runtime.zenoh_transport import ROUTER_DEFAULT
 
     cfg = zenoh.Config.from_json5(json.dumps(ROUTER_DEFAULT))
-    return {"config": config_settings(cfg), "config_source": "bht.demo.ROUTER_DEFAULT"} | (
-        router.settings
-    )
+    return {
+        "config": config_settings(cfg),
+        "config_source": "runtime.zenoh_transport.ROUTER_DEFAULT",
+    } | (router.settings)
 
 
 def _summary(

@@ -1,11 +1,11 @@
-"""bht.realtime: absolute deadlines, catch-up, re-basing and statistics, on an injected clock."""
+"""runtime.realtime: absolute deadlines, catch-up, re-basing and statistics, on an injected clock."""
 
 import time
 
 import numpy as np
 import pytest
 
-from bht.realtime import Ticker
+from runtime.realtime import Ticker
 
 
 class FakeClock:

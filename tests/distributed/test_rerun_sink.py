@@ -1,4 +1,4 @@
-"""bht.rerun_sink: every pushed row reaches the file, overflow is counted, the ring is removed."""
+"""runtime.rerun_sink: every pushed row reaches the file, overflow is counted, the ring is removed."""
 
 import collections
 import os
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from bht.demo import rerun_exe
-from bht.rerun_sink import APP_ID, TelemetrySink, blueprint
+from bht.procs import rerun_exe
+from runtime.rerun_sink import APP_ID, TelemetrySink, blueprint
 
 FIELDS = [("t", 1), ("x_m", 3), ("mu_m", 1), ("link/latency_ms", 1)]
 
@@ -70,7 +70,7 @@ def test_blueprint_names_the_panels():
 
 
 def test_orphan_rings_are_removed(tmp_path: Path):
-    from bht.rerun_sink import _remove_orphan_rings
+    from runtime.rerun_sink import _remove_orphan_rings
 
     dead = tmp_path / "bht-ring-999999999-console-abc"  # no such pid
     mine = tmp_path / f"bht-ring-{os.getpid()}-slave-def"

@@ -1,4 +1,4 @@
-"""bht.transport: configs (built-in == deploy files), the latest-value mailbox, a real two-session
+"""runtime.zenoh_transport: configs (built-in == deploy files), the latest-value mailbox, a real two-session
 exchange with liveliness, and stations' sessions through `bht router`."""
 
 import json
@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from bht import transport
-from bht.transport import Mailbox, StationTransport, default_config_dict, make_config
 from common import wire
 from common.errors import BhtError, ConfigError
+from runtime import zenoh_transport as transport
+from runtime.zenoh_transport import Mailbox, StationTransport, default_config_dict, make_config
 
 from .conftest import REPO, bht, free_ports
 

@@ -20,6 +20,7 @@ from slave_station.station import LAYOUT as SL
 
 pytestmark = pytest.mark.slow
 SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
+GOLDEN = json.loads((Path(__file__).parent / "golden" / "metrics.json").read_text())
 
 
 def _metrics(result):
@@ -33,6 +34,17 @@ def runs():
         r = run(load_config(name))
         out[name] = (r, _metrics(r))
     return out
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_metrics_are_the_pinned_ones(runs, name):
+    """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) as the runner
+    gave them before the station loop (runtime.loop) and the wire codec were put into it; the
+    runner must keep giving them (scripts/golden_metrics.py regenerates the file when a change is
+    meant to alter the results)."""
+    m = dict(runs[name][1])
+    m.pop("realtime_factor")
+    assert m == GOLDEN[name]
 
 
 @pytest.mark.parametrize("name", ["table1", "table2"])

@@ -33,6 +33,7 @@ import zenoh
 
 from common import wire
 from common.errors import BhtError, ConfigError
+from runtime.transport import Mailbox
 
 DEFAULT_PORTS = {"console": 7450, "slave": 7451}
 # Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
@@ -55,6 +56,26 @@ def default_config_dict(role: str, ports: dict[str, int] | None = None) -> dict:
             "link": {"tx": {"lease": 1000, "keep_alive": 4}},
         },
     }
+
+
+# `bht router`'s built-in config (the same as deploy/zenoh/router.json5)
+ROUTER_DEFAULT = {
+    "mode": "router",
+    "listen": {"endpoints": ["tcp/127.0.0.1:7447"]},
+    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+    # the same as deploy/zenoh/router.json5 and the stations' via-router configs: the queued
+    # transport (lowlatency puts blocked on a cut link), puts dropped rather than blocking
+    "transport": {
+        "unicast": {"lowlatency": False, "qos": {"enabled": True}},
+        "link": {
+            "tx": {
+                "lease": 1000,
+                "keep_alive": 4,
+                "queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}},
+            }
+        },
+    },
+}
 
 
 _RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
@@ -106,48 +127,6 @@ def make_config(
                     f"{key} endpoints {list(endpoints)}: {zenoh_message(exc)}"
                 ) from None
     return cfg
-
-
-class Mailbox:
-    """Latest raw payload of one key, written by Zenoh's receive thread, read by the control thread.
-
-    The callback publishes one tuple (payload, t_recv, n) by a single attribute store (atomic
-    under the GIL); the reader compares n with the last one it took. No lock, no queue.
-    """
-
-    __slots__ = ("_latest", "_taken", "received", "taken", "clock")
-
-    def __init__(self, clock=time.monotonic) -> None:
-        self._latest: tuple[bytes, float, int] | None = None
-        self._taken = 0
-        self.received = 0  # messages delivered by Zenoh
-        self.taken = 0  # messages handed to the control thread
-        self.clock = clock
-
-    def callback(self, sample: zenoh.Sample) -> None:
-        n = self.received + 1
-        self.received = n
-        self._latest = (sample.payload.to_bytes(), self.clock(), n)
-
-    def put(self, payload: bytes, t_recv: float) -> None:
-        """Store a payload directly (tests, in-process transports)."""
-        n = self.received + 1
-        self.received = n
-        self._latest = (payload, t_recv, n)
-
-    def take(self) -> tuple[bytes, float] | None:
-        """The newest payload and its receive time if one arrived since the last take, else None."""
-        v = self._latest
-        if v is None or v[2] == self._taken:
-            return None
-        self._taken = v[2]
-        self.taken += 1
-        return v[0], v[1]
-
-    @property
-    def overwritten(self) -> int:
-        """Messages replaced by a newer one before the control thread took them."""
-        return self._latest[2] - self.taken if self._latest else 0
 
 
 class PeerWatch:
@@ -215,6 +194,11 @@ class StationTransport:
             ),
         ]  # fmt: skip
         return self
+
+    @property
+    def peer_alive(self) -> bool:
+        """True while the peer's liveliness token exists."""
+        return self.watch.alive
 
     def publish(self, payload: bytes) -> None:
         """Put this station's sample (measured_cp or measured_cf)."""

@@ -3,7 +3,7 @@
 Measured here: `rr.send_columns` holds the GIL inside Rust for ~80 µs per call, so a logging
 *thread* in the control process delayed the 1 kHz tick by up to 1-3 ms (2 % deadline misses with
 one station alone; `sys.setswitchinterval` does not help). The sink therefore runs in a separate
-**logger process** (`python -m bht.rerun_sink`, started with subprocess, no fork) and the control
+**logger process** (`python -m runtime.rerun_sink`, started with subprocess, no fork) and the control
 thread only copies each telemetry row into a shared-memory ring (a memory-mapped file):
 
     control thread, each tick:  ring[n % cap] = (stamp, t, row..., scene...); count = n + 1
@@ -109,7 +109,7 @@ class TelemetrySink:
             "poll_s": poll_s, "parent": os.getpid(),
         }  # fmt: skip
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "bht.rerun_sink", json.dumps(spec)], stdin=subprocess.DEVNULL
+            [sys.executable, "-m", "runtime.rerun_sink", json.dumps(spec)], stdin=subprocess.DEVNULL
         )
         self._closed = False
         self.stats: dict = {}
@@ -285,7 +285,7 @@ class _Logger:
 
 def log_scene(rec, world: str, layout, flat: np.ndarray) -> None:
     """Log the 3-D scene of one tick: per (entity suffix, points) of `layout`, its slice of the
-    flat point buffer (bht.stations.SceneSampler) as a line strip with its joints."""
+    flat point buffer (sim.scene.SceneSampler) as a line strip with its joints."""
     import rerun as rr
 
     j = 0
@@ -382,7 +382,7 @@ def blueprint(session: str):
 
 
 def _logger_main(argv: list[str]) -> int:
-    """`python -m bht.rerun_sink SPEC_JSON`: the logger process (started by TelemetrySink)."""
+    """`python -m runtime.rerun_sink SPEC_JSON`: the logger process (started by TelemetrySink)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the station decides when logging stops
     os.nice(10)  # the control threads come first
     spec = json.loads(argv[0])

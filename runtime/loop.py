@@ -1,0 +1,289 @@
+"""The one station loop: what a console or slave station does every control period, whatever
+drives it (the lockstep simulation or a real-time process) and whatever carries its messages.
+
+One tick (`StationLoop.tick`, or `sense` then `actuate` where a driver interleaves two loops):
+
+    take the newest peer payload (if any) -> decode + validate (common.wire: codec, bounds) ->
+    sequence and staleness filters -> peer liveliness -> operator commands -> read the device ->
+    station.step(now, reading, sample) -> encode and publish its own sample -> write the device
+    -> telemetry row (station row + link row) -> sink (Rerun), if any
+
+The loop is handed its parts: the role (`RoleSpec`, from console/ or slave_station/), the station
+(the control law), the device (common.devices.Device), the transport (runtime.transport.Transport)
+and optionally a clock (to time the tick's work), a telemetry sink and a 3-D scene sampler. It
+keeps no wall-clock state of its own: the driver passes `now`, so a fake clock drives it in tests.
+
+A rejected message is counted by reason (common.wire.WireError.REASONS) and logged at most once
+per second per reason; it never reaches the station, which then sees no new sample this tick.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common import wire
+from common.messages import OperatingState
+from common.telemetry import Layout
+from runtime.transport import Transport
+
+STATE_PERIOD_TICKS = 100  # operating_state is announced every 100 ticks (100 ms at 1 kHz)
+SCENE_PERIOD_TICKS = 40  # 3-D scene to the sink every 40 ticks (25 Hz at 1 kHz)
+
+# Link and loop telemetry appended to the station's own row (the station rows carry `latency`,
+# the age of the latest peer sample at the tick; `link/latency_ms` is the one-way transport latency
+# of the sample taken this tick: receive time minus send time, NaN when none arrived).
+LINK_FIELDS = (
+    ("link/up", 1),  # 1 while the peer's liveliness token exists
+    ("link/latency_ms", 1),
+    ("link/rejected", 1),  # cumulative count of rejected messages
+    ("link/peer_state", 1),  # last operating state announced by the peer (-1: none)
+    ("loop/lateness_us", 1),  # tick start minus its deadline
+    ("loop/work_us", 1),  # read -> step -> publish -> write
+)
+LINK_LAYOUT = Layout([("t", 1), *LINK_FIELDS])
+
+
+@dataclass(frozen=True)
+class RoleSpec:
+    """What differs between the console and the slave for the loop and the process around it.
+
+    Each station package defines its own (console.role.CONSOLE, slave_station.role.SLAVE), next to
+    its station class and its telemetry layout.
+    """
+
+    name: str  # "console" or "slave"
+    peer: str
+    layout: Layout  # the station's telemetry row
+    encode: Callable[[Any, int], bytes]  # (own sample, station id) -> wire bytes
+    decode: Callable[[bytes, int | None], Any]  # (peer's bytes, peer id) -> sample; WireError
+    station_id: int  # default station id on the wire
+    peer_id: int  # default id expected of the peer
+    send_blueprint: bool = False  # this station's Rerun sink sends the viewer layout
+    # (station) -> per-field offsets added before logging (e.g. the slave's registration)
+    sink_offsets: Callable[[Any], dict[str, np.ndarray]] = lambda station: {}
+    # (station, device) -> extra entries of the station process's summary JSON
+    summary_extras: Callable[[Any, Any], dict[str, Any]] = lambda station, device: {}
+
+
+@dataclass
+class LinkCounters:
+    rejected: Counter = field(default_factory=Counter)
+    accepted: int = 0
+    peer_state: int = -1
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+def _quiet(msg: str) -> None:
+    pass
+
+
+class StationLoop:
+    """One station's control loop over an injected transport, device and (optional) sink.
+
+    n_ticks: rows preallocated for the telemetry tables (`table`, `link`, filled by tick index).
+    wire_offset_s: added to the station's time on the wire (a simulation whose clock starts at
+      t = 0 uses it, since a zero send time is invalid on the wire) and taken off again from the
+      peer's samples before the station sees them.
+    warn: where rejections are reported (one line each, rate-limited); info: other notices.
+    """
+
+    def __init__(
+        self,
+        role: RoleSpec,
+        station: Any,
+        device: Any,
+        transport: Transport,
+        n_ticks: int,
+        *,
+        station_id: int | None = None,
+        peer_id: int | None = None,
+        clock: Callable[[], float] | None = None,
+        sink: Any = None,
+        scene: Callable[[], np.ndarray | None] | None = None,
+        wire_offset_s: float = 0.0,
+        warn: Callable[[str], None] = _quiet,
+        info: Callable[[str], None] = _quiet,
+    ) -> None:
+        self.role, self.station, self.device, self.tp = role, station, device, transport
+        self.station_id = role.station_id if station_id is None else station_id
+        self.peer_id = role.peer_id if peer_id is None else peer_id
+        self.clock, self.sink, self.scene = clock, sink, scene
+        self.wire_offset_s = wire_offset_s
+        self.warn, self.info = warn, info
+        self.seq = wire.SequenceFilter()
+        self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
+        self.counters = LinkCounters()
+        self.n_station = role.layout.width
+        self.table = np.full((n_ticks, self.n_station), np.nan)
+        self.link = np.full((n_ticks, LINK_LAYOUT.width), np.nan)
+        self.row = np.empty(self.n_station + len(LINK_FIELDS))  # station row + link row (sink)
+        self.done = 0  # ticks whose rows are written
+        self.state_seq = 0
+        self.peer_losses = 0
+        self.commands: list[str] = []
+        self._peer_alive = False
+        self._logged: dict[str, float] = {}  # reason -> last log time [s]
+        self._logged_count: dict[str, int] = {}
+        self._tau: np.ndarray | None = None
+
+    # ------------------------------------------------------------------------------ one tick
+    def tick(self, k: int, now: float, lateness_s: float = math.nan) -> None:
+        """Tick k at time `now` [s]: sense, step and publish, then actuate and record."""
+        tau = self.sense(k, now)
+        self.actuate(tau)
+        lr = self.link[k]
+        lr[5] = lateness_s * 1e6
+        lr[6] = (self.clock() - now) * 1e6 if self.clock is not None else math.nan
+        if self.sink is not None:
+            row, nst = self.row, self.n_station
+            row[:nst] = self.table[k]
+            row[nst:] = lr[1:]
+            scene = self.scene() if self.scene is not None and k % SCENE_PERIOD_TICKS == 0 else None
+            self.sink.push(now, row, scene)
+
+    def sense(self, k: int, now: float) -> np.ndarray:
+        """Everything of tick k up to the device write: returns the joint torques to apply."""
+        sample, lat = self._receive()
+        if self._supervise_peer():
+            sample, lat = None, math.nan  # it predates the loss: the station must not refresh on it
+        reading = self.device.read()
+        tau, out, srow = self.station.step(now, reading, sample)
+        if self.wire_offset_s:
+            out = out._replace(t_send=out.t_send + self.wire_offset_s)
+        self.tp.publish(self.role.encode(out, self.station_id))
+        if k % STATE_PERIOD_TICKS == 0:
+            self.state_seq += 1
+            t_wire = now + self.wire_offset_s
+            self.tp.publish_state(
+                wire.encode_state(self.state_seq, t_wire, out.state, self.station_id)
+            )
+        self.table[k] = srow
+        lr = self.link[k]
+        lr[0] = now
+        lr[1] = 1.0 if self.tp.peer_alive else 0.0
+        lr[2] = lat * 1e3
+        lr[3] = self.counters.rejected_total
+        lr[4] = self.counters.peer_state
+        self.done = k + 1
+        return tau
+
+    def actuate(self, tau: np.ndarray) -> None:
+        """The device write of the tick (a simulated device advances its physics here)."""
+        self.device.write(tau)
+
+    # ------------------------------------------------------------------------------ receive
+    def _receive(self) -> tuple[Any, float]:
+        got = self.tp.sample_in.take()
+        self._receive_state()
+        if got is None:
+            return None, math.nan
+        buf, t_recv = got
+        try:
+            sample = self.role.decode(buf, self.peer_id)
+            self.seq.check(sample.seq)
+            self.stale.check(sample.t_send, t_recv)
+        except wire.WireError as exc:
+            self._reject(exc, t_recv)
+            return None, math.nan
+        self.counters.accepted += 1
+        lat = t_recv - sample.t_send
+        if self.wire_offset_s:
+            sample = sample._replace(t_send=sample.t_send - self.wire_offset_s)
+        return sample, lat
+
+    def _reject(self, exc: wire.WireError, now: float) -> None:
+        """Count a rejected message by reason; report it at most once per second per reason."""
+        c = self.counters
+        c.rejected[exc.reason] += 1
+        if now - self._logged.get(exc.reason, -math.inf) >= 1.0:
+            n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
+            self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
+            self.warn(f"bht {self.role.name}: rejected {n} message(s) ({exc.reason}): {exc}")
+
+    def _supervise_peer(self) -> bool:
+        """Liveliness loss (peer killed) -> the station treats the link as lost at once; the peer
+        back -> filters reset (a restarted process counts from seq 1 again); operator commands
+        (pedal / buttons) -> engage, clutch, reset. True on the tick the peer was lost."""
+        alive = self.tp.peer_alive
+        lost = self._peer_alive and not alive
+        if lost:
+            self.station.peer_lost()
+            self.peer_losses += 1
+        elif alive and not self._peer_alive and self.peer_losses:
+            self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
+            self.stale.reset()
+        self._peer_alive = alive
+        got = self.tp.operator_in.take()
+        if got is None:
+            return lost
+        try:
+            cmd = wire.decode_operator(got[0], self.role.name)
+        except wire.WireError as exc:
+            self._reject(exc, got[1])
+            return lost
+        getattr(self.station, cmd)()
+        self.commands.append(cmd)
+        if cmd == "engage" and getattr(self.station, "presence", None) is False:
+            self.info("engage refused: the hand-presence sensor reports no hand on the handle")
+        return lost
+
+    def _receive_state(self) -> None:
+        got = self.tp.state_in.take()
+        if got is None:
+            return
+        try:
+            msg = wire.decode_state(got[0], self.tp.peer, self.peer_id)
+        except wire.WireError as exc:
+            self._reject(exc, got[1])
+            return
+        self.counters.peer_state = int(msg.state)
+
+    # ------------------------------------------------------------------------------ results
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The station and link rows of the ticks done."""
+        return self.table[: self.done], self.link[: self.done]
+
+    def link_summary(self) -> dict[str, Any]:
+        """Link figures of the run: latency percentiles, message counts, rejections by reason."""
+        link = self.link[: self.done]
+        lat = link[:, 2] if link.size else np.zeros(0)
+        lat = lat[np.isfinite(lat)] * 1e3  # [us]
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: math.nan)
+        c, tp = self.counters, self.tp
+        return {
+            "latency_p50_us": pct(50),
+            "latency_p99_us": pct(99),
+            "latency_max_us": float(lat.max()) if lat.size else math.nan,
+            "messages_sent": tp.sent,
+            "messages_received": tp.sample_in.received,
+            "messages_accepted": c.accepted,
+            "messages_overwritten": tp.sample_in.overwritten,
+            "seq_gaps": self.seq.gaps,
+            "rejected_total": c.rejected_total,
+            "rejected": dict(c.rejected),
+            "peer_alive_at_end": tp.peer_alive,
+            "peer_losses": self.peer_losses,
+            "operator_commands": list(self.commands),
+            "link_up_fraction": float(np.mean(link[:, 1])) if link.size else 0.0,
+        }
+
+    def station_summary(self) -> dict[str, Any]:
+        """Safety counters of the station and the share of ticks spent in each operating state."""
+        st, table = self.station, self.table[: self.done]
+        out = {k: getattr(st, k) for k in ("link_losses", "alarm_events") if hasattr(st, k)}
+        out["final_state"] = OperatingState(int(st.state)).name
+        if "state" in st.layout.slices and len(table):
+            states = st.layout.get(table, "state")[:, 0]
+            out["state_fraction"] = {
+                OperatingState(int(v)).name: float(np.mean(states == v)) for v in np.unique(states)
+            }
+        return out

@@ -1,0 +1,123 @@
+"""What a station loop exchanges with its peer through: the `Transport` protocol, the latest-value
+`Mailbox` every transport delivers into, and the in-process transport of the lockstep simulation.
+
+A transport carries **bytes** (common.wire messages) both ways, so the lockstep simulation goes
+through the same codec and receive filters as the real-time processes. A received payload is kept
+with its receive time in a one-slot mailbox: a newer one overwrites an unread older one (latest
+value wins; the overwritten ones are counted, never queued).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any, Protocol
+
+
+class Mailbox:
+    """Latest raw payload of one key, written by Zenoh's receive thread, read by the control thread.
+
+    The callback publishes one tuple (payload, t_recv, n) by a single attribute store (atomic
+    under the GIL); the reader compares n with the last one it took. No lock, no queue.
+    """
+
+    __slots__ = ("_latest", "_taken", "received", "taken", "clock")
+
+    def __init__(self, clock=time.monotonic) -> None:
+        self._latest: tuple[bytes, float, int] | None = None
+        self._taken = 0
+        self.received = 0  # messages delivered by Zenoh
+        self.taken = 0  # messages handed to the control thread
+        self.clock = clock
+
+    def callback(self, sample: Any) -> None:  # a zenoh.Sample
+        n = self.received + 1
+        self.received = n
+        self._latest = (sample.payload.to_bytes(), self.clock(), n)
+
+    def put(self, payload: bytes, t_recv: float) -> None:
+        """Store a payload directly (tests, in-process transports)."""
+        n = self.received + 1
+        self.received = n
+        self._latest = (payload, t_recv, n)
+
+    def take(self) -> tuple[bytes, float] | None:
+        """The newest payload and its receive time if one arrived since the last take, else None."""
+        v = self._latest
+        if v is None or v[2] == self._taken:
+            return None
+        self._taken = v[2]
+        self.taken += 1
+        return v[0], v[1]
+
+    @property
+    def overwritten(self) -> int:
+        """Messages replaced by a newer one before the control thread took them."""
+        return self._latest[2] - self.taken if self._latest else 0
+
+
+class Transport(Protocol):
+    """What StationLoop needs of a link to its peer (runtime.zenoh_transport.StationTransport and
+    InProcessTransport implement it)."""
+
+    peer: str  # the peer's role
+    sample_in: Mailbox  # the peer's samples
+    state_in: Mailbox  # the peer's operating_state announcements
+    operator_in: Mailbox  # operator commands (pedal, buttons) for this station
+    sent: int  # samples published
+
+    @property
+    def peer_alive(self) -> bool:
+        """True while the peer's liveliness is seen."""
+        ...
+
+    def publish(self, payload: bytes) -> None: ...
+
+    def publish_state(self, payload: bytes) -> None: ...
+
+
+class InProcessTransport:
+    """One end of an in-process link: what it publishes reaches the other end `delay_ticks`
+    control periods later (at least one: a sample published at tick i is first seen at tick
+    i + 1, as over a real link). `deliver(tick, t_recv)` moves what is due into the mailboxes.
+
+    `cut` (a flag the caller may set) drops everything this end publishes while it is True, and
+    `peer_alive` can be set to stand for the peer's liveliness token; both are for fault injection.
+    """
+
+    def __init__(self, role: str, peer: str, delay_ticks: int = 1) -> None:
+        self.role, self.peer = role, peer
+        self.delay = max(1, int(delay_ticks))
+        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), Mailbox()
+        self.sent = 0
+        self.cut = False
+        self.peer_alive = True
+        self.other: InProcessTransport | None = None
+        self._tick = 0
+        self._samples: deque[tuple[int, bytes]] = deque()
+        self._states: deque[tuple[int, bytes]] = deque()
+
+    @classmethod
+    def pair(
+        cls, a: str, b: str, delay_ticks: int = 1
+    ) -> tuple[InProcessTransport, InProcessTransport]:
+        """Two connected ends, for roles `a` and `b`."""
+        ta, tb = cls(a, b, delay_ticks), cls(b, a, delay_ticks)
+        ta.other, tb.other = tb, ta
+        return ta, tb
+
+    def publish(self, payload: bytes) -> None:
+        self.sent += 1
+        if not self.cut and self.other is not None:
+            self.other._samples.append((self._tick + self.delay, payload))
+
+    def publish_state(self, payload: bytes) -> None:
+        if not self.cut and self.other is not None:
+            self.other._states.append((self._tick + self.delay, payload))
+
+    def deliver(self, tick: int, t_recv: float) -> None:
+        """Start tick `tick` at this end: what is due by now arrives, stamped `t_recv`."""
+        self._tick = tick
+        for queue, box in ((self._samples, self.sample_in), (self._states, self.state_in)):
+            while queue and queue[0][0] <= tick:
+                box.put(queue.popleft()[1], t_recv)

@@ -1,0 +1,207 @@
+"""runtime.StationLoop in-process: two loops over the in-process transport, driven tick by tick
+by a test clock (tick i is at i * DT), with the real stations and simulated devices of table1.
+
+What the real-time processes do to their link (filters, liveliness, operator commands, link loss
+and re-engage) is checked here without processes or Zenoh; the subprocess tests keep what only
+real processes show (signals, Zenoh, Rerun).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import wire
+from common.messages import MasterSample
+from common.messages import OperatingState as S
+from console.role import CONSOLE
+from runtime.loop import StationLoop
+from runtime.transport import InProcessTransport
+from sim.scenario import build_console, build_slave, load_config
+from slave_station.role import SLAVE
+from slave_station.station import LAYOUT as SL
+
+DT = 1e-3
+OFFSET = 1.0  # wire time = test time + 1 s (send times must be > 0 on the wire)
+
+
+class Pair:
+    """Console and slave loops over one in-process link, stepped like sim.lockstep."""
+
+    def __init__(self, duration_s: float, overrides: tuple[str, ...] = ()) -> None:
+        self.cfg = load_config("table1", [f"duration_s={duration_s}", *overrides])
+        self.n = int(round(duration_s / DT))
+        self.tc, self.ts = InProcessTransport.pair("console", "slave", 1)
+        self.console, mdev = build_console(self.cfg)
+        self.slave, sdev = build_slave(self.cfg)
+        self.cl = StationLoop(CONSOLE, self.console, mdev, self.tc, self.n, wire_offset_s=OFFSET)
+        self.sl = StationLoop(SLAVE, self.slave, sdev, self.ts, self.n, wire_offset_s=OFFSET)
+        self.i = 0
+        self.warnings: list[str] = []
+        self.sl.warn = self.cl.warn = self.warnings.append
+
+    def t_wire(self, i: int | None = None) -> float:
+        return (self.i if i is None else i) * DT + OFFSET
+
+    def run_to(self, t_end: float, before_sense=None) -> None:
+        """Step both loops up to (not including) t_end; before_sense(pair) after each delivery."""
+        while self.i < round(t_end / DT):
+            i, t = self.i, self.i * DT
+            self.tc.deliver(i, t + OFFSET)
+            self.ts.deliver(i, t + OFFSET)
+            if before_sense is not None:
+                before_sense(self)
+            tau_m, tau_s = self.cl.sense(i, t), self.sl.sense(i, t)
+            self.cl.actuate(tau_m)
+            self.sl.actuate(tau_s)
+            self.i += 1
+
+    def slave_col(self, name: str) -> np.ndarray:
+        return SL.get(self.sl.table[: self.sl.done], name)[:, 0]
+
+
+@pytest.fixture(scope="module")
+def engaged() -> Pair:
+    """Both stations running for 2 s: the slave follows the console (ENGAGED)."""
+    p = Pair(6.0)
+    p.run_to(2.0)
+    assert p.slave.state == S.ENGAGED and p.sl.counters.rejected_total == 0
+    return p
+
+
+def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0),
+            station: int = 1, state: int = int(S.ENGAGED), version: int = wire.SCHEMA_VERSION,
+            kind: int = int(wire.Kind.MASTER), magic: bytes = wire.MAGIC) -> bytes:  # fmt: skip
+    """A master sample's wire bytes packed by hand (docs/protocol.md), any field settable."""
+    return wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, *x, *v, *a)
+
+
+def _last_seq(p: Pair) -> int:
+    return p.sl.seq.last
+
+
+# each: reason, payload builder from (last accepted seq, wire time now)
+CASES = {
+    "length": lambda s, t: _master(s + 1, t)[:-1],
+    "magic": lambda s, t: _master(s + 1, t, magic=b"XXXX"),
+    "version": lambda s, t: _master(s + 1, t, version=wire.SCHEMA_VERSION + 1),
+    "kind": lambda s, t: _master(s + 1, t, kind=int(wire.Kind.SLAVE)),
+    "station": lambda s, t: _master(s + 1, t, station=7),
+    "state": lambda s, t: _master(s + 1, t, state=9),
+    "seq": lambda s, t: _master(0, t),
+    "time": lambda s, t: _master(s + 1, float("nan")),
+    "nonfinite": lambda s, t: _master(s + 1, t, x=(float("nan"), 0.0, 0.0)),
+    "position": lambda s, t: _master(s + 1, t, x=(2.0, 0.0, 0.0)),
+    "velocity": lambda s, t: _master(s + 1, t, v=(0.0, 10.0, 0.0)),
+    "acceleration": lambda s, t: _master(s + 1, t, a=(0.0, 0.0, 2000.0)),
+    "duplicate": lambda s, t: _master(s, t),
+    "out_of_order": lambda s, t: _master(s - 1, t),
+    "stale": lambda s, t: _master(s + 1, t - 1.0),  # sent 1 s before now: far beyond 50 ms
+}
+
+
+@pytest.mark.parametrize("reason", list(CASES))
+def test_a_bad_master_sample_is_rejected_by_its_reason_and_never_reaches_the_slave(reason):
+    p = Pair(1.0)
+    p.run_to(0.5)
+    before = p.sl.counters.rejected_total
+    k = p.i
+
+    def inject(pp: Pair) -> None:
+        if pp.i == k:  # replaces the genuine sample delivered this tick (latest value wins)
+            pp.ts.sample_in.put(CASES[reason](_last_seq(pp), pp.t_wire()), pp.t_wire())
+
+    p.run_to(0.5 + 3 * DT, inject)
+    assert p.sl.counters.rejected[reason] == 1
+    assert p.sl.counters.rejected_total == before + 1
+    age = p.slave_col("master_age")
+    # the station saw no new sample at tick k: its newest is one period old, not fresh
+    assert age[k - 1] == 0.0 and age[k] == pytest.approx(DT)
+    assert p.warnings and f"({reason})" in p.warnings[-1]
+
+
+def test_a_bad_slave_force_is_rejected_by_the_console():
+    p = Pair(1.0)
+    p.run_to(0.5)
+    k = p.i
+
+    def inject(pp: Pair) -> None:
+        if pp.i == k:
+            s = pp.cl.seq.last + 1
+            buf = wire.SLAVE.pack(wire.MAGIC, wire.SCHEMA_VERSION, int(wire.Kind.SLAVE), 2,
+                                  int(S.ENGAGED), s, pp.t_wire(), 100.0, *[0.0] * 8)  # fmt: skip
+            pp.tc.sample_in.put(buf, pp.t_wire())
+
+    p.run_to(0.5 + 2 * DT, inject)
+    assert p.cl.counters.rejected["force"] == 1
+
+
+def test_the_wire_codec_round_trips_the_stations_samples():
+    """What the loop publishes decodes to the station's own sample (offset on the wire only)."""
+    p = Pair(0.2)
+    p.run_to(0.1)
+    got = p.ts.sample_in._latest
+    assert got is not None
+    m = wire.decode_master(got[0], 1)
+    assert m.t_send == pytest.approx((p.i - 2) * DT + OFFSET, abs=1e-12)  # sent a tick before
+    assert isinstance(m, MasterSample) and m.state == S.ENGAGED
+
+
+def test_an_unknown_operator_command_is_rejected_and_a_known_one_acts():
+    p = Pair(1.0)
+    p.run_to(0.5)
+    p.tc.operator_in.put(b"explode", p.t_wire())
+    p.run_to(0.5 + DT)
+    assert p.cl.counters.rejected["operator"] == 1 and p.console.state == S.ENGAGED
+    p.tc.operator_in.put(b"clutch", p.t_wire())
+    p.run_to(0.5 + 2 * DT)
+    assert p.console.state == S.PAUSED and p.cl.commands == ["clutch"]
+
+
+def test_link_loss_pauses_the_slave_at_the_timeout_and_only_an_explicit_reengage_resumes():
+    p = Pair(4.0)
+    p.run_to(1.0)
+    timeout = p.slave.safety.link_timeout_s
+    p.tc.cut = True  # console -> slave dropped
+    p.run_to(1.5)
+    p.tc.cut = False
+    p.run_to(2.0)
+    state, age = p.slave_col("state"), p.slave_col("master_age")
+    first_paused = int(np.argmax(state == S.PAUSED))
+    # PAUSED exactly at the first tick whose newest sample is older than the timeout
+    assert age[first_paused] > timeout and age[first_paused - 1] <= timeout
+    assert np.all(state[first_paused:] == S.PAUSED)  # samples back, console still ENGAGED: held
+    assert p.slave.link_losses == 1
+    # the surgeon re-engages at the console: clutch, then engage
+    p.tc.operator_in.put(b"clutch", p.t_wire())
+    p.run_to(2.2)
+    k_engage = p.i
+    p.tc.operator_in.put(b"engage", p.t_wire())
+    p.run_to(2.6)
+    state = p.slave_col("state")
+    assert p.cl.commands == ["clutch", "engage"]
+    assert np.all(state[first_paused:k_engage] == S.PAUSED) and state[-1] == S.ENGAGED
+    target = SL.get(p.sl.table[: p.sl.done], "kp_x_m")
+    assert np.abs(np.diff(target, axis=0)).max() < 1e-3  # no reference step above 1 mm
+
+
+def test_liveliness_loss_pauses_at_once_and_a_restarted_console_is_accepted_from_seq_1():
+    p = Pair(4.0)
+    p.run_to(1.0)
+    p.ts.peer_alive = False  # the console was killed: its token went, nothing more arrives
+    p.tc.cut = True
+    k = p.i
+    p.run_to(1.0 + DT)
+    # PAUSED on that very tick, though a sample sent before the kill arrived in it
+    assert p.slave_col("state")[k] == S.PAUSED and p.sl.peer_losses == 1
+    # a new console process on the same link: its own station and device, seq from 1
+    p.console, mdev = build_console(p.cfg)
+    p.cl = StationLoop(CONSOLE, p.console, mdev, p.tc, p.n, wire_offset_s=OFFSET)
+    p.tc.cut = False
+    p.run_to(1.2)  # its samples (seq 1, 2, ...) arrive before its token does: refused
+    assert p.sl.counters.rejected["out_of_order"] > 0
+    accepted = p.sl.counters.accepted
+    p.ts.peer_alive = True  # its token appears: the filters start over
+    p.run_to(1.5)
+    assert p.sl.counters.accepted - accepted == pytest.approx(0.3 / DT, abs=2)
+    assert p.slave.state == S.PAUSED  # still needs an explicit re-engage
