@@ -106,7 +106,9 @@ def test_killed_slave_is_noticed_by_the_console(tmp_path, reaper):
     assert state[i] == S.PAUSED and np.all(state[i:] == S.PAUSED)
     print(f"console noticed the killed slave after {1e3 * (t[i] - t_kill):.1f} ms")
     age = CL.get(tab, "slave_age")[:, 0]
-    assert np.all(age[state == S.ENGAGED] <= LINK_TIMEOUT_S)  # the watchdog's invariant
+    # the watchdog's invariant, from the first slave sample on (the console engages before it)
+    heard = np.isfinite(age)
+    assert heard.any() and np.all(age[heard & (state == S.ENGAGED)] <= LINK_TIMEOUT_S)
     info = json.loads((tmp_path / "console" / "console.json").read_text())
     assert info["link"]["peer_losses"] >= 1  # the liveliness token's loss was seen
     assert refl[-1] == 0.0 and np.max(np.abs(np.diff(refl))) <= 1e-3 / 0.5 + 1e-12  # ramped out
