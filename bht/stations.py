@@ -44,6 +44,7 @@ from bht.configio import add_override_argument, check_duration
 from bht.paths import output_dir, output_file
 from common.errors import BhtError
 from console.role import CONSOLE
+from runtime.devices import resolve as resolve_device
 from runtime.loop import LINK_FIELDS, LINK_LAYOUT, StationLoop
 from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from sim.scene import SceneSampler
@@ -159,6 +160,13 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "back-to-back (about half the time after a sleep, scripts/tick_wake_cost.py) but one "
         "core 100%% busy; for a core reserved for the station (isolcpus), not a shared one",
     )
+    p.add_argument(
+        "--device",
+        default="sim",
+        help="the device this station drives: a name registered under the entry points of group "
+        "bht.devices (built in: sim, the MuJoCo robot of sim/) or module:factory "
+        "(docs/devices.md; default sim)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -207,13 +215,16 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     stop = _Stop()
     stop.install()
     tune_process_for_realtime()
+    # heavy (Zenoh, MuJoCo, Pinocchio): imported only once a station is really started
     from runtime.zenoh_transport import StationTransport, make_config
-    from sim.scenario import build_console, build_slave, load_config
+    from sim.scenario import build_station, load_config
 
+    make_device = resolve_device(args.device)
     cfg = load_config(args.config, args.overrides)
     duration = cfg.duration_s if args.duration is None else args.duration
     check_duration(duration)
-    station, device = (build_console if role == "console" else build_slave)(cfg)
+    device = make_device(role, cfg)
+    station = build_station(role, cfg, device)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     tag = f"bht {role}[{os.getpid()}]"
     result: dict = {
@@ -227,6 +238,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         "station_id": args.station_id,
         "peer_id": args.peer_id,
         "spin_wait": args.spin_wait,
+        "device": {"name": args.device},
     }
     run: _Run | None = None
     sink = _open_sink(role, args, station, device) if (args.connect or args.save) else None
@@ -249,6 +261,8 @@ def run_station(role: str, args: argparse.Namespace) -> int:
             stopped = "duration" if stop.signum is None else signal.Signals(stop.signum).name
             result["stopped_by"] = stopped
             result.update(run.summary())
+            if hasattr(device, "summary"):
+                result["device"].update(device.summary())
         return stop.code
     except BaseException as exc:
         result["error"] = repr(exc)

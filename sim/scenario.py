@@ -301,3 +301,28 @@ def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
         cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.slave.safety
     )
     return station, device
+
+
+def build_station(role: str, cfg: ExperimentConfig, device) -> ConsoleStation | SlaveStation:  # type: ignore[no-untyped-def]
+    """The station of `role` for any device (the simulated one or a driver's, docs/devices.md).
+
+    The station's task-frame origin is the device's `home` when it has one, else the tool position
+    of its first reading through the station's own kinematics.
+    """
+    dyn, p, seed_stream = (
+        (master_dynamics(), cfg.master.plant, 3)
+        if role == "console"
+        else (slave_dynamics(), cfg.slave.plant, 6)
+    )
+    home = getattr(device, "home", None)
+    if home is None:
+        home = dyn.task_position(device.read().q)
+    beta0 = dyn.with_parameter_error(_rng(cfg, seed_stream), p.param_error)
+    if role == "console":
+        return ConsoleStation(
+            cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.master.plane_hold,
+            cfg.master.safety,
+        )  # fmt: skip
+    return SlaveStation(
+        cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.slave.safety
+    )
