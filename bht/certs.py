@@ -41,7 +41,7 @@ from bht.paths import check_output_dir, output_dir
 from common.errors import BhtError, ConfigError
 
 IDENTITIES = ("console", "slave", "router", "viewer")
-# Addresses of the two-host harness (deploy/netns.py): console link 10.77.1.0/24, slave link
+# Addresses of the two-host harness (tests/tools/netns.py): console link 10.77.1.0/24, slave link
 # 10.77.2.0/24, the router is .1 on both.
 NETNS_ADDRESSES = ("10.77.1.1", "10.77.1.2", "10.77.2.1", "10.77.2.2")
 DEFAULT_DAYS = 365

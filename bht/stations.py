@@ -157,8 +157,9 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "--spin-wait",
         action="store_true",
         help="busy-wait the whole control period instead of sleeping: tick work as fast as "
-        "back-to-back (about half the time after a sleep, scripts/tick_wake_cost.py) but one "
-        "core 100%% busy; for a core reserved for the station (isolcpus), not a shared one",
+        "back-to-back (a tick after a sleep is slower: scripts/tick_wake_cost.py, "
+        "docs/benchmarks.md) but one core 100%% busy; for a core reserved for the station "
+        "(isolcpus), not a shared one",
     )
     p.add_argument(
         "--device",

@@ -2,8 +2,8 @@
 
 Tick k is due at ``d_k = t0 + k*dt`` (absolute deadlines: errors do not accumulate as they would
 with ``sleep(dt)`` after each tick). The loop sleeps until ``d_k - spin_s`` and busy-waits the
-rest, so the kernel's sleep overshoot (~40 µs with a 1 µs timer slack, ~90 µs with the default
-50 µs slack, measured here) does not add to the period. A late tick runs at once (catch-up), so a
+rest, so the kernel's sleep overshoot (tens of µs, more with the default 50 µs timer slack than
+with the 1 µs the stations set) does not add to the period. A late tick runs at once (catch-up), so a
 simulated device keeps real time; a tick more than ``max_lag_s`` late re-bases the schedule on
 the current time and counts the periods it skipped (``skipped``): the device's time then falls
 behind the wall clock by that much.

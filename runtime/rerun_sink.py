@@ -93,7 +93,7 @@ class TelemetrySink:
             self.path, dtype=np.float64, mode="w+", shape=(_CTRL + capacity * cols,)
         )
         # Plain ndarray views of the mapping: slicing an np.memmap builds a memmap object per
-        # slice, which tripled the cost of a push at 1 kHz (about 16 µs against 5 µs).
+        # slice, which costs a push several times over.
         flat = self._mm.view(np.ndarray)
         self._ctrl = flat[:_CTRL]
         self._ring = flat[_CTRL:].reshape(capacity, cols)

@@ -1,17 +1,15 @@
 """Zenoh edge of a station: session config, publishers, latest-value subscribers, liveliness.
 
-Defaults (measured, see FACTS.md and docs/protocol.md): peer-to-peer on loopback with multicast
+Defaults (docs/protocol.md gives each with its reason): peer-to-peer on loopback with multicast
 scouting off and explicit endpoints (the console listens on tcp/127.0.0.1:7450, the slave listens
 on :7451 and connects to the console), `transport/unicast/lowlatency: true` with QoS off,
-express puts, a 1 s link lease so a hung peer is noticed in about 0.75 s.
+express puts, a 1 s link lease so that a hung peer is noticed within about a second.
 
 Zenoh's receive runtime runs one worker thread instead of two (``ZENOH_RUNTIME`` default
 `ZENOH_RUNTIME_DEFAULT`, set when a station opens its session unless the environment already
-sets ``ZENOH_RUNTIME``): with two, a received sample woke the idle sibling worker too (eventfd
-writes and cross-CPU wake-ups in a perf profile of the receiver); with one the one-way latency
-p50 was 5-9 % lower in 4 of 4 same-run comparisons on this 2-core machine, and 152 -> 140 µs in
-`bht.bench.transport` (3000 messages x 4, two runs each). A killed peer is still seen gone at
-once (its liveliness token's DELETE arrived 3 ms after SIGKILL, as with two threads).
+sets ``ZENOH_RUNTIME``): with two, a received sample woke the idle sibling worker too, which
+cost latency (the comparison is in docs/benchmarks.md); a killed peer is seen gone at once
+either way.
 
 A subscriber's callback runs on Zenoh's receive thread: it only stores the raw payload with its
 receive time (`Mailbox`); the control thread takes the latest one each tick and decodes it there.

@@ -16,6 +16,9 @@
   descheduled on a loaded machine is left out of the split).
 """
 
+# sim (MuJoCo, Pinocchio), rerun and zenoh are imported in the functions that use them, so that
+# `bht bench --only SECTION` loads only what its section needs.
+
 from __future__ import annotations
 
 import time
@@ -26,6 +29,10 @@ from typing import Any
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from common.braic import Braic
+from common.config import PRESETS
+from common.dynamics import RobotDynamics
+from common.impedance import ImpedanceOutput
 
 Progress = Callable[[str], None] | None
 
@@ -120,10 +127,6 @@ def station_steps(duration_s: float, runs: int, progress: Progress = None) -> di
 # ---- 2. growth with DOF ------------------------------------------------------------------------
 def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
     """µs per bare BRAIC step on 2-, 3-, 6- and 7-DOF arms; 7-DOF / 3-DOF ratio per run."""
-    from common.braic import Braic
-    from common.config import PRESETS
-    from common.dynamics import RobotDynamics
-    from common.impedance import ImpedanceOutput
     from sim.robots import ARM6, ARM7, MASTER, SLAVE
 
     specs = {"2dof": SLAVE, "3dof": MASTER, "6dof": ARM6, "7dof": ARM7}

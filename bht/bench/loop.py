@@ -32,6 +32,9 @@ times of every run's `<role>_link.npy`): the "over 60 s" figure of the issue, on
     python -m bht.bench.loop [--quick]     # prints the JSON of both
 """
 
+# sim (MuJoCo, Pinocchio), rerun and zenoh are imported in the functions that use them, so that
+# `bht bench --only SECTION` loads only what its section needs.
+
 from __future__ import annotations
 
 import argparse
@@ -53,7 +56,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from bht.procs import free_ports, rerun_exe
 from common.errors import BhtError
+from runtime.loop import LINK_FIELDS, SCENE_PERIOD_TICKS
+from runtime.realtime import Ticker, raise_thread_priority
 
 Progress = Callable[[str], None] | None
 ROLES = ("console", "slave")
@@ -101,7 +107,6 @@ def _terminate_as_exit() -> Iterator[None]:
 @contextmanager
 def _control_priority(rt_priority: int = 10) -> Iterator[str]:
     """The calling thread gets the stations' control-thread policy (runtime.realtime), then back."""
-    from runtime.realtime import raise_thread_priority
 
     tid = threading.get_native_id()
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
@@ -151,7 +156,6 @@ def run_pair(duration_s: float, d: Path) -> dict:
     start times (`starts`, s); `wall_s` (launch to both exited); `merged_bytes` (rrd optimize).
     Raises BhtError if a station fails; never leaves a child running.
     """
-    from bht.procs import free_ports
 
     session, rid = f"bench{os.getpid()}{uuid.uuid4().hex[:6]}", str(uuid.uuid4())
     ports = free_ports(2)
@@ -197,8 +201,6 @@ def _wait_pair(procs: dict[str, subprocess.Popen], deadline: float) -> None:
 
 
 def _merged_bytes(parts: list[Path], dst: Path) -> int | None:
-    from bht.procs import rerun_exe
-
     r = subprocess.run(
         [rerun_exe(), "rrd", "optimize", *map(str, parts), "-o", str(dst)],
         capture_output=True, timeout=120,
@@ -381,7 +383,6 @@ def _size(files: list[dict], source: str) -> dict:
 
 def _per_tick(role: str, n: int, n_runs: int, progress: Progress) -> dict:
     """Cost of the station's logging block vs. rerun called on the control thread."""
-    from runtime.loop import LINK_FIELDS
     from sim.scenario import build_console, build_slave, load_config
 
     cfg = load_config(CONFIG, [])
@@ -433,8 +434,6 @@ WARMUP_TICKS = 50  # run, not timed (first-touch of the ring pages, caches)
 def _paced(n: int, tick: Callable[[int, float], None]) -> tuple[dict, str]:
     """Time tick(k, now) for k < n at 1 kHz on runtime.realtime.Ticker, with the stations'
     control-thread policy; returns the summary in us and the policy applied."""
-    from runtime.loop import SCENE_PERIOD_TICKS
-    from runtime.realtime import Ticker
 
     cost = np.empty(n)
     with _control_priority() as policy:
@@ -466,7 +465,6 @@ def _summary_us(seconds: np.ndarray) -> dict[str, float]:
 def _time_sink(role, args, station, device, row, n: int) -> tuple[dict, str]:
     """The logging block of bht.stations._Run.loop (row copy, scene, TelemetrySink.push)."""
     from bht.stations import _open_sink
-    from runtime.loop import SCENE_PERIOD_TICKS
     from sim.scene import SceneSampler
 
     sink = _open_sink(role, args, station, device)
@@ -517,7 +515,6 @@ def _time_rr_log(rec, role, device, paths, row, n: int) -> dict:
     """One rec.log of rr.Scalars per scalar entity per tick, the scene every 40th."""
     import rerun as rr
 
-    from runtime.loop import SCENE_PERIOD_TICKS
     from runtime.rerun_sink import log_scene
     from sim.scene import SceneSampler
 
@@ -538,7 +535,6 @@ def _time_batched(rec, role, device, paths, row, n: int) -> dict:
     logged every 40th."""
     import rerun as rr
 
-    from runtime.loop import SCENE_PERIOD_TICKS
     from runtime.rerun_sink import log_scene
     from sim.scene import SceneSampler
 

@@ -60,15 +60,6 @@ class Pair:
         return SL.get(self.sl.table[: self.sl.done], name)[:, 0]
 
 
-@pytest.fixture(scope="module")
-def engaged() -> Pair:
-    """Both stations running for 2 s: the slave follows the console (ENGAGED)."""
-    p = Pair(6.0)
-    p.run_to(2.0)
-    assert p.slave.state == S.ENGAGED and p.sl.counters.rejected_total == 0
-    return p
-
-
 def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0),
             station: int = 1, state: int = int(S.ENGAGED), version: int = wire.SCHEMA_VERSION,
             kind: int = int(wire.Kind.MASTER), magic: bytes = wire.MAGIC) -> bytes:  # fmt: skip

@@ -1,4 +1,4 @@
-"""deploy/netns.py: isolation, impairment, link cuts and cleanup of the two-host harness."""
+"""tests/tools/netns.py: isolation, impairment, link cuts and cleanup of the two-host harness."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from deploy import netns
-from deploy.netns import ADDR, Impairment, TwoHosts
+from tests.tools import netns
+from tests.tools.netns import ADDR, Impairment, TwoHosts
 
 from .conftest import PY
 

@@ -1,10 +1,10 @@
 """Two hosts for real: `bht console` in one network namespace, `bht router` in another, `bht slave`
 in a third, joined by veth pairs with 5 ms ± 1 ms one-way delay and loss on each direction
-(deploy/netns.py), all over the secure deployment (mutual TLS, router ACL: deploy/secure).
+(tests/tools/netns.py), all over the secure deployment (mutual TLS, router ACL: deploy/secure).
 
 Measured figures are printed (pytest -s) and summarised in docs/deploy.md. On one 2-core machine the
 three "hosts" share the CPUs: the router runs at the stations' SCHED_FIFO priority (10) and the
-wire emulator above it (deploy/netns.py, emulate), so that what is measured is the network and not
+wire emulator above it (tests/tools/netns.py, emulate), so that what is measured is the network and not
 CPU starvation of the processes that stand in for other hosts.
 """
 
@@ -23,9 +23,9 @@ import pytest
 
 from bht import certs
 from console.station import LAYOUT as CL
-from deploy import netns
-from deploy.netns import ADDR, Impairment, TwoHosts
 from slave_station.station import LAYOUT as SL
+from tests.tools import netns
+from tests.tools.netns import ADDR, Impairment, TwoHosts
 
 from .conftest import PEER, PY, REPO
 

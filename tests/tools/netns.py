@@ -22,7 +22,7 @@ loss (pass `impaired=("console", "router-console", ...)` to impair other ends). 
 - `netem`: the kernel's qdisc (`tc qdisc replace dev c0 root netem delay 5ms 1ms loss 1%`), used
   when the kernel has sch_netem.
 - `nfqueue`: for kernels built without netem (this machine's). An iptables rule in the
-  station's namespace queues every packet leaving c0/s0 to NFQUEUE; `python deploy/netns.py
+  station's namespace queues every packet leaving c0/s0 to NFQUEUE; `python tests/tools/netns.py
   emulate` (a small stdlib-only process in that namespace, speaking nfnetlink_queue directly)
   holds each packet for a delay drawn like netem's (uniform in delay ± jitter, packets may
   reorder as in netem's time-sorted queue) and drops it with probability loss_pct, by verdict.
@@ -641,7 +641,7 @@ def emulate(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="deploy/netns.py", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="tests/tools/netns.py", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("emulate", help="delay/loss emulator on an NFQUEUE (run inside a netns)")
     e.add_argument("--queue", type=int, default=0)
