@@ -216,7 +216,7 @@ def _start_viewer_if_display(connect: str | None):
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print(
             "bht demo: no display; not starting a viewer (open DIR/recording.rrd later with "
-            "`rerun DIR/recording.rrd`)",
+            "`bht viewer DIR/recording.rrd`)",
             file=sys.stderr,
         )
         return None, None

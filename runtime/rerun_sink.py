@@ -3,7 +3,7 @@
 Measured here: `rr.send_columns` holds the GIL inside Rust for ~80 µs per call, so a logging
 *thread* in the control process delayed the 1 kHz tick by up to 1-3 ms (2 % deadline misses with
 one station alone; `sys.setswitchinterval` does not help). The sink therefore runs in a separate
-**logger process** (`python -m runtime.rerun_sink`, started with subprocess, no fork) and the control
+**logger process** (`python -m runtime.rerun_sink`, started with subprocess, no fork, its spec on standard input) and the control
 thread only copies each telemetry row into a shared-memory ring (a memory-mapped file):
 
     control thread, each tick:  ring[n % cap] = (stamp, t, row..., scene...); count = n + 1
@@ -89,8 +89,14 @@ class TelemetrySink:
         base = Path("/dev/shm") if Path("/dev/shm").is_dir() else Path(tempfile.gettempdir())
         _remove_orphan_rings(base)
         self.path = base / f"bht-ring-{os.getpid()}-{role}-{uuid.uuid4().hex[:8]}"
+        # owner-only (0600), created here so that no other user can read or write the telemetry
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.ftruncate(fd, 8 * (_CTRL + capacity * cols))
+        finally:
+            os.close(fd)
         self._mm = np.memmap(
-            self.path, dtype=np.float64, mode="w+", shape=(_CTRL + capacity * cols,)
+            self.path, dtype=np.float64, mode="r+", shape=(_CTRL + capacity * cols,)
         )
         # Plain ndarray views of the mapping: slicing an np.memmap builds a memmap object per
         # slice, which costs a push several times over.
@@ -108,9 +114,14 @@ class TelemetrySink:
             "offsets": {k: np.asarray(v, dtype=float).tolist() for k, v in (offsets or {}).items()},
             "poll_s": poll_s, "parent": os.getpid(),
         }  # fmt: skip
+        # the spec (ring path, recording id) goes through a pipe, not the command line, which
+        # any local user can read
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "runtime.rerun_sink", json.dumps(spec)], stdin=subprocess.DEVNULL
+            [sys.executable, "-m", "runtime.rerun_sink"], stdin=subprocess.PIPE
         )
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(json.dumps(spec).encode())
+        self.proc.stdin.close()
         self._closed = False
         self.stats: dict = {}
 
@@ -382,10 +393,11 @@ def blueprint(session: str):
 
 
 def _logger_main(argv: list[str]) -> int:
-    """`python -m runtime.rerun_sink SPEC_JSON`: the logger process (started by TelemetrySink)."""
+    """`python -m runtime.rerun_sink < SPEC_JSON`: the logger process (started by TelemetrySink,
+    which writes the spec to its standard input)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the station decides when logging stops
     os.nice(10)  # the control threads come first
-    spec = json.loads(argv[0])
+    spec = json.loads(sys.stdin.read())
     logger = _Logger(spec)
 
     def on_term(_signum, _frame):

@@ -14,14 +14,17 @@ import json
 import math
 import os
 import shutil
+import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 import rerun as rr
 import zenoh
@@ -95,17 +98,56 @@ def live(tmp_path_factory):
                "--ports", str(ports[0]), str(ports[1]), "--lockstep", "--json",
                *WATCHDOG)  # fmt: skip
     monitor = ThirdParty(ports)
+    listening = ListeningSockets(proc.pid)
     try:
         stdout, stderr = proc.communicate(timeout=DURATION + 150)
     finally:
         if proc.poll() is None:
             proc.kill()
         monitor.close()
+        listening.stop()
     assert proc.returncode == 0, stderr[-3000:]
     summary = json.loads(stdout)
     assert summary == json.loads((out / "summary.json").read_text())
     return {"out": out, "summary": summary, "demo_pid": proc.pid, "monitor": monitor,
-            "stderr": stderr}  # fmt: skip
+            "stderr": stderr, "listening": listening.seen}  # fmt: skip
+
+
+class ListeningSockets:
+    """Polls the listening TCP/UDP sockets of a process tree (psutil) while it runs."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid, self.seen = pid, set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.5):
+            try:
+                root = psutil.Process(self.pid)
+                procs = [root, *root.children(recursive=True)]
+            except psutil.NoSuchProcess:
+                return
+            for p in procs:
+                try:
+                    for c in p.net_connections(kind="inet"):
+                        if c.status == psutil.CONN_LISTEN or (c.type == socket.SOCK_DGRAM):
+                            self.seen.add((p.name(), c.laddr.ip, c.laddr.port))
+                except (psutil.NoSuchProcess, psutil.AccessDenied):
+                    pass
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+
+
+def test_nothing_listens_beyond_loopback(live):
+    """The demo's processes (stations, loggers) listen on 127.0.0.1 / ::1 only."""
+    seen = live["listening"]
+    print(f"listening: {sorted(seen)}")
+    assert seen, "no listening socket seen: the poll did not run"
+    assert {ip for _, ip, _ in seen} <= {"127.0.0.1", "::1"}, sorted(seen)
 
 
 def test_stations_are_separate_processes(live):

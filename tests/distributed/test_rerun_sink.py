@@ -22,6 +22,20 @@ def rows_per_entity(path: Path) -> collections.Counter:
     return counts
 
 
+def test_the_ring_is_the_owners_only_and_the_logger_command_line_carries_no_spec(tmp_path: Path):
+    """Other local users can neither read the telemetry ring nor learn the recording id (from
+    /proc/PID/cmdline) to inject traces into the recording."""
+    sink = TelemetrySink("s1", "console", FIELDS, recording_id="secret-rid-123",
+                         save=tmp_path / "c.rrd")  # fmt: skip
+    try:
+        assert sink.wait_ready()
+        assert sink.path.stat().st_mode & 0o777 == 0o600
+        cmdline = Path(f"/proc/{sink.proc.pid}/cmdline").read_bytes().split(b"\0")
+        assert not any(b"secret-rid-123" in a or str(sink.path).encode() in a for a in cmdline)
+    finally:
+        sink.close()
+
+
 def test_every_row_reaches_the_recording(tmp_path: Path):
     out = tmp_path / "c.rrd"
     sink = TelemetrySink("s1", "console", FIELDS, recording_id="rid", save=out,
