@@ -19,6 +19,7 @@ Scenes are composed with mjSpec from the same robot MJCF files Pinocchio loads:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -64,11 +65,14 @@ class _Plant:
         dist: Disturbance,
         noise_n: float,
         rng: np.random.Generator,
+        substeps: int = 1,
     ) -> None:
-        if abs(model.opt.timestep - dt) > 1e-12:
-            raise ValueError(f"MuJoCo timestep {model.opt.timestep} != control period {dt}")
+        if abs(model.opt.timestep * substeps - dt) > 1e-12:
+            raise ValueError(
+                f"MuJoCo timestep {model.opt.timestep} x {substeps} substeps != control period {dt}"
+            )
         self.model, self.data = model, mujoco.MjData(model)
-        self.n, self.dt = n, dt
+        self.n, self.dt, self.substeps = n, dt, substeps
         self.fv, self.fc, self.dist = fv, fc, dist
         self.noise_n, self.rng = noise_n, rng
         self.t = 0.0
@@ -113,8 +117,37 @@ class SimMaster(_Plant):
         disturbance: float = 0.005,
         noise_n: float = 0.005,
         hand_mass: float = 0.55,
+        edit: Callable[[mujoco.MjSpec], None] | None = None,
+        substeps: int = 1,
     ) -> None:
         spec = mujoco.MjSpec.from_file(str(MASTER.mjcf))
+        if edit is not None:
+            edit(spec)
+        if substeps > 1:
+            spec.option.timestep = dt / substeps
+        self._add_hand(spec, hand_mass)
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        model = spec.compile()
+        n = 3
+        dist = Disturbance(disturbance, 0.7, rng.uniform(0, 2 * np.pi, n))
+        super().__init__(model, n, dt, fv, fc, dist, noise_n, rng, substeps)
+        self.data.qpos[:n] = MASTER.home_qpos
+        mujoco.mj_forward(model, self.data)
+        self.hand_id = model.body(self.HAND).id
+        self.hand_weight = hand_mass * -model.opt.gravity  # (3,) support of the hand's weight
+        self.home = self.data.site(MASTER.ee_site).xpos.copy()
+        self.surgeon: Surgeon = surgeon_factory(self.home.copy())
+        self._f_sur = np.zeros(3)
+        self._ee_id = model.site(MASTER.ee_site).id
+        self._jac = np.zeros((3, model.nv))
+        self._hand_xfrc = self.data.xfrc_applied[self.hand_id, :3]  # view
+        # the stylus's hand-presence (dead-man) sensor: the simulated hand holds it throughout;
+        # tests set this False to play a hand that lets go
+        self.hand_present = True
+        self._update_force()
+
+    def _add_hand(self, spec: mujoco.MjSpec, hand_mass: float) -> None:
+        """The hand body welded to the stylus, with the grip force sensor on it."""
         hand = spec.body("stylus").add_body(name=self.HAND, pos=[0, 0, 0])
         hand.add_geom(
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -131,25 +164,6 @@ class SimMaster(_Plant):
             objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=self.GRIP_SITE,
         )
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        model = spec.compile()
-        n = 3
-        dist = Disturbance(disturbance, 0.7, rng.uniform(0, 2 * np.pi, n))
-        super().__init__(model, n, dt, fv, fc, dist, noise_n, rng)
-        self.data.qpos[:n] = MASTER.home_qpos
-        mujoco.mj_forward(model, self.data)
-        self.hand_id = model.body(self.HAND).id
-        self.hand_weight = hand_mass * -model.opt.gravity  # (3,) support of the hand's weight
-        self.home = self.data.site(MASTER.ee_site).xpos.copy()
-        self.surgeon: Surgeon = surgeon_factory(self.home.copy())
-        self._f_sur = np.zeros(3)
-        self._ee_id = model.site(MASTER.ee_site).id
-        self._jac = np.zeros((3, model.nv))
-        self._hand_xfrc = self.data.xfrc_applied[self.hand_id, :3]  # view
-        # the stylus's hand-presence (dead-man) sensor: the simulated hand holds it throughout;
-        # tests set this False to play a hand that lets go
-        self.hand_present = True
-        self._update_force()
 
     @property
     def hold_window(self) -> tuple[float, float] | None:
@@ -163,6 +177,10 @@ class SimMaster(_Plant):
 
     def _update_force(self) -> None:
         self._f_sur = -self._sensor_world(self.GRIP_SENSOR, self.GRIP_SITE)
+
+    def true_force(self) -> np.ndarray:
+        """f_sur (3,) world as the plant has it, before any sensor model."""
+        return self._f_sur.copy()
 
     def read(self) -> Reading:
         f = self._f_sur + self._noise(3)
@@ -203,8 +221,14 @@ class SimSlave(_Plant):
         fc: float = 0.02,
         disturbance: float = 0.02,
         noise_n: float = 0.005,
+        edit: Callable[[mujoco.MjSpec], None] | None = None,
+        substeps: int = 1,
     ) -> None:
         spec = mujoco.MjSpec.from_file(str(SLAVE.mjcf))
+        if edit is not None:
+            edit(spec)
+        if substeps > 1:
+            spec.option.timestep = dt / substeps
         self.tip_r = float(spec.geom("tip").size[0])
         probe = mujoco.MjData(spec.compile())
         probe.qpos[:2] = SLAVE.home_qpos
@@ -231,7 +255,7 @@ class SimSlave(_Plant):
         model = spec.compile()
         n = 2
         dist = Disturbance(disturbance, 0.4, rng.uniform(0, 2 * np.pi, n))
-        super().__init__(model, n, dt, fv, fc, dist, noise_n, rng)
+        super().__init__(model, n, dt, fv, fc, dist, noise_n, rng, substeps)
         self.heart, self.k_t, self.c_t = heart, tissue_k, tissue_c
         self.stage_q = model.joint("heart_slide").qposadr[0]
         self.stage_v = model.joint("heart_slide").dofadr[0]
@@ -276,6 +300,10 @@ class SimSlave(_Plant):
 
     def _update_force(self) -> None:
         self._f_env = self._sensor_world(SLAVE.force_sensor, "ft_site")[:2]
+
+    def true_force(self) -> np.ndarray:
+        """f_env (2,) world as the plant has it, before any sensor model."""
+        return self._f_env.copy()
 
     def read(self) -> Reading:
         return Reading(

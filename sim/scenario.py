@@ -30,6 +30,8 @@ from common.errors import ConfigError
 from common.safety import SafetyConfig
 from console.station import MASTER_SAFETY, PLANE_HOLD, ConsoleStation
 from sim.heart import HeartConfig, HeartMotion
+from sim.lab import LabDevice, PlantProfile, perturb_spec, set_armature
+from sim.lab_plant import LabDriver, LabMaster, LabSlave
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER, SLAVE
 from sim.surgeon import Surgeon, SurgeonConfig
@@ -93,6 +95,7 @@ class ExperimentConfig(Frozen):
     scaling: Scaling = Scaling()
     heart_band: HeartBand = HeartBand()
     teleop: Teleop = Teleop()
+    plant: PlantProfile = PlantProfile()
 
     def bilateral(self) -> Bilateral:
         return Bilateral(
@@ -250,27 +253,58 @@ def slave_dynamics() -> RobotDynamics:
     return RobotDynamics.from_mjcf(SLAVE.mjcf, SLAVE.ee_site, SLAVE.task_axes, damping=0.05)
 
 
-def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster]:
+# The plant's own bodies on the lab profile: links whose length is miscalibrated (the child body
+# at the link's end moves) and bodies whose centre of mass and inertia shape differ.
+MASTER_LINKS, MASTER_BODIES = ("forearm", "stylus"), ("turret", "upper_arm", "forearm")
+SLAVE_LINKS, SLAVE_BODIES = ("link2", "tip_body"), ("link1", "link2", "tool")
+
+
+def _lab_edit(lab: LabDevice, rng, links, bodies, joints):
+    def edit(spec) -> None:
+        perturb_spec(spec, lab.model_error, rng, links, bodies)
+        set_armature(spec, joints, lab.armature)
+
+    return edit
+
+
+def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster | LabDriver]:
     rng = _rng(cfg, 1)
     p = cfg.master.plant
-    device = SimMaster(
-        lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home),
-        cfg.dt,
-        rng,
+    kwargs = dict(
         fv=p.friction_viscous,
         fc=p.friction_coulomb,
         disturbance=p.disturbance,
         noise_n=p.force_noise,
         hand_mass=cfg.surgeon.hand_mass_kg,
     )
+    surgeon = lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home)  # noqa: E731
     dyn = master_dynamics()
+    device: SimMaster | LabDriver
+    if cfg.plant.profile == "lab":
+        lab = cfg.plant.master
+        edit = _lab_edit(lab, _rng(cfg, 9), MASTER_LINKS, MASTER_BODIES, MASTER.joints)
+        plant = LabMaster(
+            surgeon,
+            cfg.dt,
+            rng,
+            edit=edit,
+            substeps=cfg.plant.substeps,
+            grip=cfg.plant.grip,
+            lab=lab,
+            **kwargs,
+        )
+        device = LabDriver(plant, lab, 3, cfg.plant.actuation_delay_ticks, _rng(cfg, 7))
+        home = dyn.task_position(device.angles())  # the console's own kinematics, as on hardware
+    else:
+        device = SimMaster(surgeon, cfg.dt, rng, **kwargs)
+        home = device.home
     beta0 = dyn.with_parameter_error(_rng(cfg, 3), p.param_error)
     station = ConsoleStation(
         cfg.bilateral(),
         dyn,
         beta0,
         cfg.dt,
-        device.home,
+        home,
         cfg.teleop.mode,
         cfg.master.plane_hold,
         cfg.master.safety,
@@ -278,15 +312,12 @@ def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster]:
     return station, device
 
 
-def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
+def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave | LabDriver]:
     rng = _rng(cfg, 4)
     heart = HeartMotion(cfg.heart, _rng(cfg, 5))
     t = cfg.tissue
     p = cfg.slave.plant
-    device = SimSlave(
-        heart,
-        cfg.dt,
-        rng,
+    kwargs = dict(
         tissue_k=t.stiffness,
         tissue_c=t.damping,
         surface_offset=t.surface_offset_m,
@@ -296,8 +327,20 @@ def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave]:
         noise_n=p.force_noise,
     )
     dyn = slave_dynamics()
+    device: SimSlave | LabDriver
+    if cfg.plant.profile == "lab":
+        lab = cfg.plant.slave
+        edit = _lab_edit(lab, _rng(cfg, 10), SLAVE_LINKS, SLAVE_BODIES, SLAVE.joints)
+        plant = LabSlave(
+            heart, cfg.dt, rng, edit=edit, substeps=cfg.plant.substeps, lab=lab, **kwargs
+        )
+        device = LabDriver(plant, lab, 2, cfg.plant.actuation_delay_ticks, _rng(cfg, 8))
+        home = dyn.task_position(device.angles())  # the slave's own kinematics, as on hardware
+    else:
+        device = SimSlave(heart, cfg.dt, rng, **kwargs)
+        home = device.home
     beta0 = dyn.with_parameter_error(_rng(cfg, 6), p.param_error)
     station = SlaveStation(
-        cfg.bilateral(), dyn, beta0, cfg.dt, device.home, cfg.teleop.mode, cfg.slave.safety
+        cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.slave.safety
     )
     return station, device

@@ -1,0 +1,190 @@
+"""The lab plant: MuJoCo robots with the elements of sim.lab, behind common.devices.Device.
+
+Two layers, as on real hardware:
+- the *plant* (``LabMaster``, ``LabSlave``): physics at ``substeps`` steps per control period,
+  reflected rotor inertia (armature), Stribeck joint friction evaluated every substep, the
+  model error of ``perturb_spec`` and, on the master, the hand on its own three slide joints,
+  coupled to the stylus by a spring-damper grip;
+- the *driver* (``LabDriver``): what the station reads and writes, quantised encoder angles,
+  the velocity estimated from them, the force sensor's chain, the torque delay line.
+
+The controllers get only the driver's Reading: never MuJoCo's qvel, never the true force.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from common.devices import Reading
+from sim.lab import (
+    ForceSensor,
+    GripConfig,
+    LabDevice,
+    TorqueDelay,
+    VelocityEstimator,
+    quantise,
+    stribeck,
+)
+from sim.plant import SimMaster, SimSlave
+from sim.robots import MASTER
+
+
+class LabMaster(SimMaster):
+    """The master plant with a compliant grip: the 0.55 kg hand moves on world x/y/z slides and
+    pulls the stylus through f_grip = k (p_hand - p_handle) + c (v_hand - v_handle).
+
+    f_sur (the force of the hand on the stylus) is f_grip. The grip force is applied to the
+    stylus body at its centre of mass, which is the handle site (the stylus keeps ipos = 0).
+    """
+
+    HAND_JOINTS = ("hand_x", "hand_y", "hand_z")
+
+    def __init__(self, *args, grip: GripConfig, lab: LabDevice, **kwargs) -> None:
+        self.grip, self.lab = grip, lab
+        super().__init__(*args, **kwargs)
+        m, d = self.model, self.data
+        self._stylus_xfrc = d.xfrc_applied[m.body("stylus").id, :3]  # view
+        adr = m.joint(self.HAND_JOINTS[0]).dofadr[0]
+        self._hand_q, self._hand_v = d.qpos[adr : adr + 3], d.qvel[adr : adr + 3]  # views
+        self._hand_home = np.array(m.body(self.HAND).pos)
+        mujoco.mj_step1(m, d)
+        self._update_force()
+
+    def _add_hand(self, spec: mujoco.MjSpec, hand_mass: float) -> None:
+        probe = mujoco.MjData(spec.compile())
+        probe.qpos[:3] = MASTER.home_qpos
+        mujoco.mj_forward(probe.model, probe)
+        at = probe.site("handle").xpos.copy()
+        hand = spec.worldbody.add_body(name=self.HAND, pos=at)
+        for name, axis in zip(self.HAND_JOINTS, np.eye(3), strict=True):
+            hand.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis)
+        hand.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.02, 0, 0],
+            contype=0,
+            conaffinity=0,
+            rgba=[0.9, 0.75, 0.6, 0.6],
+            mass=hand_mass,
+        )
+        hand.add_site(name=self.GRIP_SITE, pos=[0, 0, 0])
+
+    def hand(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and velocity of the hand (3,), (3,)."""
+        return self._hand_home + self._hand_q, self._hand_v.copy()
+
+    def _grip_force(self) -> np.ndarray:
+        """f_grip (3,) world from the current kinematics (mj_step1 has run)."""
+        p, v = self.handle()
+        ph, vh = self.hand()
+        return self.grip.stiffness * (ph - p) + self.grip.damping * (vh - v)
+
+    def _update_force(self) -> None:
+        if hasattr(self, "_hand_q"):  # SimMaster's constructor calls this before the hand exists
+            self._f_sur = self._grip_force()
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        f, qfrc = self.lab.friction, []
+        self._ctrl_n[:] = tau
+        for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True):
+            qfrc.append(-stribeck(v, f) + dq)
+        self._qfrc_n[:] = qfrc
+
+    def write(self, tau: np.ndarray) -> None:
+        ph, vh = self.hand()
+        # The hand feels the stylus pulling on it: -f_grip; its muscle force acts on the hand.
+        muscle = self.surgeon.step(self.t, ph, vh, -self._f_sur)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            f_grip = self._grip_force()
+            self._stylus_xfrc[:] = f_grip
+            self._hand_xfrc[:] = muscle + self.hand_weight - f_grip
+            self._apply_torque(tau)
+            mujoco.mj_step2(self.model, self.data)
+            self.t += h
+            mujoco.mj_step1(self.model, self.data)
+        self.t = round(self.t / self.dt) * self.dt  # no drift of the substep sum
+        self._update_force()
+
+
+class LabSlave(SimSlave):
+    """The slave plant with substeps and Stribeck friction; the heart stage and the tissue force
+    are updated every substep."""
+
+    def __init__(self, *args, lab: LabDevice, **kwargs) -> None:
+        self.lab = lab
+        super().__init__(*args, **kwargs)
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        f, qfrc = self.lab.friction, []
+        self._ctrl_n[:] = tau
+        for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True):
+            qfrc.append(-stribeck(v, f) + dq)
+        self._qfrc_n[:] = qfrc
+
+    def write(self, tau: np.ndarray) -> None:
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            self._apply_torque(tau)
+            mujoco.mj_step2(self.model, self.data)
+            self.t += h
+            self._drive_stage()
+            self._refresh()
+        self.t = round(self.t / self.dt) * self.dt
+        self._update_force()
+
+
+class LabDriver:
+    """A device driver over a lab plant: what a station reads and writes (common.devices.Device).
+
+    read(): quantised angles, the velocity estimated from them (call it once per control
+    period, as a station does), the sensed force. write(tau): the torque enters the delay line;
+    the plant holds the torque that leaves it over the next period. Anything else (home,
+    hold_window, truth, contact_force, ...) is the plant's ground truth, for tests and metrics.
+    """
+
+    def __init__(
+        self,
+        plant: LabMaster | LabSlave,
+        lab: LabDevice,
+        k: int,
+        delay_ticks: int,
+        rng: np.random.Generator,
+    ) -> None:
+        n = plant.n
+        if len(lab.encoder_step_rad) != n:
+            raise ValueError(
+                f"encoder_step_rad has {len(lab.encoder_step_rad)} values; expected {n}"
+            )
+        self.plant = plant
+        self.step = np.array(lab.encoder_step_rad)
+        self.velocity = VelocityEstimator(lab.velocity_cutoff_hz, plant.dt, self.angles())
+        self.sensor = ForceSensor(lab.force_sensor, k, plant.dt, rng)
+        self.delay = TorqueDelay(delay_ticks, n)
+
+    def angles(self) -> np.ndarray:
+        """The encoder reading: the plant's joint angles quantised (n,) [rad]."""
+        return quantise(self.plant._qpos_n, self.step)
+
+    def read(self) -> Reading:
+        q = self.angles()
+        v = self.velocity.update(q)
+        f = self.sensor.update(self.plant.true_force())
+        presence = getattr(self.plant, "hand_present", None)
+        return Reading(self.plant.t, q, v, f, presence)
+
+    def write(self, tau: np.ndarray) -> None:
+        self.plant.write(self.delay.push(tau))
+
+    @property
+    def hand_present(self) -> bool:
+        return self.plant.hand_present  # type: ignore[union-attr]
+
+    @hand_present.setter
+    def hand_present(self, value: bool) -> None:
+        self.plant.hand_present = value  # type: ignore[union-attr]
+
+    def __getattr__(self, name: str):
+        if name == "plant":  # not yet set: avoid recursion during construction
+            raise AttributeError(name)
+        return getattr(self.plant, name)
