@@ -94,9 +94,11 @@ class LabDevice(Frozen):
 
 
 # Master: 0.03 mm at the tip (PHANToM Premium 1.5 nominal resolution, vendor sheet) over the
-# lever of each joint at home: yaw and shoulder l1 = 0.215 m, elbow l2 = 0.170 m.
+# distance the tip moves per radian of each joint at home (upper arm horizontal, forearm
+# vertical): yaw l1 = 0.215 m (the horizontal reach), shoulder hypot(l1, l2) = 0.274 m, elbow
+# l2 = 0.170 m.
 MASTER_TIP_RESOLUTION_M = 0.03e-3
-MASTER_LEVERS_M = (0.215, 0.215, 0.170)
+MASTER_LEVERS_M = (0.215, math.hypot(0.215, 0.170), 0.170)
 # Reflected rotor inertia: a Maxon RE 25-class rotor, 10.8 g cm^2 = 1.08e-6 kg m^2 (from memory,
 # unverified), through the capstan ratios 13.3 / 11.2 / 11.2 (FACTS: Cavusoglu et al. 2002),
 # plus the capstan drum on the motor shaft (ASSUMPTION: as much again as the rotor).
