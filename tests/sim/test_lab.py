@@ -93,10 +93,18 @@ def test_velocity_filter_gain_and_phase_match_its_transfer_function(cutoff_hz, f
         assert lag == pytest.approx(velocity_lag_s(cutoff_hz, DT), rel=0.01)
 
 
-def test_halving_the_velocity_cutoff_reaches_the_driver():
-    _, dev = build_console(_lab("plant.master.velocity_cutoff_hz=100.0"))
-    assert dev.velocity.a == pytest.approx(math.exp(-2 * math.pi * 100.0 * DT))
+def test_halved_cutoff_doubled_noise_and_two_periods_reach_the_drivers():
+    cfg = _lab(
+        "plant.master.velocity_cutoff_hz=100.0",
+        "plant.slave.force_sensor.noise_std_n=0.006",
+        "plant.actuation_delay_ticks=2",
+    )
+    (_, mdev), (_, sdev) = build_console(cfg), build_slave(cfg)
+    assert mdev.velocity.a == pytest.approx(math.exp(-2 * math.pi * 100.0 * DT))
+    assert sdev.velocity.a == pytest.approx(math.exp(-2 * math.pi * 200.0 * DT))
     assert velocity_lag_s(100.0, DT) > velocity_lag_s(200.0, DT)
+    assert sdev.sensor.cfg.noise_std_n == 0.006 and mdev.sensor.cfg.noise_std_n == 0.003
+    assert mdev.delay.ticks == 2 and sdev.delay.ticks == 2
 
 
 # ---- force sensor --------------------------------------------------------------------------
