@@ -112,6 +112,7 @@ class Braic:
         self._H_eff = self._H
         self._dt_H = dt * self._H_eff  # (p,) Euler factor of (22)
         self._dt_gamma = dt * ad.gamma  # Euler factor of (24)
+        self._dt_sigma = dt * ad.leakage  # Euler factor of the leakage on (24)
         self._eta = (float(gains.eta1), float(gains.eta2), float(gains.eta3))
         self._tanh_slope = gains.tanh_slope
         self._robust_gain_max = gains.robust_gain_max
@@ -215,15 +216,21 @@ class Braic:
         Y: np.ndarray,
         Jinv: Matrix,
     ) -> BraicState:
-        """Euler step of (22) and (24), with dead-zone and projection when law = 'robust'."""
+        """Euler step of (22) and (24), with dead-zone and projection when law = 'robust', and
+        the leakage -sigma (mu_hat - mu_hat(0)) on (24) when adaptation.leakage = sigma > 0."""
         ad = self.gains.adaptation
         x_int_a = np.array(x_int)
+        # leakage (sigma-modification) pulls mu_hat back towards mu_hat(0); none when sigma = 0
+        leak = self._dt_sigma * (state.mu_hat - ad.mu0) if self._dt_sigma else 0.0
         if self._robust and max(map(abs, eps)) < ad.dead_zone:
-            return BraicState(x_int=x_int_a, beta_hat=state.beta_hat, mu_hat=state.mu_hat)
+            mu_in = state.mu_hat - leak if leak else state.mu_hat
+            return BraicState(x_int=x_int_a, beta_hat=state.beta_hat, mu_hat=mu_in)
         grad = np.dot(_matvec(Jinv, eps), Y)  # (p,) Y^T J^-1 eps
         grad *= self._dt_H
         beta = np.subtract(state.beta_hat, grad, out=grad)  # (22)
         mu = state.mu_hat + self._dt_gamma * sum(map(abs, eps))  # (24)
+        if leak:
+            mu -= leak
         if self._robust and self._lo is not None and self._hi is not None:
             np.maximum(beta, self._lo, out=beta)  # box projection (= np.clip)
             np.minimum(beta, self._hi, out=beta)

@@ -189,6 +189,12 @@ class Adaptation(Frozen):
     length_scale: PositiveFloat = Field(default=0.05, description="body length scale [m]")
     friction_scale: PositiveFloat = Field(default=0.02, description="friction scale [N m (s/rad)]")
     mu_max: PositiveFloat = Field(default=5.0, description="upper bound of mu_hat [N]")
+    leakage: NonNegFloat = Field(
+        default=0.0,
+        le=100.0,
+        description="sigma of the leakage on (24): mu_hat' = gamma ||eps||_1 - sigma (mu_hat - "
+        "mu_hat(0)), applied also inside the dead-zone [1/s]; 0 = none (the paper's law)",
+    )
 
 
 class Gains(Frozen):

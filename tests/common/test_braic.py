@@ -209,3 +209,29 @@ def test_eps_floor_under_a_persistent_disturbance_is_d_over_k(b):
     predicted = np.sqrt(0.5 * np.sum(np.abs(eps_hat) ** 2))
     measured = np.sqrt(np.mean(steady**2))
     assert measured == pytest.approx(predicted, rel=0.02), (measured, predicted)
+
+
+def test_leakage_settles_mu_hat_at_its_closed_form_and_zero_leakage_is_the_paper_law():
+    """With a constant eps the Euler law mu[k+1] = mu[k] + dt (gamma s - sigma (mu[k] - mu0)),
+    s = ||eps||_1, has the solution mu_inf + (mu0 - mu_inf)(1 - dt sigma)^k with
+    mu_inf = mu0 + gamma s / sigma; inside the dead-zone it decays as (1 - dt sigma)^k to mu0."""
+    dyn, dt = _dyn(SLAVE), 1e-3
+    gamma, sigma, mu0 = 10.0, 0.5, 0.05
+    eps = [0.004, -0.002]  # above the 0.5 mm/s dead-zone
+    Y, Jinv = np.zeros((dyn.n, dyn.n_params)), np.eye(2)
+    for leakage in (sigma, 0.0):
+        ad = Adaptation(gamma=gamma, mu0=mu0, dead_zone=5e-4, leakage=leakage, mu_max=50.0)
+        ctrl = Braic(dyn, Gains(adaptation=ad), dt, "slave")
+        st = ctrl.initial_state(dyn.parameters())
+        for _ in range(3000):
+            st = ctrl._adapt(st, [0.0, 0.0], eps, Y, Jinv)
+        s = sum(abs(e) for e in eps)
+        if leakage:
+            mu_inf = mu0 + gamma * s / sigma
+            assert st.mu_hat == pytest.approx(mu_inf + (mu0 - mu_inf) * (1 - dt * sigma) ** 3000)
+            mu_k = st.mu_hat
+            for _ in range(1000):
+                st = ctrl._adapt(st, [0.0, 0.0], [1e-4, 0.0], Y, Jinv)  # inside the dead-zone
+            assert st.mu_hat == pytest.approx(mu0 + (mu_k - mu0) * (1 - dt * sigma) ** 1000)
+        else:
+            assert st.mu_hat == pytest.approx(mu0 + 3000 * dt * gamma * s)  # (24), unbounded
