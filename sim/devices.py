@@ -6,11 +6,12 @@ config sections and random streams.
 
 from __future__ import annotations
 
-from sim.scenario import ExperimentConfig, build_console, build_slave
+from sim.scenario import ExperimentConfig, master_device, slave_device
 
 
 def make_device(role: str, cfg: ExperimentConfig):  # type: ignore[no-untyped-def]
-    """The MuJoCo master (with the scripted surgeon) or slave (with heart and tissue) of `cfg`."""
+    """The simulated master (with the scripted surgeon) or slave (with heart and tissue) of `cfg`
+    (its plant profile: ideal or lab)."""
     if role not in ("console", "slave"):
         raise ValueError(f"role must be console or slave, got {role!r}")
-    return (build_console if role == "console" else build_slave)(cfg)[1]
+    return master_device(cfg) if role == "console" else slave_device(cfg)
