@@ -46,6 +46,7 @@ from bht.paths import output_dir, output_file
 from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from common import wire
 from common.errors import BhtError
+from common.linkfilter import LinkBounds, LinkFilter
 from common.messages import OperatingState
 from common.telemetry import Layout
 
@@ -320,8 +321,7 @@ class _Run:
             self.decode, self.encode = wire.decode_slave, wire.encode_master
         else:
             self.decode, self.encode = wire.decode_master, wire.encode_slave
-        self.seq = wire.SequenceFilter()
-        self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
+        self.filter = LinkFilter(LinkBounds.of(station.safety))
         self.counters = LinkCounters()
         # --spin-wait: spin the whole period (a tick after a sleep runs 1.7-2.3x slower)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -390,8 +390,7 @@ class _Run:
         buf, t_recv = got
         try:
             sample = self.decode(buf, self.args.peer_id)
-            self.seq.check(sample.seq)
-            self.stale.check(sample.t_send, t_recv)
+            self.filter.check(sample.seq, sample.t_send, t_recv)
         except wire.WireError as exc:
             self._reject(exc, t_recv)
             return None, math.nan
@@ -417,8 +416,7 @@ class _Run:
             self.peer_losses += 1
         elif alive and not self._peer_alive and self.peer_losses:
             # the peer came back (a restarted process counts from seq 1 again)
-            self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
-            self.stale.reset()
+            self.filter.reset()
         self._peer_alive = alive
         got = self.tp.operator_in.take()
         if got is None:
@@ -467,7 +465,8 @@ class _Run:
                 "messages_received": tp.sample_in.received,
                 "messages_accepted": c.accepted,
                 "messages_overwritten": tp.sample_in.overwritten,
-                "seq_gaps": self.seq.gaps,
+                "seq_gaps": self.filter.gaps,
+                "streams_adopted": self.filter.adopted,
                 "rejected_total": c.rejected_total,
                 "rejected": dict(c.rejected),
                 "peer_alive_at_end": tp.watch.alive,

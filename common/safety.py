@@ -22,7 +22,7 @@ import math
 from operator import mul
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from common.config import Frozen
 
@@ -31,6 +31,15 @@ class SafetyConfig(Frozen):
     """Limits and timeouts of one station (SI units)."""
 
     link_timeout_s: float = Field(default=0.05, gt=0.0, le=5.0, description="peer sample timeout")
+    link_window_s: float = Field(
+        default=10.0, gt=0.0, le=600.0, description="peer clock-offset estimate window [s]"
+    )
+    link_seq_jump_max: int = Field(
+        default=1000, ge=1, le=10**9, description="largest seq step accepted without confirmation"
+    )
+    link_confirm: int = Field(
+        default=3, ge=2, le=1000, description="consistent messages that confirm a new peer stream"
+    )
     retract_after_s: float = Field(default=1.0, ge=0.0, le=60.0, description="hold before retract")
     retract_speed: float = Field(default=0.005, gt=0.0, le=0.1, description="[m/s]")
     retract_distance: float = Field(default=0.02, ge=0.0, le=0.2, description="[m]")
@@ -49,6 +58,15 @@ class SafetyConfig(Frozen):
     workspace_half: float = Field(
         default=0.15, gt=0.0, le=2.0, description="half-width of the workspace box about home [m]"
     )
+
+    @model_validator(mode="after")
+    def _window_spans_the_timeout(self) -> SafetyConfig:
+        if not self.link_window_s > self.link_timeout_s:
+            raise ValueError(
+                f"link_window_s ({self.link_window_s:g} s) must exceed link_timeout_s "
+                f"({self.link_timeout_s:g} s)"
+            )
+        return self
 
 
 def ramp(value: float, target: float, rate: float, dt: float) -> float:

@@ -56,7 +56,8 @@ class WireError(BhtError, ValueError):
 
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
-        "position", "velocity", "acceleration", "force", "duplicate", "out_of_order", "key",
+        "position", "velocity", "acceleration", "force", "duplicate", "out_of_order", "seq_jump",
+        "clock", "stale", "key", "operator",
     )  # fmt: skip
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -256,54 +257,3 @@ def decode_state(buf: bytes, role: str, station_id: int | None = None) -> StateM
     """32 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
     state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id)
     return StateMessage(seq, t, state, _role(role))
-
-
-class StalenessFilter:
-    """Rejects a sample that is older than `timeout_s` on arrival (reason "stale").
-
-    The sender's monotonic clock is not the receiver's (other host, other epoch), so the age is
-    measured against the smallest t_recv - t_send seen so far: that minimum is the clock offset
-    plus the link's best latency, and a sample whose t_recv - t_send exceeds it by more than the
-    timeout sat somewhere (a queue, a retransmission) for too long. `reset()` when the peer
-    restarts (new clock epoch).
-    """
-
-    def __init__(self, timeout_s: float) -> None:
-        if not timeout_s > 0:
-            raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
-        self.timeout_s = timeout_s
-        self.reset()
-
-    def reset(self) -> None:
-        self.min_delay = math.inf
-
-    def check(self, t_send: float, t_recv: float) -> float:
-        """Accept (returning the excess delay over the best seen, s) or raise WireError."""
-        delay = t_recv - t_send
-        if delay < self.min_delay:
-            self.min_delay = delay
-        excess = delay - self.min_delay
-        if excess > self.timeout_s:
-            raise WireError("stale", f"sample {1e3 * excess:.1f} ms older than the freshest path")
-        return excess
-
-
-class SequenceFilter:
-    """Rejects a message whose seq is not newer than the last accepted one.
-
-    seq == last accepted: reason "duplicate"; seq < last: "out_of_order". Gaps are allowed
-    (latest value wins: a newer sample supersedes any lost ones) and counted in `gaps`.
-    """
-
-    def __init__(self, last_gaps: int = 0) -> None:
-        self.last = 0
-        self.gaps = last_gaps  # messages skipped between accepted ones (carried over a restart)
-
-    def check(self, seq: int) -> None:
-        if seq == self.last:
-            raise WireError("duplicate", f"seq {seq} already accepted")
-        if seq < self.last:
-            raise WireError("out_of_order", f"seq {seq} older than last accepted {self.last}")
-        if self.last:
-            self.gaps += seq - self.last - 1
-        self.last = seq

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from common import wire
 from common.errors import BhtError
+from common.linkfilter import LinkBounds, LinkFilter
 from common.messages import MasterSample, OperatingState, SlaveSample
 
 X = np.array([0.01, -0.002, 0.003])
@@ -120,7 +121,21 @@ REJECTIONS = [
     ("velocity", lambda: wire.decode_slave(_patch(GOOD_S, 80, "<d", -9.0))),
     ("acceleration", lambda: wire.decode_master(_patch(GOOD_M, 88, "<d", 2000.0))),
     ("force", lambda: wire.decode_slave(_patch(GOOD_S, 32, "<d", 51.0))),
+    ("key", lambda: wire.key_master("or/3")),
+    ("operator", lambda: wire.decode_operator(b"fly", "console")),
+    ("duplicate", lambda: _filtered((1, 0.0), (2, 0.001), (2, 0.001))),
+    ("out_of_order", lambda: _filtered((5, 0.0), (6, 0.001), (4, 0.002))),
+    ("seq_jump", lambda: _filtered((1, 0.0), (2, 0.001), (2**63, 0.002))),
+    ("clock", lambda: _filtered((1, 0.0), (2, 0.001), (3, 1e9))),
+    ("stale", lambda: _filtered((1, 0.0), (2, 0.001), (3, 0.002 - 1.5))),
 ]
+
+
+def _filtered(*samples: tuple[int, float]) -> None:
+    """Samples (seq, t_send), received 1 ms apart, 0.5 ms after they were sent."""
+    f = LinkFilter(LinkBounds())
+    for k, (seq, t_send) in enumerate(samples):
+        f.check(seq, t_send, 1e-3 * k + 0.0005)
 
 
 @pytest.mark.parametrize(("reason", "call"), REJECTIONS, ids=[r for r, _ in REJECTIONS])
@@ -133,7 +148,7 @@ def test_rejection_reasons(reason, call):
 
 
 def test_every_reason_is_exercised():
-    covered = {r for r, _ in REJECTIONS} | {"duplicate", "out_of_order", "key"}
+    covered = {r for r, _ in REJECTIONS}
     assert covered == set(wire.WireError.REASONS)
 
 
@@ -158,20 +173,6 @@ def test_encoder_refuses_invalid_samples():
     with pytest.raises(wire.WireError) as e:
         wire.encode_master(master(), 0)
     assert e.value.reason == "station"
-
-
-def test_sequence_filter():
-    f = wire.SequenceFilter()
-    f.check(1)
-    f.check(2)
-    f.check(5)
-    assert f.gaps == 2
-    for seq, reason in ((5, "duplicate"), (4, "out_of_order"), (1, "out_of_order")):
-        with pytest.raises(wire.WireError) as e:
-            f.check(seq)
-        assert e.value.reason == reason
-    f.check(6)
-    assert f.last == 6
 
 
 @settings(max_examples=400, deadline=None)

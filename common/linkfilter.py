@@ -1,0 +1,163 @@
+"""Which of the peer's decoded samples a station accepts: sequence, age and clock offset.
+
+Pure: no clock, no I/O; the receive time comes in as an argument. One `LinkFilter` per peer stream
+(a station's measured_cp or measured_cf subscription).
+
+The filter keeps a *reference*: the last accepted seq and the windowed minimum of the delay
+d = t_recv - t_send over the samples accepted in the last `window_s` of receive time. The sender's
+monotonic clock is not the receiver's, so that minimum is the clock offset plus the link's best
+latency (no clock synchronisation is needed), and it follows a slow drift of the offset.
+
+A sample is judged against the reference before anything changes, in this order (the first
+failing check names the reason of the `WireError`):
+
+    duplicate      seq == last
+    out_of_order   seq <  last
+    seq_jump       seq >  last + seq_jump_max
+    clock          d < min - timeout_s   (t_send too late for the offset estimate: a future stamp)
+    stale          d > min + timeout_s   (the sample sat in a queue for longer than the timeout)
+
+A rejected sample never changes the reference. It only feeds a *candidate*: a stream of rejected
+samples whose seq rises by 1..seq_jump_max per message and whose delays agree within timeout_s. A
+candidate of `confirm` consecutive such samples replaces the reference (a peer restarted, its clock
+jumped, the link came back after a long gap), and its last sample is accepted. Any accepted sample
+clears the candidate, so isolated forged or glitched messages interleaved with the real stream
+never confirm one. A candidate that is only late (stale) does not replace an established reference
+(one that has accepted `confirm` samples): a queue that delays every sample is not the peer
+restarting. When nothing was accepted for `window_s` the reference lapses and the next sample
+starts a new one, tentatively: until it has accepted `confirm` samples a confirmed candidate of
+any kind replaces it, so one forged sample at start-up costs the real stream at most `confirm`
+samples.
+
+Without message authentication a forger who sends `confirm` consistent samples in a row (or one
+inside the bounds) is indistinguishable from the peer; the bounds only stop a single message from
+locking the real peer out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from common.safety import SafetyConfig
+from common.wire import WireError
+
+
+@dataclass(frozen=True)
+class LinkBounds:
+    """Bounds of a `LinkFilter` (SafetyConfig.link_* of the receiving station)."""
+
+    timeout_s: float = 0.05  # largest excess delay of an accepted sample; also the clock bound [s]
+    window_s: float = 10.0  # receive time over which the minimum delay is taken [s]
+    seq_jump_max: int = 1000  # largest seq step accepted without confirmation
+    confirm: int = 3  # consecutive consistent samples that confirm a new stream
+
+    def __post_init__(self) -> None:
+        if not (self.timeout_s > 0 and self.window_s > self.timeout_s):
+            raise ValueError(
+                f"need 0 < timeout_s < window_s, got {self.timeout_s:g} and {self.window_s:g}"
+            )
+        if self.seq_jump_max < 1 or self.confirm < 2:
+            raise ValueError(
+                f"need seq_jump_max >= 1 and confirm >= 2, got {self.seq_jump_max}, {self.confirm}"
+            )
+
+    @classmethod
+    def of(cls, safety: SafetyConfig) -> LinkBounds:
+        return cls(
+            safety.link_timeout_s, safety.link_window_s, safety.link_seq_jump_max,
+            safety.link_confirm,
+        )  # fmt: skip
+
+
+class LinkFilter:
+    """Accepts or rejects each sample of one peer stream (see the module docstring)."""
+
+    def __init__(self, bounds: LinkBounds, gaps: int = 0) -> None:
+        self.bounds = bounds
+        self.gaps = gaps  # messages skipped between accepted ones of one reference
+        self.adopted = 0  # times a confirmed candidate replaced the reference
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the reference and any candidate (the peer's liveliness token came back)."""
+        self.last = 0  # last accepted seq
+        # (t_recv, delay) of accepted samples with increasing delay: front is the window minimum
+        self._mins: deque[tuple[float, float]] = deque()
+        self._n_ref = 0  # samples accepted since the reference was set
+        self._cand: tuple[int, float, int] | None = None  # (last seq, min delay, count)
+
+    def offset_s(self, t_recv: float) -> float:
+        """The reference's minimum delay at receive time t_recv (inf when it has lapsed) [s]."""
+        for t, d in self._mins:
+            if t >= t_recv - self.bounds.window_s:
+                return d
+        return math.inf
+
+    def check(self, seq: int, t_send: float, t_recv: float) -> float:
+        """Accept (returning the excess delay over the reference minimum, s) or raise WireError."""
+        b, d = self.bounds, t_recv - t_send
+        ref = self.offset_s(t_recv)
+        if ref == math.inf:  # no reference: this sample starts one
+            return self._take(seq, d, t_recv, new_ref=d)
+        seq_why = _seq_reason(seq, self.last, b.seq_jump_max)
+        time_why = "clock" if d < ref - b.timeout_s else "stale" if d > ref + b.timeout_s else None
+        if seq_why is None and time_why is None:
+            self._cand = None
+            return self._take(seq, d, t_recv)
+        reason: str = seq_why or time_why or ""
+        cand_min = self._candidate(seq, d)
+        if cand_min is not None and (time_why != "stale" or self._n_ref < b.confirm):
+            self.adopted += 1
+            return self._take(seq, d, t_recv, new_ref=cand_min)
+        raise WireError(reason, _detail(reason, seq, self.last, d - ref))
+
+    def _candidate(self, seq: int, d: float) -> float | None:
+        """Extend or restart the candidate; its minimum delay once it has `confirm` samples."""
+        b, c = self.bounds, self._cand
+        if c is not None and 0 < seq - c[0] <= b.seq_jump_max and abs(d - c[1]) <= b.timeout_s:
+            c = (seq, min(c[1], d), c[2] + 1)
+        else:
+            c = (seq, d, 1)
+        self._cand = c
+        return c[1] if c[2] >= b.confirm else None
+
+    def _take(self, seq: int, d: float, t_recv: float, new_ref: float | None = None) -> float:
+        mins = self._mins
+        if new_ref is not None:
+            mins.clear()
+            mins.append((t_recv, new_ref))
+            self._n_ref, self._cand = 0, None
+        elif self.last:
+            self.gaps += seq - self.last - 1
+        while mins and mins[-1][1] >= d:
+            mins.pop()
+        mins.append((t_recv, d))
+        while mins[0][0] < t_recv - self.bounds.window_s:
+            mins.popleft()
+        self.last = seq
+        self._n_ref += 1
+        return d - mins[0][1]
+
+
+def _seq_reason(seq: int, last: int, jump_max: int) -> str | None:
+    if seq == last:
+        return "duplicate"
+    if seq < last:
+        return "out_of_order"
+    if seq - last > jump_max:
+        return "seq_jump"
+    return None
+
+
+def _detail(reason: str, seq: int, last: int, excess_s: float) -> str:
+    if reason == "duplicate":
+        return f"seq {seq} already accepted"
+    if reason == "out_of_order":
+        return f"seq {seq} older than last accepted {last}"
+    if reason == "seq_jump":
+        return f"seq {seq} jumps {seq - last} past last accepted {last}"
+    if reason == "clock":
+        return f"t_send {-1e3 * excess_s:.1f} ms ahead of the peer clock-offset estimate"
+    return f"sample {1e3 * excess_s:.1f} ms older than the freshest path"

@@ -1,0 +1,250 @@
+"""LinkFilter: sequence, age and clock offset of a peer stream; no single message poisons it."""
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from common.linkfilter import LinkBounds, LinkFilter
+from common.safety import SafetyConfig
+from common.wire import WireError
+
+DT = 1e-3  # the peer's control period [s]
+B = LinkBounds(timeout_s=0.05, window_s=0.5, seq_jump_max=100, confirm=3)
+
+
+def reason(f: LinkFilter, seq: int, t_send: float, t_recv: float) -> str | None:
+    """None if accepted, else the rejection reason."""
+    try:
+        f.check(seq, t_send, t_recv)
+    except WireError as e:
+        return e.reason
+    return None
+
+
+def genuine(f: LinkFilter, seqs, offset=0.0, latency=0.0005) -> list[str | None]:
+    return [reason(f, s, s * DT, s * DT + offset + latency) for s in seqs]
+
+
+# ------------------------------------------------------------------------------------ unit tests
+
+
+@given(offset=st.floats(-1e6, 1e6), latency=st.floats(0.0, 0.01))
+def test_steady_stream_is_accepted_whatever_the_clock_offset(offset, latency):
+    f = LinkFilter(LinkBounds())
+    for k in range(1, 50):
+        t_send = k * 1e-3
+        assert f.check(k, t_send, t_send + offset + latency) <= 1e-6 + 1e-9 * abs(offset)
+
+
+def test_a_sample_held_longer_than_the_timeout_is_rejected_and_changes_nothing():
+    f = LinkFilter(LinkBounds())
+    offset = 1234.5  # another host's clock
+    for k in range(1, 11):
+        f.check(k, k * 1e-3, k * 1e-3 + offset + 0.0005)
+    assert f.check(20, 0.020, 0.020 + offset + 0.0005 + 0.049) == pytest.approx(0.049)
+    assert reason(f, 21, 0.021, 0.021 + offset + 0.0005 + 1.5) == "stale"  # 1.5 s in a queue
+    assert f.last == 20 and f.gaps == 9
+    assert f.check(22, 0.022, 0.022 + offset + 0.0005) == pytest.approx(0.0)
+    assert f.gaps == 10  # 21 was rejected, so it counts as skipped
+
+
+@pytest.mark.parametrize(
+    ("seq", "t_send", "why"),
+    [
+        (2**63, None, "seq_jump"),  # the issue's forged master sample
+        (2**64 - 1, 1.0, "seq_jump"),  # the secure-mode glitch: huge seq and an old stamp
+        (None, 1e9, "clock"),  # far-future t_send: once poisoned the running minimum
+        (None, -1e9 + 1.0, "stale"),
+        (3, None, "out_of_order"),
+        (10, None, "duplicate"),
+    ],
+)
+def test_one_forged_sample_is_rejected_and_the_real_stream_goes_on(seq, t_send, why):
+    f = LinkFilter(B)
+    assert genuine(f, range(1, 11)) == [None] * 10
+    seq = 11 if seq is None else seq
+    t_send = 10.5 * DT if t_send is None else t_send
+    assert reason(f, seq, t_send, 10.6 * DT) == why
+    assert f.last == 10 and f.gaps == 0 and f.offset_s(11 * DT) == pytest.approx(0.0005)
+    assert genuine(f, range(11, 200)) == [None] * 189
+    assert f.gaps == 0 and f.adopted == 0
+
+
+def test_a_restarted_peer_is_accepted_after_confirm_samples():
+    f = LinkFilter(B)
+    genuine(f, range(1, 400))
+    # the peer restarts 50 ms later from seq 1 (same host: same clock, same offset)
+    t0 = 0.45
+    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005) for s in range(1, 21)]
+    assert got == ["out_of_order"] * (B.confirm - 1) + [None] * (21 - B.confirm)
+    assert f.adopted == 1 and f.last == 20
+
+
+def test_a_new_clock_epoch_ahead_is_confirmed_like_a_restart():
+    f = LinkFilter(B)
+    genuine(f, range(1, 100))
+    got = genuine(f, range(100, 110), offset=-30.0)  # the peer's clock jumped 30 s ahead
+    assert got == ["clock"] * (B.confirm - 1) + [None] * (10 - B.confirm + 1)
+
+
+def test_a_stream_that_is_only_late_is_taken_when_the_reference_lapses():
+    """Every sample 0.2 s late (> timeout): a queue, not a restart. Rejected as stale until
+    window_s after the last accepted sample; then the reference lapses and the stream is taken
+    (the reference recovers by itself)."""
+    f = LinkFilter(B)
+    genuine(f, range(1, 100))  # last accepted at t_recv 0.0995
+    late = range(100, 1000)
+    got = genuine(f, late, latency=0.2005)
+    t_recv = [s * DT + 0.2005 for s in late]
+    first = got.index(None)
+    # stale, and once the seq is more than seq_jump_max past the last accepted, seq_jump
+    assert got[0] == "stale" and set(got[:first]) == {"stale", "seq_jump"}
+    assert t_recv[first] >= 99 * DT + 0.0005 + B.window_s > t_recv[first - 1]
+    assert set(got[first:]) == {None}
+
+
+def test_the_window_follows_a_drifting_clock_that_a_running_minimum_would_not():
+    """The peer's clock runs 200 ppm slow: the delay grows 0.2 ms/s, 60 ms after 300 s (more than
+    the timeout over the first sample's delay), but only 0.1 ms over the 0.5 s window."""
+    f = LinkFilter(B)
+    for k in range(1, 30_001):  # 100 Hz for 300 s
+        t_recv = k * 0.01
+        f.check(k, t_recv * (1 - 200e-6), t_recv + 0.0005)
+    assert f.adopted == 0 and f.gaps == 0
+    assert f.offset_s(300.0) == pytest.approx(300.0 * 200e-6 + 0.0005, abs=2e-4)
+
+
+def test_a_forged_first_sample_costs_at_most_confirm_real_samples():
+    f = LinkFilter(B)
+    assert reason(f, 2**63, 1e9, 0.0) is None  # nothing to judge it by: taken tentatively
+    got = genuine(f, range(1, 50))
+    assert got == ["out_of_order"] * (B.confirm - 1) + [None] * (50 - B.confirm)
+
+
+def test_reset_forgets_the_reference_but_keeps_the_gap_count():
+    f = LinkFilter(B)
+    genuine(f, [1, 2, 5])
+    assert f.gaps == 2
+    f.reset()
+    assert genuine(f, [1]) == [None] and f.gaps == 2
+
+
+def test_bounds_from_the_safety_config():
+    s = SafetyConfig(link_timeout_s=0.25, link_window_s=3.0, link_seq_jump_max=7, link_confirm=4)
+    assert LinkBounds.of(s) == LinkBounds(0.25, 3.0, 7, 4)
+    for bad in (dict(timeout_s=0.0), dict(window_s=0.01), dict(seq_jump_max=0), dict(confirm=1)):
+        with pytest.raises(ValueError):
+            LinkBounds(**bad)
+
+
+# ----------------------------------------------------------------------------- property tests
+
+# A forged message, relative to the real stream's state when it is injected: its seq is beyond the
+# jump bound ahead, or not newer than the last real one; or its t_send is off by more than the
+# timeout (early or late). The other field is then arbitrary.
+far_seq = st.one_of(
+    st.integers(B.seq_jump_max + 1, 2**64).map(lambda j: ("ahead", j)),
+    st.integers(0, 10**6).map(lambda j: ("back", j)),
+)
+far_time = st.one_of(
+    st.floats(B.timeout_s * 1.01, 1e9).map(lambda e: ("late", e)),
+    st.floats(B.timeout_s * 1.01, 1e9).map(lambda e: ("early", e)),
+)
+forgery = st.one_of(
+    st.tuples(far_seq, st.floats(-1e9, 1e9)),
+    st.tuples(st.integers(-5, 5).map(lambda j: ("near", j)), far_time),
+)
+real_gap = st.integers(1, B.seq_jump_max)
+LAT_MAX = B.timeout_s / 2  # the real link's latency spread, inside the timeout
+
+
+def forged_message(spec, last: int, t: float, offset: float) -> tuple[int, float, float]:
+    (sk, sv), tv = spec
+    if sk == "ahead":
+        seq = last + sv
+    elif sk == "back":
+        seq = max(1, last - sv)
+    else:
+        seq = max(1, last + sv)
+    if isinstance(tv, tuple):
+        tk, e = tv
+        t_send = t - offset - (LAT_MAX + e if tk == "late" else -e)
+    else:
+        t_send = tv
+    return seq, t_send, t
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    gaps=st.lists(real_gap, min_size=5, max_size=80),
+    latency=st.lists(st.floats(0.0, LAT_MAX), min_size=80, max_size=80),
+    offset=st.floats(-1e5, 1e5),
+    forged=st.dictionaries(
+        st.integers(B.confirm, 80), st.lists(forgery, min_size=1, max_size=B.confirm - 1)
+    ),
+)
+def test_forged_runs_shorter_than_confirm_never_change_the_accepted_real_stream(
+    gaps, latency, offset, forged
+):
+    """A real stream (gaps up to the jump bound, latency within half the timeout, any clock
+    offset) with runs of up to confirm-1 out-of-bound forged messages injected anywhere after the
+    reference is established: every real sample is accepted, every forged one rejected, and the
+    seq and gap count are those of the real stream alone."""
+    f = LinkFilter(B)
+    seq, real_gaps, t_recv = 0, 0, 0.0
+    for k, g in enumerate(gaps):
+        for spec in forged.get(k, []):  # received at the instant of the last real sample
+            fs, ft, fr = forged_message(spec, seq, t_recv, offset)
+            assert reason(f, fs, ft, fr) is not None, (spec, fs, ft, fr)
+        seq += g
+        real_gaps += g - 1 if k else 0
+        t_recv = seq * DT + offset + latency[k]
+        assert reason(f, seq, seq * DT, t_recv) is None
+    assert f.last == seq and f.gaps == real_gaps
+    assert f.adopted == 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    n_old=st.integers(B.confirm, 60),
+    start=st.integers(1, 2**63),
+    offset=st.floats(-1e5, 1e5),
+    new_offset=st.floats(-1e5, 1e5),
+    pause=st.floats(0.0, 2 * B.window_s),
+)
+def test_a_restarted_peer_is_re_accepted(n_old, start, offset, new_offset, pause):
+    """After a real stream, the peer restarts `pause` seconds later from any seq with any new
+    clock offset: its samples are all accepted from the confirm-th on, or if they are only late
+    (stale by the old reference), from the first received window_s after the old stream's last
+    accepted sample."""
+    f = LinkFilter(B)
+    assert genuine(f, range(1, n_old + 1), offset=offset) == [None] * n_old
+    t_last = n_old * DT + offset + 0.0005  # receive time of the last old sample
+    got, t_recv = [], []
+    for k in range(1000):
+        tr = t_last + pause + (k + 1) * DT
+        got.append(reason(f, start + k, tr - new_offset - offset - 0.0005, tr))
+        t_recv.append(tr)
+    assume(abs(new_offset - B.timeout_s) > 1e-6)  # not on the boundary, where rounding decides
+    late = new_offset > B.timeout_s  # its delay exceeds the old reference's by the timeout
+    if late:
+        first = next(k for k, tr in enumerate(t_recv) if tr > t_last + B.window_s + 1e-6)
+    else:
+        first = B.confirm - 1
+    assert set(got[first:]) == {None}, (got[first - 2 : first + 3], first)
+    assert f.last == start + 999
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    run=st.lists(
+        st.tuples(st.integers(1, 2**64 - 1), st.floats(-1e9, 1e9)), min_size=1, max_size=2
+    ),
+    offset=st.floats(-1e5, 1e5),
+)
+def test_forged_messages_before_the_real_stream_cost_at_most_confirm_samples(run, offset):
+    f = LinkFilter(B)
+    for k, (seq, t_send) in enumerate(run):
+        reason(f, seq, t_send, offset + k * 1e-4)
+    got = genuine(f, range(1, 60), offset=offset)
+    assert set(got[B.confirm - 1 :]) == {None}, got

@@ -1,0 +1,96 @@
+"""A third party that forges master samples against live stations, written from docs/protocol.md
+alone: `struct` and `zenoh`, nothing imported from this project.
+
+    python tests/security/forger.py SESSION CONSOLE_PORT SLAVE_PORT REPEAT [WAIT_S]
+
+Joins the stations' peer session on loopback (the documented transport settings), watches
+`slave/operating_state` until the slave announces ENGAGED, waits a second, then puts on
+`console/measured_cp`, REPEAT times each, 20 ms apart (so each forged sample sits alone between
+the real console's samples), well-formed ENGAGED master samples of the console's station id
+carrying a forged position of 5 cm:
+
+    seq_jump   seq = 2^63, t_send = now                  (once took over the sequence filter)
+    clock      seq = last real seq + 5, t_send = 1e9 s   (once poisoned the staleness minimum)
+    seq_jump   seq = 2^64 - 1, t_send = 1.0 s            (the secure-mode glitch of issue 13)
+
+Prints one JSON line {"engaged_seen": bool, "sent": {reason: n}, "last_real_seq": n}.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+import time
+from collections import Counter
+
+import zenoh
+
+HEADER = "<4sBBHB7xQd"  # magic, version, kind, station id, state, reserved, seq, t_send
+MASTER = HEADER + "9d"  # + x(3) v(3) a(3)
+ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 1
+FORGED_X = (0.05, 0.05, 0.0)  # [m]
+
+
+def forged(seq: int, t_send: float) -> bytes:
+    zeros = (0.0,) * 6
+    return struct.pack(
+        MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, *FORGED_X, *zeros
+    )
+
+
+def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: float) -> int:
+    conf = {
+        "mode": "peer",
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in (console_port, slave_port)]},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+    }
+    seen = {"slave_state": None, "seq": 0}
+
+    def on_state(sample) -> None:
+        b = sample.payload.to_bytes()
+        if len(b) == struct.calcsize(HEADER):
+            seen["slave_state"] = b[8]
+
+    def on_master(sample) -> None:
+        b = sample.payload.to_bytes()
+        if len(b) == struct.calcsize(MASTER) and struct.unpack_from("<3d", b, 32) != FORGED_X:
+            seen["seq"] = max(seen["seq"], struct.unpack_from(HEADER, b)[5])  # a real sample
+
+    session_z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    sent: Counter = Counter()
+    try:
+        subs = [
+            session_z.declare_subscriber(f"bht/{session}/slave/operating_state", on_state),
+            session_z.declare_subscriber(f"bht/{session}/console/measured_cp", on_master),
+        ]
+        pub = session_z.declare_publisher(f"bht/{session}/console/measured_cp", express=True)
+        end = time.monotonic() + wait_s
+        while seen["slave_state"] != ENGAGED and time.monotonic() < end:
+            time.sleep(0.01)
+        engaged = seen["slave_state"] == ENGAGED
+        if engaged:
+            time.sleep(1.0)
+            for _ in range(repeat):
+                for reason, make in (
+                    ("seq_jump", lambda: forged(2**63, time.monotonic())),
+                    ("clock", lambda: forged(seen["seq"] + 5, 1e9)),
+                    ("seq_jump", lambda: forged(2**64 - 1, 1.0)),
+                ):
+                    pub.put(make())
+                    sent[reason] += 1
+                    time.sleep(0.02)
+        for s in subs:
+            s.undeclare()
+        out = {"engaged_seen": engaged, "sent": dict(sent), "last_real_seq": seen["seq"]}
+        print(json.dumps(out), flush=True)
+    finally:
+        session_z.close()
+    return 0
+
+
+if __name__ == "__main__":
+    a = sys.argv[1:]
+    sys.exit(main(a[0], int(a[1]), int(a[2]), int(a[3]), float(a[4]) if len(a) > 4 else 40.0))

@@ -1,0 +1,81 @@
+"""Single forged messages against live stations in the default peer configuration (issue 13, part
+3): a third party (tests/security/forger.py: struct and zenoh only, written from
+docs/protocol.md) puts well-formed master samples with seq = 2^63, with t_send = 1e9 s and with
+seq = 2^64 - 1 / t_send = 1.0 s between the real console's samples. Before, one of them locked
+the slave out of the real console for the rest of the run (PAUSED 31-46 %).
+
+The bound comes from the configuration, not from this machine's speed: a rejected message
+changes no filter state, so the real stream is never rejected because of one, and the slave
+leaves ENGAGED only after link_timeout_s without an accepted sample. Even a forged sample taken as
+a tentative reference costs at most link_confirm real samples (3 ms at 1 kHz), far below the
+timeout, so the slave must see no link loss and (the issue's target) spend at most 1 % of the run
+PAUSED after it first engaged.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from common.safety import SafetyConfig
+from slave_station.station import LAYOUT as SL
+
+from .conftest import PY, free_port
+
+pytestmark = pytest.mark.slow
+FORGER = "tests/security/forger.py"
+DURATION = 8.0
+TIMEOUT_S = 0.25  # link watchdog widened as in tests/distributed/test_live.py (shared 2-core host)
+REPEAT = 20
+PAUSED_MAX = 0.01
+
+
+def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(procs, tmp_path):
+    session = "forge1"
+    pc, ps = free_port(), free_port()
+    common = ["--session", session, "--out", str(tmp_path), "--wait-peer", "60", "--quiet",
+              "--set", f"slave.safety.link_timeout_s={TIMEOUT_S}",
+              "--set", f"master.safety.link_timeout_s={TIMEOUT_S}"]  # fmt: skip
+    # the console outlives the slave, whose whole run is then with its real peer
+    console = procs.start([PY, "-m", "bht.cli", "console", *common, "--duration",
+                           str(DURATION + 3), "--zenoh-listen", f"tcp/127.0.0.1:{pc}"])  # fmt: skip
+    slave = procs.start([PY, "-m", "bht.cli", "slave", *common, "--duration", str(DURATION),
+                         "--zenoh-listen", f"tcp/127.0.0.1:{ps}",
+                         "--zenoh-connect", f"tcp/127.0.0.1:{pc}"])  # fmt: skip
+    forger = procs.start([PY, FORGER, session, str(pc), str(ps), str(REPEAT), "60"])
+    f_out, f_err = forger.communicate(timeout=DURATION + 90)
+    _, c_err = console.communicate(timeout=DURATION + 90)
+    _, s_err = slave.communicate(timeout=DURATION + 90)
+    assert console.returncode == 0, c_err[-2000:]
+    assert slave.returncode == 0, s_err[-2000:]
+    lines = [ln for ln in f_out.splitlines() if ln.startswith("{")]
+    assert lines, f_err[-2000:]
+    attack = json.loads(lines[-1])
+    assert attack["engaged_seen"] and attack["sent"] == {"seq_jump": 2 * REPEAT, "clock": REPEAT}
+
+    info = json.loads((tmp_path / "slave.json").read_text())
+    link, station = info["link"], info["station"]
+    assert info["stopped_by"] == "duration"
+    # each forged sample was rejected by its reason or overwritten in the latest-value mailbox by
+    # the next real sample before a tick took it; nothing else was rejected
+    assert set(link["rejected"]) == {"seq_jump", "clock"}, link["rejected"]
+    for reason, n in attack["sent"].items():
+        assert 1 <= link["rejected"][reason] <= n, (reason, link["rejected"])
+    assert link["streams_adopted"] == 0  # no forged stream ever replaced the real one
+    assert station["link_losses"] == 0
+
+    states = SL.get(np.load(tmp_path / "slave.npy"), "state")[:, 0]
+    engaged = np.flatnonzero(states == 2)
+    assert engaged.size, "the slave never engaged"
+    after = states[engaged[0] :]
+    paused = float(np.mean(after == 3))
+    cfg = SafetyConfig(link_timeout_s=TIMEOUT_S)
+    assert cfg.link_confirm * info["dt"] < TIMEOUT_S  # the premise of the bound above
+    assert paused <= PAUSED_MAX, (paused, station)
+    assert station["final_state"] == "ENGAGED"
+    print(
+        f"\nforged {attack['sent']}; slave rejected {link['rejected']}, accepted "
+        f"{link['messages_accepted']}, PAUSED {100 * paused:.2f} % after engaging"
+    )
