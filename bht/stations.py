@@ -31,6 +31,7 @@ import gc
 import json
 import math
 import os
+import secrets
 import signal
 import sys
 import threading
@@ -322,6 +323,9 @@ class _Run:
         else:
             self.decode, self.encode = wire.decode_master, wire.encode_slave
         self.filter = LinkFilter(LinkBounds.of(station.safety))
+        # this run's wire epoch: a receiver rejects the messages of earlier runs (replay) and
+        # takes a restarted peer's new epoch once consecutive samples confirm it
+        self.wire_epoch = secrets.randbits(64) or 1
         self.counters = LinkCounters()
         # --spin-wait: spin the whole period (a tick after a sleep runs 1.7-2.3x slower)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -358,7 +362,7 @@ class _Run:
             self._supervise_peer()
             reading = dev.read()
             tau, out, srow = st.step(now, reading, sample)
-            tp.publish(self.encode(out, self.args.station_id))
+            tp.publish(self.encode(out, self.args.station_id, self.wire_epoch))
             dev.write(tau)
             if k % STATE_PERIOD_TICKS == 0:
                 self._announce(now, out.state)
@@ -390,7 +394,7 @@ class _Run:
         buf, t_recv = got
         try:
             sample = self.decode(buf, self.args.peer_id)
-            self.filter.check(sample.seq, sample.t_send, t_recv)
+            self.filter.check(wire.epoch_of(buf), sample.seq, sample.t_send, t_recv)
         except wire.WireError as exc:
             self._reject(exc, t_recv)
             return None, math.nan
@@ -414,9 +418,6 @@ class _Run:
         if self._peer_alive and not alive:
             self.station.peer_lost()
             self.peer_losses += 1
-        elif alive and not self._peer_alive and self.peer_losses:
-            # the peer came back (a restarted process counts from seq 1 again)
-            self.filter.reset()
         self._peer_alive = alive
         got = self.tp.operator_in.take()
         if got is None:
@@ -446,7 +447,9 @@ class _Run:
 
     def _announce(self, now: float, state: OperatingState) -> None:
         self.state_seq += 1
-        self.tp.publish_state(wire.encode_state(self.state_seq, now, state, self.args.station_id))
+        self.tp.publish_state(
+            wire.encode_state(self.state_seq, now, state, self.args.station_id, self.wire_epoch)
+        )
 
     def summary(self, tp) -> dict:
         stats = self.ticker.stats()
@@ -456,6 +459,7 @@ class _Run:
         c = self.counters
         out = {
             "epoch": self.epoch,
+            "wire_epoch": f"{self.wire_epoch:#018x}",
             "loop": stats.to_dict(),
             "link": {
                 "latency_p50_us": pct(50),

@@ -3,14 +3,17 @@
 Pure: no clock, no I/O; the receive time comes in as an argument. One `LinkFilter` per peer stream
 (a station's measured_cp or measured_cf subscription).
 
-The filter keeps a *reference*: the last accepted seq and the windowed minimum of the delay
-d = t_recv - t_send over the samples accepted in the last `window_s` of receive time. The sender's
-monotonic clock is not the receiver's, so that minimum is the clock offset plus the link's best
-latency (no clock synchronisation is needed), and it follows a slow drift of the offset.
+The filter keeps a *reference*: the sender's epoch (a random 64-bit number per run of the sender),
+the last accepted seq and the windowed minimum of the delay d = t_recv - t_send over the samples
+accepted in the last `window_s` of receive time. The sender's monotonic clock is not the
+receiver's, so that minimum is the clock offset plus the link's best latency (no clock
+synchronisation is needed), and it follows a slow drift of the offset.
 
 A sample is judged against the reference before anything changes, in this order (the first
 failing check names the reason of the `WireError`):
 
+    replay         the epoch is one this filter retired (an earlier run of the peer)
+    new_epoch      the epoch is not the reference's (until confirmed, below)
     duplicate      seq == last
     out_of_order   seq <  last
     seq_jump       seq >  last + seq_jump_max
@@ -18,16 +21,20 @@ failing check names the reason of the `WireError`):
     stale          d > min + timeout_s   (the sample sat in a queue for longer than the timeout)
 
 A rejected sample never changes the reference. It only feeds a *candidate*: a stream of rejected
-samples whose seq rises by 1..seq_jump_max per message and whose delays agree within timeout_s. A
-candidate of `confirm` consecutive such samples replaces the reference (a peer restarted, its clock
-jumped, the link came back after a long gap), and its last sample is accepted. Any accepted sample
-clears the candidate, so isolated forged or glitched messages interleaved with the real stream
-never confirm one. A candidate that is only late (stale) does not replace an established reference
-(one that has accepted `confirm` samples): a queue that delays every sample is not the peer
-restarting. When nothing was accepted for `window_s` the reference lapses and the next sample
-starts a new one, tentatively: until it has accepted `confirm` samples a confirmed candidate of
-any kind replaces it, so one forged sample at start-up costs the real stream at most `confirm`
-samples.
+samples of one epoch whose seq rises by 1..seq_jump_max per message and whose delays agree within
+timeout_s. A candidate of `confirm` consecutive such samples replaces the reference (a peer
+restarted with a new epoch, its clock jumped, the link came back after a long gap) and its last
+sample is accepted; a replaced epoch is retired, so its messages are replays from then on. The seq
+of one epoch never goes back: once the reference is established (below), a sample of its epoch
+with seq <= last never feeds a candidate. Any accepted sample clears the candidate, so isolated forged or glitched messages
+interleaved with the real stream never confirm one. A candidate that is only late (stale) does
+not replace an established reference (one that has accepted `confirm` samples): a queue that
+delays every sample is not the peer restarting. When nothing was accepted for `window_s` the time
+reference lapses: the next sample of the same epoch with a higher seq starts a new one, tentatively
+(until it has accepted `confirm` samples a confirmed candidate of any kind replaces it); a new
+epoch still needs confirming. The very first sample (or the first after `reset()`) is taken
+tentatively the same way, so one forged sample at start-up costs the real stream at most
+`confirm` samples.
 
 Without message authentication a forger who sends `confirm` consistent samples in a row (or one
 inside the bounds) is indistinguishable from the peer; the bounds only stop a single message from
@@ -74,19 +81,28 @@ class LinkBounds:
 class LinkFilter:
     """Accepts or rejects each sample of one peer stream (see the module docstring)."""
 
+    RETIRED_KEPT = 64  # retired epochs remembered (replays of older runs then count as new_epoch)
+
     def __init__(self, bounds: LinkBounds, gaps: int = 0) -> None:
         self.bounds = bounds
         self.gaps = gaps  # messages skipped between accepted ones of one reference
         self.adopted = 0  # times a confirmed candidate replaced the reference
+        self._retired: deque[int] = deque(maxlen=self.RETIRED_KEPT)
         self.reset()
 
     def reset(self) -> None:
-        """Forget the reference and any candidate (the peer's liveliness token came back)."""
+        """Forget the reference and any candidate; retired epochs stay retired."""
+        self.epoch = 0  # the reference's epoch (0: no reference)
         self.last = 0  # last accepted seq
         # (t_recv, delay) of accepted samples with increasing delay: front is the window minimum
         self._mins: deque[tuple[float, float]] = deque()
         self._n_ref = 0  # samples accepted since the reference was set
-        self._cand: tuple[int, float, int] | None = None  # (last seq, min delay, count)
+        self._cand: tuple[int, int, float, int] | None = None  # (epoch, last seq, min delay, n)
+
+    @property
+    def retired(self) -> tuple[int, ...]:
+        """Epochs replaced by a confirmed new one: their messages are replays."""
+        return tuple(self._retired)
 
     def offset_s(self, t_recv: float) -> float:
         """The reference's minimum delay at receive time t_recv (inf when it has lapsed) [s]."""
@@ -95,35 +111,56 @@ class LinkFilter:
                 return d
         return math.inf
 
-    def check(self, seq: int, t_send: float, t_recv: float) -> float:
+    def check(self, epoch: int, seq: int, t_send: float, t_recv: float) -> float:
         """Accept (returning the excess delay over the reference minimum, s) or raise WireError."""
         b, d = self.bounds, t_recv - t_send
+        if epoch in self._retired:
+            raise WireError("replay", f"epoch {epoch:#018x} was replaced by a newer one")
+        if not self.epoch:  # no reference: this sample starts one, tentatively
+            return self._take(epoch, seq, d, t_recv, new_ref=d)
+        same = epoch == self.epoch
         ref = self.offset_s(t_recv)
-        if ref == math.inf:  # no reference: this sample starts one
-            return self._take(seq, d, t_recv, new_ref=d)
-        seq_why = _seq_reason(seq, self.last, b.seq_jump_max)
-        time_why = "clock" if d < ref - b.timeout_s else "stale" if d > ref + b.timeout_s else None
+        lapsed = ref == math.inf  # nothing accepted for window_s
+        seq_why = _seq_reason(seq, self.last, b.seq_jump_max) if same else "new_epoch"
+        if lapsed and seq_why == "seq_jump":
+            seq_why = None  # after a long silence any step forward is plausible
+        time_why = None
+        if not lapsed:
+            time_why = (
+                "clock" if d < ref - b.timeout_s else "stale" if d > ref + b.timeout_s else None
+            )
         if seq_why is None and time_why is None:
             self._cand = None
-            return self._take(seq, d, t_recv)
+            return self._take(epoch, seq, d, t_recv, new_ref=d if lapsed else None)
         reason: str = seq_why or time_why or ""
-        cand_min = self._candidate(seq, d)
-        if cand_min is not None and (time_why != "stale" or self._n_ref < b.confirm):
-            self.adopted += 1
-            return self._take(seq, d, t_recv, new_ref=cand_min)
+        # the seq of an epoch never goes back, once its reference is established
+        if not same or seq > self.last or self._n_ref < b.confirm:
+            cand_min = self._candidate(epoch, seq, d)
+            if cand_min is not None and (time_why != "stale" or self._n_ref < b.confirm):
+                self.adopted += 1
+                if not same:
+                    self._retired.append(self.epoch)
+                return self._take(epoch, seq, d, t_recv, new_ref=cand_min)
         raise WireError(reason, _detail(reason, seq, self.last, d - ref))
 
-    def _candidate(self, seq: int, d: float) -> float | None:
+    def _candidate(self, epoch: int, seq: int, d: float) -> float | None:
         """Extend or restart the candidate; its minimum delay once it has `confirm` samples."""
         b, c = self.bounds, self._cand
-        if c is not None and 0 < seq - c[0] <= b.seq_jump_max and abs(d - c[1]) <= b.timeout_s:
-            c = (seq, min(c[1], d), c[2] + 1)
+        if (
+            c is not None
+            and c[0] == epoch
+            and 0 < seq - c[1] <= b.seq_jump_max
+            and abs(d - c[2]) <= b.timeout_s
+        ):
+            c = (epoch, seq, min(c[2], d), c[3] + 1)
         else:
-            c = (seq, d, 1)
+            c = (epoch, seq, d, 1)
         self._cand = c
-        return c[1] if c[2] >= b.confirm else None
+        return c[2] if c[3] >= b.confirm else None
 
-    def _take(self, seq: int, d: float, t_recv: float, new_ref: float | None = None) -> float:
+    def _take(
+        self, epoch: int, seq: int, d: float, t_recv: float, new_ref: float | None = None
+    ) -> float:
         mins = self._mins
         if new_ref is not None:
             mins.clear()
@@ -136,7 +173,7 @@ class LinkFilter:
         mins.append((t_recv, d))
         while mins[0][0] < t_recv - self.bounds.window_s:
             mins.popleft()
-        self.last = seq
+        self.epoch, self.last = epoch, seq
         self._n_ref += 1
         return d - mins[0][1]
 
@@ -158,6 +195,8 @@ def _detail(reason: str, seq: int, last: int, excess_s: float) -> str:
         return f"seq {seq} older than last accepted {last}"
     if reason == "seq_jump":
         return f"seq {seq} jumps {seq - last} past last accepted {last}"
+    if reason == "new_epoch":
+        return "a new epoch, not (yet) confirmed by consecutive consistent samples"
     if reason == "clock":
         return f"t_send {-1e3 * excess_s:.1f} ms ahead of the peer clock-offset estimate"
     return f"sample {1e3 * excess_s:.1f} ms older than the freshest path"

@@ -1,8 +1,8 @@
 """Wire protocol between the stations: key expressions and a fixed binary layout (docs/protocol.md).
 
-Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 32-byte
+Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 40-byte
 header (magic, schema version, message kind, station id, operating state, seq, monotonic send
-time) followed by a payload of float64 values in SI units. Nothing is pickled or serialised as
+time, the sender's per-run epoch) followed by a payload of float64 values in SI units. Nothing is pickled or serialised as
 text. Decoding validates everything before a value reaches a controller and raises `WireError`
 with a short machine-readable `reason` (so telemetry can count rejections by reason).
 
@@ -28,18 +28,19 @@ from common.errors import BhtError
 from common.messages import MasterSample, OperatingState, SlaveSample
 
 MAGIC = b"BHTW"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the per-run epoch in the header (1 had none, 32-byte header)
 ROLES = ("console", "slave")
 
 # Header: magic 4s | version u8 | kind u8 | station_id u16 | state u8 | reserved 7x | seq u64
-# | t_send f64
-HEADER = struct.Struct("<4sBBHB7xQd")
-MASTER = struct.Struct("<4sBBHB7xQd9d")  # header + x(3) v(3) a(3)
-SLAVE = struct.Struct("<4sBBHB7xQd9d")  # header + f_env(3) x(3) v(3)
+# | t_send f64 | epoch u64
+HEADER = struct.Struct("<4sBBHB7xQdQ")
+MASTER = struct.Struct("<4sBBHB7xQdQ9d")  # header + x(3) v(3) a(3)
+SLAVE = struct.Struct("<4sBBHB7xQdQ9d")  # header + f_env(3) x(3) v(3)
 STATE = HEADER  # header only
-assert HEADER.size == 32 and MASTER.size == SLAVE.size == 104
+assert HEADER.size == 40 and MASTER.size == SLAVE.size == 112
 
 _SEQ_MAX = 2**64 - 1
+_EPOCH_MAX = 2**64 - 1
 _SESSION = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 
@@ -56,8 +57,8 @@ class WireError(BhtError, ValueError):
 
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
-        "position", "velocity", "acceleration", "force", "duplicate", "out_of_order", "seq_jump",
-        "clock", "stale", "key", "operator",
+        "epoch", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
+        "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator",
     )  # fmt: skip
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -151,7 +152,9 @@ def _role(role: str) -> str:
 # ---------------------------------------------------------------------------------------- encode
 
 
-def _check_out(seq: int, t_send: float, station_id: int) -> None:
+def _check_out(seq: int, t_send: float, station_id: int, epoch: int) -> None:
+    if not 1 <= epoch <= _EPOCH_MAX:
+        raise WireError("epoch", f"epoch {epoch} must be in [1, 2^64-1]")
     if not 1 <= seq <= _SEQ_MAX:
         raise WireError("seq", f"seq {seq} must be in [1, 2^64-1]")
     if not 1 <= station_id <= 0xFFFF:
@@ -160,28 +163,38 @@ def _check_out(seq: int, t_send: float, station_id: int) -> None:
         raise WireError("time", f"t_send {t_send} must be finite and > 0")
 
 
-def encode_master(sample: MasterSample, station_id: int) -> bytes:
-    """MasterSample -> 104 bytes (kind 1)."""
-    _check_out(sample.seq, sample.t_send, station_id)
+def encode_master(sample: MasterSample, station_id: int, epoch: int) -> bytes:
+    """MasterSample -> 112 bytes (kind 1); `epoch` is the sender's per-run epoch."""
+    _check_out(sample.seq, sample.t_send, station_id, epoch)
     return MASTER.pack(
         MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
-        sample.t_send, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
+        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
     )  # fmt: skip
 
 
-def encode_slave(sample: SlaveSample, station_id: int) -> bytes:
-    """SlaveSample -> 104 bytes (kind 2)."""
-    _check_out(sample.seq, sample.t_send, station_id)
+def encode_slave(sample: SlaveSample, station_id: int, epoch: int) -> bytes:
+    """SlaveSample -> 112 bytes (kind 2); `epoch` is the sender's per-run epoch."""
+    _check_out(sample.seq, sample.t_send, station_id, epoch)
     return SLAVE.pack(
         MAGIC, SCHEMA_VERSION, Kind.SLAVE, station_id, int(sample.state), sample.seq,
-        sample.t_send, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
+        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
     )  # fmt: skip
 
 
-def encode_state(seq: int, t_send: float, state: OperatingState, station_id: int) -> bytes:
-    """Operating state -> 32 bytes (kind 3, header only)."""
-    _check_out(seq, t_send, station_id)
-    return STATE.pack(MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send)
+def encode_state(
+    seq: int, t_send: float, state: OperatingState, station_id: int, epoch: int
+) -> bytes:
+    """Operating state -> 40 bytes (kind 3, header only)."""
+    _check_out(seq, t_send, station_id, epoch)
+    return STATE.pack(MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send, epoch)
+
+
+def epoch_of(buf: bytes) -> int:
+    """The sender's epoch of a message that a decode_* function accepted."""
+    return _EPOCH.unpack_from(buf, 32)[0]
+
+
+_EPOCH = struct.Struct("<Q")
 
 
 def _vec3(v: np.ndarray) -> list[float]:
@@ -196,13 +209,15 @@ def _vec3(v: np.ndarray) -> list[float]:
 
 def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None) -> tuple:
     if len(buf) != layout.size:
+        if len(buf) > 4 and buf[:4] == MAGIC and buf[4] != SCHEMA_VERSION:
+            raise _version(buf[4])  # another version has another size: say so, not "length"
         raise WireError("length", f"{kind.name} message is {layout.size} bytes, got {len(buf)}")
     f = layout.unpack(buf)
-    magic, version, got_kind, sid, state, seq, t_send = f[:7]
+    magic, version, got_kind, sid, state, seq, t_send, epoch = f[:8]
     if magic != MAGIC:
         raise WireError("magic", f"magic must be {MAGIC!r}, got {magic!r}")
     if version != SCHEMA_VERSION:
-        raise WireError("version", f"schema version must be {SCHEMA_VERSION}, got {version}")
+        raise _version(version)
     if got_kind != kind:
         raise WireError("kind", f"message kind must be {int(kind)} ({kind.name}), got {got_kind}")
     if sid == 0 or (station_id is not None and sid != station_id):
@@ -214,7 +229,9 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
         raise WireError("seq", "seq must be >= 1 (0 marks an invalid message)")
     if not (math.isfinite(t_send) and t_send > 0.0):
         raise WireError("time", f"t_send must be finite and > 0, got {t_send}")
-    values = f[7:]
+    if epoch == 0:
+        raise WireError("epoch", "epoch must be >= 1 (0 marks an invalid message)")
+    values = f[8:]
     for x in values:
         if not math.isfinite(x):
             raise WireError("nonfinite", "payload holds NaN or Inf")
@@ -222,6 +239,17 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
 
 
 _STATES = frozenset(int(s) for s in OperatingState)
+
+
+def _version(version: int) -> WireError:
+    if version == 1:
+        detail = (
+            f"schema version 1 (no per-run epoch) is no longer accepted; this receiver implements "
+            f"version {SCHEMA_VERSION}: upgrade the sender"
+        )
+    else:
+        detail = f"schema version must be {SCHEMA_VERSION}, got {version}"
+    return WireError("version", detail)
 
 
 def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
@@ -234,7 +262,7 @@ def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
 def decode_master(
     buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
 ) -> MasterSample:
-    """104 bytes -> MasterSample; `station_id`, if given, is the only sender accepted."""
+    """112 bytes -> MasterSample; `station_id`, if given, is the only sender accepted."""
     state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id)
     x = _bounded(p[0:3], bounds.position_m, "position")
     v = _bounded(p[3:6], bounds.velocity_m_s, "velocity")
@@ -245,7 +273,7 @@ def decode_master(
 def decode_slave(
     buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
 ) -> SlaveSample:
-    """104 bytes -> SlaveSample; `station_id`, if given, is the only sender accepted."""
+    """112 bytes -> SlaveSample; `station_id`, if given, is the only sender accepted."""
     state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id)
     f = _bounded(p[0:3], bounds.force_n, "force")
     x = _bounded(p[3:6], bounds.position_m, "position")
@@ -254,6 +282,6 @@ def decode_slave(
 
 
 def decode_state(buf: bytes, role: str, station_id: int | None = None) -> StateMessage:
-    """32 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
+    """40 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
     state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id)
     return StateMessage(seq, t, state, _role(role))

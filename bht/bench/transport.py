@@ -19,7 +19,7 @@ send|recv --path P``), all started in one invocation so the ratios compare like 
 
 Every message, on every path: the sender ticks at 1 kHz on absolute deadlines of
 time.monotonic (`bht.realtime.Ticker`), stamps ``t_send = time.monotonic()``, builds a
-`common.messages.MasterSample` and encodes it with `common.wire.encode_master` (104 bytes), then
+`common.messages.MasterSample` and encodes it with `common.wire.encode_master` (112 bytes), then
 sends it; the receiver decodes and validates it with `common.wire.decode_master` and stamps
 ``t_done``. The latency is ``t_done - t_send`` (one host: CLOCK_MONOTONIC is one clock for all
 processes), so each path pays the same encode and decode, whose cost alone is reported as
@@ -76,6 +76,7 @@ from common.messages import MasterSample, OperatingState
 PATHS = ("zenoh_peer", "zenoh_router", "udp", "zmq")
 RATE_HZ = 1000
 SENDER_ID = 1  # station id of the sending console
+SENDER_EPOCH = 0x5EED_0000_0000_0001  # any non-zero wire epoch
 RT_PRIORITY = 10  # the stations' default --rt-priority
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy" / "zenoh"
@@ -97,7 +98,8 @@ def _message(seq: int) -> bytes:
     x = np.array([0.01, -0.02, 0.03])  # (3,) [m]
     v = np.array([0.1, 0.0, -0.1])  # (3,) [m/s]
     a = np.array([1.0, 2.0, -3.0])  # (3,) [m/s^2]
-    return wire.encode_master(MasterSample(seq, t, OperatingState.ENGAGED, x, v, a), SENDER_ID)
+    sample = MasterSample(seq, t, OperatingState.ENGAGED, x, v, a)
+    return wire.encode_master(sample, SENDER_ID, SENDER_EPOCH)
 
 
 def codec_cost_us(iterations: int) -> float:

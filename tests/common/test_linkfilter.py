@@ -10,19 +10,20 @@ from common.wire import WireError
 
 DT = 1e-3  # the peer's control period [s]
 B = LinkBounds(timeout_s=0.05, window_s=0.5, seq_jump_max=100, confirm=3)
+E1, E2 = 0x1111, 0x2222  # wire epochs of two runs of the peer
 
 
-def reason(f: LinkFilter, seq: int, t_send: float, t_recv: float) -> str | None:
+def reason(f: LinkFilter, seq: int, t_send: float, t_recv: float, epoch=E1) -> str | None:
     """None if accepted, else the rejection reason."""
     try:
-        f.check(seq, t_send, t_recv)
+        f.check(epoch, seq, t_send, t_recv)
     except WireError as e:
         return e.reason
     return None
 
 
-def genuine(f: LinkFilter, seqs, offset=0.0, latency=0.0005) -> list[str | None]:
-    return [reason(f, s, s * DT, s * DT + offset + latency) for s in seqs]
+def genuine(f: LinkFilter, seqs, offset=0.0, latency=0.0005, epoch=E1) -> list[str | None]:
+    return [reason(f, s, s * DT, s * DT + offset + latency, epoch) for s in seqs]
 
 
 # ------------------------------------------------------------------------------------ unit tests
@@ -33,18 +34,18 @@ def test_steady_stream_is_accepted_whatever_the_clock_offset(offset, latency):
     f = LinkFilter(LinkBounds())
     for k in range(1, 50):
         t_send = k * 1e-3
-        assert f.check(k, t_send, t_send + offset + latency) <= 1e-6 + 1e-9 * abs(offset)
+        assert f.check(E1, k, t_send, t_send + offset + latency) <= 1e-6 + 1e-9 * abs(offset)
 
 
 def test_a_sample_held_longer_than_the_timeout_is_rejected_and_changes_nothing():
     f = LinkFilter(LinkBounds())
     offset = 1234.5  # another host's clock
     for k in range(1, 11):
-        f.check(k, k * 1e-3, k * 1e-3 + offset + 0.0005)
-    assert f.check(20, 0.020, 0.020 + offset + 0.0005 + 0.049) == pytest.approx(0.049)
+        f.check(E1, k, k * 1e-3, k * 1e-3 + offset + 0.0005)
+    assert f.check(E1, 20, 0.020, 0.020 + offset + 0.0005 + 0.049) == pytest.approx(0.049)
     assert reason(f, 21, 0.021, 0.021 + offset + 0.0005 + 1.5) == "stale"  # 1.5 s in a queue
     assert f.last == 20 and f.gaps == 9
-    assert f.check(22, 0.022, 0.022 + offset + 0.0005) == pytest.approx(0.0)
+    assert f.check(E1, 22, 0.022, 0.022 + offset + 0.0005) == pytest.approx(0.0)
     assert f.gaps == 10  # 21 was rejected, so it counts as skipped
 
 
@@ -70,14 +71,40 @@ def test_one_forged_sample_is_rejected_and_the_real_stream_goes_on(seq, t_send, 
     assert f.gaps == 0 and f.adopted == 0
 
 
-def test_a_restarted_peer_is_accepted_after_confirm_samples():
+def test_a_restarted_peer_is_accepted_after_confirm_samples_and_its_old_run_is_a_replay():
     f = LinkFilter(B)
     genuine(f, range(1, 400))
-    # the peer restarts 50 ms later from seq 1 (same host: same clock, same offset)
+    # the peer restarts 50 ms later from seq 1 with a new epoch (same host: same clock)
     t0 = 0.45
-    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005) for s in range(1, 21)]
-    assert got == ["out_of_order"] * (B.confirm - 1) + [None] * (21 - B.confirm)
-    assert f.adopted == 1 and f.last == 20
+    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005, E2) for s in range(1, 21)]
+    assert got == ["new_epoch"] * (B.confirm - 1) + [None] * (21 - B.confirm)
+    assert f.adopted == 1 and f.last == 20 and f.epoch == E2 and f.retired == (E1,)
+    # the previous run's messages, replayed now (fresh t_send, next seq): rejected, forever
+    t = 0.5
+    assert [reason(f, 400 + k, t + k * DT, t + k * DT + 0.0005, E1) for k in range(50)] == [
+        "replay"
+    ] * 50
+    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005, E2) for s in range(21, 30)]
+    assert got == [None] * 9
+
+
+def test_the_seq_of_one_epoch_never_goes_back():
+    """A restart without a new epoch (or a replay of this run) is never taken, however many
+    consistent samples follow: only a new epoch resets the sequence."""
+    f = LinkFilter(B)
+    genuine(f, range(1, 400))
+    t0 = 0.45
+    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005) for s in range(1, 400)]
+    assert set(got) == {"out_of_order", "duplicate"} and f.adopted == 0 and f.last == 399
+
+
+def test_one_forged_new_epoch_retires_nothing():
+    f = LinkFilter(B)
+    genuine(f, range(1, 100))
+    for k in range(B.confirm - 1):  # fewer than confirm forged samples of a made-up epoch
+        assert reason(f, 1 + k, (99.5 + k) * DT, (99.6 + k) * DT, epoch=0xBAD) == "new_epoch"
+    assert genuine(f, range(100, 200)) == [None] * 100
+    assert f.retired == () and f.epoch == E1
 
 
 def test_a_new_clock_epoch_ahead_is_confirmed_like_a_restart():
@@ -85,6 +112,7 @@ def test_a_new_clock_epoch_ahead_is_confirmed_like_a_restart():
     genuine(f, range(1, 100))
     got = genuine(f, range(100, 110), offset=-30.0)  # the peer's clock jumped 30 s ahead
     assert got == ["clock"] * (B.confirm - 1) + [None] * (10 - B.confirm + 1)
+    assert f.retired == ()  # the same run: its epoch stays
 
 
 def test_a_stream_that_is_only_late_is_taken_when_the_reference_lapses():
@@ -109,16 +137,17 @@ def test_the_window_follows_a_drifting_clock_that_a_running_minimum_would_not():
     f = LinkFilter(B)
     for k in range(1, 30_001):  # 100 Hz for 300 s
         t_recv = k * 0.01
-        f.check(k, t_recv * (1 - 200e-6), t_recv + 0.0005)
+        f.check(E1, k, t_recv * (1 - 200e-6), t_recv + 0.0005)
     assert f.adopted == 0 and f.gaps == 0
     assert f.offset_s(300.0) == pytest.approx(300.0 * 200e-6 + 0.0005, abs=2e-4)
 
 
 def test_a_forged_first_sample_costs_at_most_confirm_real_samples():
     f = LinkFilter(B)
-    assert reason(f, 2**63, 1e9, 0.0) is None  # nothing to judge it by: taken tentatively
+    assert reason(f, 2**63, 1e9, 0.0, epoch=0xBAD) is None  # nothing to judge it by: tentative
     got = genuine(f, range(1, 50))
-    assert got == ["out_of_order"] * (B.confirm - 1) + [None] * (50 - B.confirm)
+    assert got == ["new_epoch"] * (B.confirm - 1) + [None] * (50 - B.confirm)
+    assert f.retired == (0xBAD,)
 
 
 def test_reset_forgets_the_reference_but_keeps_the_gap_count():
@@ -127,6 +156,8 @@ def test_reset_forgets_the_reference_but_keeps_the_gap_count():
     assert f.gaps == 2
     f.reset()
     assert genuine(f, [1]) == [None] and f.gaps == 2
+    f.reset()
+    assert genuine(f, [1], epoch=E2) == [None]  # any epoch not retired
 
 
 def test_bounds_from_the_safety_config():
@@ -139,9 +170,10 @@ def test_bounds_from_the_safety_config():
 
 # ----------------------------------------------------------------------------- property tests
 
-# A forged message, relative to the real stream's state when it is injected: its seq is beyond the
-# jump bound ahead, or not newer than the last real one; or its t_send is off by more than the
-# timeout (early or late). The other field is then arbitrary.
+# A forged message, relative to the real stream's state when it is injected: of the real epoch,
+# its seq is beyond the jump bound ahead or not newer than the last real one, or its t_send is off
+# by more than the timeout (early or late), the other field then arbitrary; or of any other epoch
+# with any seq and t_send, plausible ones included.
 far_seq = st.one_of(
     st.integers(B.seq_jump_max + 1, 2**64).map(lambda j: ("ahead", j)),
     st.integers(0, 10**6).map(lambda j: ("back", j)),
@@ -150,16 +182,20 @@ far_time = st.one_of(
     st.floats(B.timeout_s * 1.01, 1e9).map(lambda e: ("late", e)),
     st.floats(B.timeout_s * 1.01, 1e9).map(lambda e: ("early", e)),
 )
+near_seq = st.integers(-5, 5).map(lambda j: ("near", j))
+ok_time = st.floats(0.0, B.timeout_s / 2).map(lambda e: ("ok", e))
+other_epoch = st.integers(1, 2**64 - 1).filter(lambda e: e != E1)
 forgery = st.one_of(
-    st.tuples(far_seq, st.floats(-1e9, 1e9)),
-    st.tuples(st.integers(-5, 5).map(lambda j: ("near", j)), far_time),
+    st.tuples(far_seq, st.floats(-1e9, 1e9), st.just(E1)),
+    st.tuples(near_seq, far_time, st.just(E1)),
+    st.tuples(st.one_of(near_seq, far_seq), st.one_of(ok_time, far_time), other_epoch),
 )
 real_gap = st.integers(1, B.seq_jump_max)
 LAT_MAX = B.timeout_s / 2  # the real link's latency spread, inside the timeout
 
 
-def forged_message(spec, last: int, t: float, offset: float) -> tuple[int, float, float]:
-    (sk, sv), tv = spec
+def forged_message(spec, last: int, t: float, offset: float) -> tuple[int, float, float, int]:
+    (sk, sv), tv, epoch = spec
     if sk == "ahead":
         seq = last + sv
     elif sk == "back":
@@ -168,10 +204,10 @@ def forged_message(spec, last: int, t: float, offset: float) -> tuple[int, float
         seq = max(1, last + sv)
     if isinstance(tv, tuple):
         tk, e = tv
-        t_send = t - offset - (LAT_MAX + e if tk == "late" else -e)
+        t_send = t - offset - {"late": LAT_MAX + e, "early": -e, "ok": e}[tk]
     else:
         t_send = tv
-    return seq, t_send, t
+    return seq, t_send, t, epoch
 
 
 @settings(max_examples=300, deadline=None)
@@ -194,8 +230,8 @@ def test_forged_runs_shorter_than_confirm_never_change_the_accepted_real_stream(
     seq, real_gaps, t_recv = 0, 0, 0.0
     for k, g in enumerate(gaps):
         for spec in forged.get(k, []):  # received at the instant of the last real sample
-            fs, ft, fr = forged_message(spec, seq, t_recv, offset)
-            assert reason(f, fs, ft, fr) is not None, (spec, fs, ft, fr)
+            fs, ft, fr, fe = forged_message(spec, seq, t_recv, offset)
+            assert reason(f, fs, ft, fr, fe) is not None, (spec, fs, ft, fr, fe)
         seq += g
         real_gaps += g - 1 if k else 0
         t_recv = seq * DT + offset + latency[k]
@@ -223,28 +259,39 @@ def test_a_restarted_peer_is_re_accepted(n_old, start, offset, new_offset, pause
     got, t_recv = [], []
     for k in range(1000):
         tr = t_last + pause + (k + 1) * DT
-        got.append(reason(f, start + k, tr - new_offset - offset - 0.0005, tr))
+        got.append(reason(f, start + k, tr - new_offset - offset - 0.0005, tr, E2))
         t_recv.append(tr)
     assume(abs(new_offset - B.timeout_s) > 1e-6)  # not on the boundary, where rounding decides
     late = new_offset > B.timeout_s  # its delay exceeds the old reference's by the timeout
-    if late:
-        first = next(k for k, tr in enumerate(t_recv) if tr > t_last + B.window_s + 1e-6)
-    else:
-        first = B.confirm - 1
+    first = B.confirm - 1
+    if late:  # a new epoch is confirmed by confirm samples after the old reference lapsed
+        first += next(k for k, tr in enumerate(t_recv) if tr > t_last + B.window_s + 1e-6)
     assert set(got[first:]) == {None}, (got[first - 2 : first + 3], first)
-    assert f.last == start + 999
+    assert f.last == start + 999 and f.epoch == E2 and f.retired == (E1,)
+    # a replay of the old run, now, with any seq and any plausible t_send: rejected
+    tr = t_recv[-1]
+    for k in range(B.confirm * 2):
+        assert reason(f, n_old + 1 + k, tr - offset - 0.0005, tr, E1) == "replay"
 
 
 @settings(max_examples=200, deadline=None)
 @given(
     run=st.lists(
-        st.tuples(st.integers(1, 2**64 - 1), st.floats(-1e9, 1e9)), min_size=1, max_size=2
+        st.tuples(
+            st.integers(1, 2**64 - 1),
+            st.floats(-1e9, 1e9),
+            st.one_of(st.just(E1), st.integers(1, 2**64 - 1)),
+        ),
+        min_size=1,
+        max_size=B.confirm - 1,
     ),
     offset=st.floats(-1e5, 1e5),
 )
 def test_forged_messages_before_the_real_stream_cost_at_most_confirm_samples(run, offset):
+    """Up to confirm-1 arbitrary samples (the real epoch copied, or any other) reach the filter
+    before the real stream does: from the confirm-th real sample on, all are accepted."""
     f = LinkFilter(B)
-    for k, (seq, t_send) in enumerate(run):
-        reason(f, seq, t_send, offset + k * 1e-4)
+    for k, (seq, t_send, epoch) in enumerate(run):
+        reason(f, seq, t_send, offset + k * 1e-4, epoch)
     got = genuine(f, range(1, 60), offset=offset)
     assert set(got[B.confirm - 1 :]) == {None}, got

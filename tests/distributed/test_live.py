@@ -38,7 +38,7 @@ SESSION = "livetest"
 class ThirdParty:
     """A monitor that knows only docs/protocol.md: raw Zenoh, struct, the documented offsets."""
 
-    HEADER = "<4sBBHB7xQd"
+    HEADER = "<4sBBHB7xQdQ"  # schema 2: ... seq, t_send, epoch
 
     def __init__(self, ports: tuple[int, int]) -> None:
         conf = {
@@ -66,13 +66,15 @@ class ThirdParty:
 
     @classmethod
     def decode(cls, buf: bytes) -> dict:
-        assert len(buf) == 104
-        magic, version, kind, station, state, seq, t_send = struct.unpack_from(cls.HEADER, buf, 0)
-        a = struct.unpack_from("<3d", buf, 32)
-        b = struct.unpack_from("<3d", buf, 56)
-        c = struct.unpack_from("<3d", buf, 80)
+        assert len(buf) == 112
+        magic, version, kind, station, state, seq, t_send, epoch = struct.unpack_from(
+            cls.HEADER, buf, 0
+        )
+        a = struct.unpack_from("<3d", buf, 40)
+        b = struct.unpack_from("<3d", buf, 64)
+        c = struct.unpack_from("<3d", buf, 88)
         return dict(magic=magic, version=version, kind=kind, station=station, state=state,
-                    seq=seq, t_send=t_send, a=a, b=b, c=c)  # fmt: skip
+                    seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c)  # fmt: skip
 
 
 WATCHDOG = (
@@ -202,8 +204,12 @@ def test_third_party_subscriber_decodes_live_stream(live):
     cf = [ThirdParty.decode(b) for b in mon.raw["measured_cf"]]
     assert len(cp) > 0.5 * DURATION * 1000 and len(cf) > 0.5 * DURATION * 1000
     for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
-        assert all(m["magic"] == b"BHTW" and m["version"] == 1 for m in msgs)
+        assert all(m["magic"] == b"BHTW" and m["version"] == 2 for m in msgs)
         assert all(m["kind"] == kind and m["station"] == station for m in msgs)
+        # one non-zero epoch per run of a station, the one it reports
+        role = "console" if kind == 1 else "slave"
+        want = int(json.loads((out / f"{role}.json").read_text())["wire_epoch"], 16)
+        assert want != 0 and {m["epoch"] for m in msgs} == {want}
         # ENABLED until the slave engages, then ENGAGED; the station that stops second sees its
         # peer's liveliness go and publishes PAUSED (3) for its last few ticks, nothing else
         n_end = 0

@@ -144,23 +144,69 @@ def test_hung_console_is_detected_within_1_s(tmp_path, reaper):
     assert np.all(state[t > t_stop + 2.2] == S.PAUSED)
 
 
+class Recorder:
+    """A plain Zenoh peer in this process that records the console's samples and can put them
+    again later (a replay of the previous run)."""
+
+    def __init__(self, session: str, ports) -> None:
+        import zenoh
+
+        conf = {
+            "mode": "peer",
+            "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports]},
+            "listen": {"endpoints": []},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+        }
+        self.key = f"bht/{session}/console/measured_cp"
+        self.got: list[bytes] = []
+        self.z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+        self.sub = self.z.declare_subscriber(
+            self.key, lambda s: self.got.append(s.payload.to_bytes())
+        )
+
+    def stop_recording(self) -> list[bytes]:
+        self.sub.undeclare()
+        return list(self.got)
+
+    def replay(self, msgs: list[bytes], rate_hz: float = 1000.0) -> None:
+        pub = self.z.declare_publisher(self.key, express=True)
+        for m in msgs:
+            pub.put(m)
+            time.sleep(1.0 / rate_hz)
+
+    def close(self) -> None:
+        self.z.close()
+
+
 def test_clutch_and_reengage_over_the_operator_key_and_console_restart(tmp_path, reaper):
     pc, ps = free_ports(2)
     console, cl = _console(tmp_path, "clutch", pc, reaper)
     slave, sl = _slave(tmp_path, "clutch", pc, ps, reaper)
     _started(cl, "console"), _started(sl, "slave")
+    rec = Recorder("clutch", (pc, ps))
+    try:
+        _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec)
+    finally:
+        rec.close()
+
+
+def _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec):
     time.sleep(2.0)
     t_clutch = _operator("clutch", "console", "clutch", pc)
     time.sleep(1.5)
     t_engage = _operator("clutch", "console", "engage", pc)
     time.sleep(1.5)
     # a console restart: kill it and start a new one on the same session and port
+    old = rec.stop_recording()[-500:]  # the last 0.5 s of the first console's run
     console.kill()
     console.wait(10)
     t_restart = time.monotonic()
     console2, cl2 = _console(tmp_path, "clutch", pc, reaper, tag="console2")
     _started(cl2, "console2")
-    time.sleep(2.0)
+    time.sleep(1.0)
+    rec.replay(old)  # the previous run's samples, byte for byte, while the slave holds
+    time.sleep(0.5)
     t_before_reengage = time.monotonic()
     _operator("clutch", "console", "clutch", pc)
     time.sleep(0.5)
@@ -180,3 +226,15 @@ def test_clutch_and_reengage_over_the_operator_key_and_console_restart(tmp_path,
     step = np.abs(np.diff(target, axis=0)).max(axis=1)
     print(f"largest reference step {1e6 * step.max():.0f} um")
     assert step.max() < 1e-3  # never a reference step above 1 mm
+    # the new console's epoch was taken (after link_confirm samples); the replayed samples of
+    # the first run were rejected as replays, and no stream but the new console's was adopted
+    link = json.loads((tmp_path / "slave" / "slave.json").read_text())["link"]
+    second = json.loads((tmp_path / "console2" / "console.json").read_text())["wire_epoch"]
+    first = {int.from_bytes(m[32:40], "little") for m in old}
+    assert len(old) == 500 and first != {int(second, 16)} and len(first) == 1
+    print(f"slave after the restart and replay: {link['rejected']}, adopted "
+          f"{link['streams_adopted']}")  # fmt: skip
+    assert link["streams_adopted"] == 1
+    assert 1 <= link["rejected"]["replay"] <= len(old)
+    assert link["rejected"].get("new_epoch", 0) <= 2  # link_confirm - 1
+    assert set(link["rejected"]) <= {"replay", "new_epoch"}, link["rejected"]

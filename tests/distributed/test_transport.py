@@ -126,7 +126,7 @@ def test_two_sessions_exchange_samples_and_liveliness():
         assert _wait(lambda: c.sample_in.received >= 3)
         buf, t_recv = c.sample_in.take()
         assert wire.decode_slave(buf, 2).seq == 3  # the newest one
-        c.publish_state(wire.encode_state(1, 1.0, wire.OperatingState.ENGAGED, 1))
+        c.publish_state(wire.encode_state(1, 1.0, wire.OperatingState.ENGAGED, 1, 7))
         assert _wait(lambda: s.state_in.received >= 1)
         assert wire.decode_state(s.state_in.take()[0], "console", 1).state == 2
         assert c.sent == 0 and s.sent == 3
@@ -141,7 +141,8 @@ def _slave_bytes(seq: int) -> bytes:
     from common.messages import OperatingState, SlaveSample
 
     z = np.zeros(3)
-    return wire.encode_slave(SlaveSample(seq, 1.0 + seq, OperatingState.ENGAGED, z, z, z), 2)
+    sample = SlaveSample(seq, 1.0 + seq, OperatingState.ENGAGED, z, z, z)
+    return wire.encode_slave(sample, 2, 7)  # any non-zero epoch
 
 
 def test_close_is_idempotent():

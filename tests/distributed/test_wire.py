@@ -16,6 +16,7 @@ from common.messages import MasterSample, OperatingState, SlaveSample
 X = np.array([0.01, -0.002, 0.003])
 V = np.array([0.1, 0.2, -0.3])
 A = np.array([1.0, -2.0, 3.0])
+EPOCH = 0x0123456789ABCDEF
 
 
 def master(seq=7, t=12.5, state=OperatingState.ENGAGED, x=X, v=V, a=A):
@@ -29,8 +30,9 @@ def slave(seq=3, t=1.25, f=(1.0, -0.5, 0.0), x=(0.35, 0.01, 0.0), v=(0.01, 0.0, 
 
 
 def test_master_round_trip():
-    buf = wire.encode_master(master(), 1)
-    assert len(buf) == 104
+    buf = wire.encode_master(master(), 1, EPOCH)
+    assert len(buf) == 112
+    assert wire.epoch_of(buf) == EPOCH
     got = wire.decode_master(buf, 1)
     assert (got.seq, got.t_send, got.state) == (7, 12.5, OperatingState.ENGAGED)
     np.testing.assert_array_equal(got.x, X)
@@ -39,41 +41,54 @@ def test_master_round_trip():
 
 
 def test_slave_round_trip():
-    got = wire.decode_slave(wire.encode_slave(slave(), 2), 2)
+    got = wire.decode_slave(wire.encode_slave(slave(), 2, EPOCH), 2)
     assert (got.seq, got.t_send, got.state) == (3, 1.25, OperatingState.ENABLED)
     np.testing.assert_array_equal(got.f_env, [1.0, -0.5, 0.0])
     np.testing.assert_array_equal(got.x, [0.35, 0.01, 0.0])
 
 
 def test_state_round_trip():
-    buf = wire.encode_state(5, 2.0, OperatingState.PAUSED, 2)
-    assert len(buf) == 32
+    buf = wire.encode_state(5, 2.0, OperatingState.PAUSED, 2, EPOCH)
+    assert len(buf) == 40
+    assert wire.epoch_of(buf) == EPOCH
     got = wire.decode_state(buf, "slave", 2)
     assert (got.seq, got.t_send, got.state, got.role) == (5, 2.0, OperatingState.PAUSED, "slave")
 
 
 def test_layout_matches_the_documented_offsets():
     """Independent of the encoder's Struct: read fields at the offsets of docs/protocol.md."""
-    buf = wire.encode_master(master(), 513)
+    buf = wire.encode_master(master(), 513, EPOCH)
     assert buf[0:4] == b"BHTW"
-    assert buf[4] == 1 and buf[5] == 1
+    assert buf[4] == 2 and buf[5] == 1
     assert int.from_bytes(buf[6:8], "little") == 513
     assert buf[8] == 2 and buf[9:16] == bytes(7)
     assert int.from_bytes(buf[16:24], "little") == 7
     assert struct.unpack("<d", buf[24:32])[0] == 12.5
-    assert struct.unpack("<3d", buf[32:56]) == tuple(X)
-    assert struct.unpack("<3d", buf[56:80]) == tuple(V)
-    assert struct.unpack("<3d", buf[80:104]) == tuple(A)
+    assert int.from_bytes(buf[32:40], "little") == EPOCH
+    assert struct.unpack("<3d", buf[40:64]) == tuple(X)
+    assert struct.unpack("<3d", buf[64:88]) == tuple(V)
+    assert struct.unpack("<3d", buf[88:112]) == tuple(A)
 
 
 def test_documented_example_bytes():
     m = master(x=(0.01, -0.002, 0.0), v=(0, 0, 0), a=(0, 0, 0))
-    buf = wire.encode_master(m, 1)
-    assert buf[:32].hex(" ") == (
-        "42 48 54 57 01 01 01 00 02 00 00 00 00 00 00 00 "
-        "07 00 00 00 00 00 00 00 00 00 00 00 00 00 29 40"
+    buf = wire.encode_master(m, 1, EPOCH)
+    assert buf[:40].hex(" ") == (
+        "42 48 54 57 02 01 01 00 02 00 00 00 00 00 00 00 "
+        "07 00 00 00 00 00 00 00 00 00 00 00 00 00 29 40 "
+        "ef cd ab 89 67 45 23 01"
     )
-    assert buf[32:40].hex(" ") == "7b 14 ae 47 e1 7a 84 3f"
+    assert buf[40:48].hex(" ") == "7b 14 ae 47 e1 7a 84 3f"
+
+
+def test_version_1_is_rejected_with_a_message_that_says_so():
+    """A schema-1 sender (32-byte header, no epoch: 104-byte samples) is told apart from garbage."""
+    v1 = struct.pack("<4sBBHB7xQd9d", b"BHTW", 1, 1, 1, 2, 7, 12.5, *([0.0] * 9))
+    for buf in (v1, _patch(GOOD_M, 4, "<B", 1)):
+        with pytest.raises(wire.WireError) as e:
+            wire.decode_master(buf)
+        assert e.value.reason == "version"
+        assert "version 1" in str(e.value) and "version 2" in str(e.value)
 
 
 def test_keys():
@@ -95,15 +110,15 @@ def _patch(buf: bytes, offset: int, fmt: str, value) -> bytes:
     return bytes(b)
 
 
-GOOD_M = wire.encode_master(master(), 1)
-GOOD_S = wire.encode_slave(slave(), 2)
+GOOD_M = wire.encode_master(master(), 1, EPOCH)
+GOOD_S = wire.encode_slave(slave(), 2, EPOCH)
 
 REJECTIONS = [
     ("length", lambda: wire.decode_master(GOOD_M[:-1])),
     ("length", lambda: wire.decode_master(GOOD_M + b"\0")),
     ("length", lambda: wire.decode_state(GOOD_M, "console")),
     ("magic", lambda: wire.decode_master(b"XHTW" + GOOD_M[4:])),
-    ("version", lambda: wire.decode_master(_patch(GOOD_M, 4, "<B", 2))),
+    ("version", lambda: wire.decode_master(_patch(GOOD_M, 4, "<B", 3))),
     ("kind", lambda: wire.decode_master(GOOD_S)),
     ("kind", lambda: wire.decode_slave(GOOD_M)),
     ("station", lambda: wire.decode_master(_patch(GOOD_M, 6, "<H", 0))),
@@ -113,16 +128,23 @@ REJECTIONS = [
     ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", 0.0))),
     ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", math.nan))),
     ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", -1.0))),
-    ("nonfinite", lambda: wire.decode_master(_patch(GOOD_M, 40, "<d", math.inf))),
-    ("nonfinite", lambda: wire.decode_slave(_patch(GOOD_S, 96, "<d", math.nan))),
-    ("position", lambda: wire.decode_master(_patch(GOOD_M, 32, "<d", 1.5))),
-    ("position", lambda: wire.decode_slave(_patch(GOOD_S, 64, "<d", -2.0))),
-    ("velocity", lambda: wire.decode_master(_patch(GOOD_M, 64, "<d", 6.0))),
-    ("velocity", lambda: wire.decode_slave(_patch(GOOD_S, 80, "<d", -9.0))),
-    ("acceleration", lambda: wire.decode_master(_patch(GOOD_M, 88, "<d", 2000.0))),
-    ("force", lambda: wire.decode_slave(_patch(GOOD_S, 32, "<d", 51.0))),
+    ("epoch", lambda: wire.decode_master(_patch(GOOD_M, 32, "<Q", 0))),
+    ("epoch", lambda: wire.encode_master(master(), 1, 0)),
+    ("nonfinite", lambda: wire.decode_master(_patch(GOOD_M, 48, "<d", math.inf))),
+    ("nonfinite", lambda: wire.decode_slave(_patch(GOOD_S, 104, "<d", math.nan))),
+    ("position", lambda: wire.decode_master(_patch(GOOD_M, 40, "<d", 1.5))),
+    ("position", lambda: wire.decode_slave(_patch(GOOD_S, 72, "<d", -2.0))),
+    ("velocity", lambda: wire.decode_master(_patch(GOOD_M, 72, "<d", 6.0))),
+    ("velocity", lambda: wire.decode_slave(_patch(GOOD_S, 88, "<d", -9.0))),
+    ("acceleration", lambda: wire.decode_master(_patch(GOOD_M, 96, "<d", 2000.0))),
+    ("force", lambda: wire.decode_slave(_patch(GOOD_S, 40, "<d", 51.0))),
     ("key", lambda: wire.key_master("or/3")),
     ("operator", lambda: wire.decode_operator(b"fly", "console")),
+    (
+        "replay",
+        lambda: _filtered((1, 0.0), (1, 0.001, 2), (2, 0.002, 2), (3, 0.003, 2), (9, 0.004)),
+    ),
+    ("new_epoch", lambda: _filtered((1, 0.0), (2, 0.001), (3, 0.002, 2))),
     ("duplicate", lambda: _filtered((1, 0.0), (2, 0.001), (2, 0.001))),
     ("out_of_order", lambda: _filtered((5, 0.0), (6, 0.001), (4, 0.002))),
     ("seq_jump", lambda: _filtered((1, 0.0), (2, 0.001), (2**63, 0.002))),
@@ -131,11 +153,16 @@ REJECTIONS = [
 ]
 
 
-def _filtered(*samples: tuple[int, float]) -> None:
-    """Samples (seq, t_send), received 1 ms apart, 0.5 ms after they were sent."""
+def _filtered(*samples: tuple) -> None:
+    """Samples (seq, t_send[, epoch, default 1]) into a LinkFilter, received 1 ms apart, 0.5 ms
+    after the first t_send; only the last one's rejection is raised."""
     f = LinkFilter(LinkBounds())
-    for k, (seq, t_send) in enumerate(samples):
-        f.check(seq, t_send, 1e-3 * k + 0.0005)
+    for k, (seq, t_send, *epoch) in enumerate(samples):
+        try:
+            f.check(epoch[0] if epoch else 1, seq, t_send, 1e-3 * k + 0.0005)
+        except wire.WireError:
+            if k == len(samples) - 1:
+                raise
 
 
 @pytest.mark.parametrize(("reason", "call"), REJECTIONS, ids=[r for r, _ in REJECTIONS])
@@ -168,10 +195,10 @@ def test_custom_bounds():
 def test_encoder_refuses_invalid_samples():
     for kw, reason in ((dict(seq=0), "seq"), (dict(t=0.0), "time"), (dict(x=(0, 0)), "length")):
         with pytest.raises(wire.WireError) as e:
-            wire.encode_master(master(**kw), 1)
+            wire.encode_master(master(**kw), 1, EPOCH)
         assert e.value.reason == reason
     with pytest.raises(wire.WireError) as e:
-        wire.encode_master(master(), 0)
+        wire.encode_master(master(), 0, EPOCH)
     assert e.value.reason == "station"
 
 
@@ -198,7 +225,7 @@ def test_arbitrary_bytes_only_raise_wire_error(data):
 )
 def test_valid_header_random_payload(payload, kind, state, seq):
     """A valid header with random payload bytes: decoded values are always finite and bounded."""
-    buf = wire.HEADER.pack(b"BHTW", 1, kind, 1, state, seq, 1.0) + payload
+    buf = wire.HEADER.pack(b"BHTW", 2, kind, 1, state, seq, 1.0, 1) + payload
     decode = wire.decode_master if kind == 1 else wire.decode_slave
     try:
         s = decode(buf)
@@ -216,6 +243,6 @@ def test_valid_header_random_payload(payload, kind, state, seq):
 )
 def test_round_trip_property(vals, seq, t):
     m = master(seq=seq, t=t, x=vals[0:3], v=vals[3:6], a=vals[6:9])
-    got = wire.decode_master(wire.encode_master(m, 1))
+    got = wire.decode_master(wire.encode_master(m, 1, EPOCH))
     assert got.seq == seq and got.t_send == t
     np.testing.assert_array_equal(np.concatenate([got.x, got.v, got.a]), vals)

@@ -6,12 +6,13 @@ alone: `struct` and `zenoh`, nothing imported from this project.
 Joins the stations' peer session on loopback (the documented transport settings), watches
 `slave/operating_state` until the slave announces ENGAGED, waits a second, then puts on
 `console/measured_cp`, REPEAT times each, 20 ms apart (so each forged sample sits alone between
-the real console's samples), well-formed ENGAGED master samples of the console's station id
-carrying a forged position of 5 cm:
+the real console's samples), well-formed ENGAGED master samples of the console's station id and
+of the console's own epoch (copied from its stream) carrying a forged position of 5 cm:
 
     seq_jump   seq = 2^63, t_send = now                  (once took over the sequence filter)
     clock      seq = last real seq + 5, t_send = 1e9 s   (once poisoned the staleness minimum)
     seq_jump   seq = 2^64 - 1, t_send = 1.0 s            (the secure-mode glitch of issue 13)
+    version    a schema-1 sample (32-byte header without the epoch, 104 bytes), seq = last + 5
 
 Prints one JSON line {"engaged_seen": bool, "sent": {reason: n}, "last_real_seq": n}.
 """
@@ -26,17 +27,23 @@ from collections import Counter
 
 import zenoh
 
-HEADER = "<4sBBHB7xQd"  # magic, version, kind, station id, state, reserved, seq, t_send
+HEADER = "<4sBBHB7xQdQ"  # magic, version, kind, station id, state, reserved, seq, t_send, epoch
 MASTER = HEADER + "9d"  # + x(3) v(3) a(3)
-ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 1
+ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 2
 FORGED_X = (0.05, 0.05, 0.0)  # [m]
 
 
-def forged(seq: int, t_send: float) -> bytes:
+def schema_1(seq: int) -> bytes:
+    fields = (b"BHTW", 1, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, time.monotonic())
+    return struct.pack("<4sBBHB7xQd9d", *fields, *FORGED_X, *(0.0,) * 6)
+
+
+def forged(seq: int, t_send: float, epoch: int) -> bytes:
     zeros = (0.0,) * 6
     return struct.pack(
-        MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, *FORGED_X, *zeros
-    )
+        MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, epoch,
+        *FORGED_X, *zeros,
+    )  # fmt: skip
 
 
 def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: float) -> int:
@@ -47,7 +54,7 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
     }
-    seen = {"slave_state": None, "seq": 0}
+    seen = {"slave_state": None, "seq": 0, "epoch": 1}
 
     def on_state(sample) -> None:
         b = sample.payload.to_bytes()
@@ -56,8 +63,9 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
 
     def on_master(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(MASTER) and struct.unpack_from("<3d", b, 32) != FORGED_X:
-            seen["seq"] = max(seen["seq"], struct.unpack_from(HEADER, b)[5])  # a real sample
+        if len(b) == struct.calcsize(MASTER) and struct.unpack_from("<3d", b, 40) != FORGED_X:
+            h = struct.unpack_from(HEADER, b)  # a real sample
+            seen["seq"], seen["epoch"] = max(seen["seq"], h[5]), h[7]
 
     session_z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
     sent: Counter = Counter()
@@ -75,9 +83,10 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
             time.sleep(1.0)
             for _ in range(repeat):
                 for reason, make in (
-                    ("seq_jump", lambda: forged(2**63, time.monotonic())),
-                    ("clock", lambda: forged(seen["seq"] + 5, 1e9)),
-                    ("seq_jump", lambda: forged(2**64 - 1, 1.0)),
+                    ("seq_jump", lambda: forged(2**63, time.monotonic(), seen["epoch"])),
+                    ("clock", lambda: forged(seen["seq"] + 5, 1e9, seen["epoch"])),
+                    ("seq_jump", lambda: forged(2**64 - 1, 1.0, seen["epoch"])),
+                    ("version", lambda: schema_1(seen["seq"] + 5)),
                 ):
                     pub.put(make())
                     sent[reason] += 1

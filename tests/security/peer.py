@@ -36,12 +36,13 @@ from common import wire
 from common.messages import MasterSample, OperatingState
 
 STATION_ID = 1  # the console's default wire id, which a forger would copy
+EPOCH = 0xF0F0_0000_0000_0001  # this forger's wire epoch
 
 
 def master(seq: int, marker_um: float = 0.0, state=OperatingState.ENGAGED, sid=STATION_ID) -> bytes:
     z = np.zeros(3)
     x = np.array([0.0, 0.0, marker_um * 1e-6])
-    return wire.encode_master(MasterSample(seq, time.monotonic(), state, x, z, z), sid)
+    return wire.encode_master(MasterSample(seq, time.monotonic(), state, x, z, z), sid, EPOCH)
 
 
 def _patched(seq: int, fmt: str, offset: int, value) -> bytes:
@@ -75,11 +76,12 @@ class Garbage:
             ("state", lambda: _patched(s, "<B", 8, 200)),
             ("seq", lambda: _patched(s, "<Q", 16, 0)),
             ("time", lambda: _patched(s, "<d", 24, -1.0)),
-            ("nonfinite", lambda: _patched(s, "<d", 32, float("nan"))),
-            ("nonfinite", lambda: _patched(s, "<d", 64, float("inf"))),
-            ("position", lambda: _patched(s, "<d", 32, 3.0)),
-            ("velocity", lambda: _patched(s, "<d", 56, 40.0)),
-            ("acceleration", lambda: _patched(s, "<d", 80, 1e6)),
+            ("epoch", lambda: _patched(s, "<Q", 32, 0)),
+            ("nonfinite", lambda: _patched(s, "<d", 40, float("nan"))),
+            ("nonfinite", lambda: _patched(s, "<d", 72, float("inf"))),
+            ("position", lambda: _patched(s, "<d", 40, 3.0)),
+            ("velocity", lambda: _patched(s, "<d", 64, 40.0)),
+            ("acceleration", lambda: _patched(s, "<d", 88, 1e6)),
             ("accepted", self._valid),
             ("duplicate", lambda: master(self.accepted, state=OperatingState.ENABLED)),
             ("accepted", self._valid),
@@ -126,7 +128,7 @@ def _sub(session, key: str, seconds: float) -> None:
     time.sleep(seconds)
     sub.undeclare()
     per = Counter(
-        str(round(struct.unpack_from("<d", b, 48)[0] * 1e6)) if len(b) == 104 else "other"
+        str(round(struct.unpack_from("<d", b, 56)[0] * 1e6)) if len(b) == 112 else "other"
         for b in got
     )
     print(json.dumps({"received": len(got), "per_marker": dict(per)}), flush=True)

@@ -1,7 +1,8 @@
 """Single forged messages against live stations in the default peer configuration (issue 13, part
 3): a third party (tests/security/forger.py: struct and zenoh only, written from
 docs/protocol.md) puts well-formed master samples with seq = 2^63, with t_send = 1e9 s and with
-seq = 2^64 - 1 / t_send = 1.0 s between the real console's samples. Before, one of them locked
+seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied from its stream), and
+schema-1 samples, between the real console's samples. Before, one of them locked
 the slave out of the real console for the rest of the run (PAUSED 31-46 %).
 
 The bound comes from the configuration, not from this machine's speed: a rejected message
@@ -53,14 +54,15 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     lines = [ln for ln in f_out.splitlines() if ln.startswith("{")]
     assert lines, f_err[-2000:]
     attack = json.loads(lines[-1])
-    assert attack["engaged_seen"] and attack["sent"] == {"seq_jump": 2 * REPEAT, "clock": REPEAT}
+    want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT}
+    assert attack["engaged_seen"] and attack["sent"] == want
 
     info = json.loads((tmp_path / "slave.json").read_text())
     link, station = info["link"], info["station"]
     assert info["stopped_by"] == "duration"
     # each forged sample was rejected by its reason or overwritten in the latest-value mailbox by
     # the next real sample before a tick took it; nothing else was rejected
-    assert set(link["rejected"]) == {"seq_jump", "clock"}, link["rejected"]
+    assert set(link["rejected"]) == set(want), link["rejected"]
     for reason, n in attack["sent"].items():
         assert 1 <= link["rejected"][reason] <= n, (reason, link["rejected"])
     assert link["streams_adopted"] == 0  # no forged stream ever replaced the real one
