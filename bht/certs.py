@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from bht.keys import write_key_file
 from bht.paths import check_output_dir, output_dir
 from common.errors import BhtError, ConfigError
 
@@ -534,6 +535,14 @@ def run(args: argparse.Namespace) -> int:
     output_dir(args.out, "--out")
     paths = issue(args.out, args.days, names, args.ip, args.dns, args.force, ca)
     made = "reused" if ca else "new"
+    key_file = args.out / "session.key"
+    kept = key_file.exists() and not args.force
+    if not kept:
+        write_key_file(key_file, force=True)
+    print(
+        f"bht certs: {'kept' if kept else 'new'} session key {key_file} (0600; give it to both "
+        "stations as --key-file)"
+    )
     print(f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep it offline)")
     for n in paths.certs:
         d = describe(paths.certs[n])

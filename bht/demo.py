@@ -5,7 +5,8 @@
     bht router [--zenoh-config FILE] [--listen ENDPOINT]
 
 `bht demo` starts the console and the slave station as two processes (`python -m bht.cli console`
-and `... slave`, separate PIDs) on free loopback ports, with one Rerun recording id for both; with
+and `... slave`, separate PIDs) on free loopback ports, with one Rerun recording id and one
+ephemeral session key (bht.keys, removed when the demo ends) for both; with
 --viewer (and a display) it first starts the Rerun viewer on loopback and both stations stream to
 it. It waits for both, stops them cleanly (SIGTERM, bounded waits, SIGKILL as a last resort) on
 SIGINT/SIGTERM or when one fails, merges the two stations' .rrd files into DIR/recording.rrd
@@ -28,6 +29,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import uuid
@@ -36,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument, check_duration
+from bht.keys import write_key_file
 from bht.paths import output_dir
 from bht.stations import write_line
 from common.errors import BhtError
@@ -155,7 +158,10 @@ def run_demo(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     children, viewer = _Children(), None
     connect = args.connect
+    # an ephemeral session key for this run, in a 0700 folder removed at the end
+    key_dir = Path(tempfile.mkdtemp(prefix="bht-demo-key-"))
     try:
+        key_file = write_key_file(key_dir / "session.key")
         if args.viewer:
             viewer, connect = _start_viewer_if_display(connect)
         pc, ps = args.ports or free_ports(2)
@@ -172,6 +178,8 @@ def run_demo(args: argparse.Namespace) -> int:
             str(out),
             "--wait-peer",
             "60",
+            "--key-file",
+            str(key_file),
         ]
         for item in args.overrides:
             common += ["--set", item]
@@ -201,6 +209,7 @@ def run_demo(args: argparse.Namespace) -> int:
             children.stop()
     finally:
         children.stop()
+        shutil.rmtree(key_dir, ignore_errors=True)
         for s, h in old.items():
             signal.signal(s, h)
     codes = {r: p.returncode for r, p in children.procs.items()}

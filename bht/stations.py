@@ -1,9 +1,12 @@
 """`bht console` and `bht slave`: one station per process, 1 kHz over Zenoh, telemetry to Rerun.
 
-    bht console [--config table1] [--set k=v ...] [--duration S] [--session NAME]
-                [--zenoh-config FILE] [--connect URL] [--save FILE.rrd] [--recording-id ID]
-                [--out DIR]
+    bht console (--key-file FILE | --insecure) [--config table1] [--set k=v ...] [--duration S]
+                [--session NAME] [--zenoh-config FILE] [--connect URL] [--save FILE.rrd]
+                [--recording-id ID] [--out DIR]
     bht slave   (the same options)
+
+Every wire message is authenticated (common.auth) with keys derived from the session key file;
+without one a station refuses to start unless --insecure is given (logged as a warning).
 
 Each process builds its station and simulated device with sim.scenario (the same classes the
 lockstep runner steps), declares its Zenoh publishers, subscribers and liveliness token, waits
@@ -43,9 +46,10 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument, check_duration
-from bht.paths import output_dir, output_file
+from bht.keys import read_key_file
+from bht.paths import check_output_dir, output_dir, output_file
 from bht.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
-from common import wire
+from common import auth, wire
 from common.errors import BhtError
 from common.linkfilter import LinkBounds, LinkFilter
 from common.messages import OperatingState
@@ -176,6 +180,20 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "back-to-back (about half the time after a sleep, scripts/tick_wake_cost.py) but one "
         "core 100%% busy; for a core reserved for the station (isolcpus), not a shared one",
     )
+    p.add_argument(
+        "--key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="session key (0600 file, `bht certs` writes session.key): every message is "
+        "authenticated with a key derived from it for the session and sender",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run without --key-file: messages are neither authenticated nor checked "
+        "(any process that reaches the session can forge samples); logged as a warning",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -233,12 +251,39 @@ def _rt_priority(text: str) -> int:
     return n
 
 
+def wire_keys(role: str, args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
+    """(own sending key, the peer's key) from --key-file, or (None, None) with --insecure."""
+    if args.key_file is None:
+        if not args.insecure:
+            raise BhtError(
+                "no --key-file: refusing to run unauthenticated (give a session key file, "
+                "e.g. from `bht certs`, or --insecure to run without authentication)"
+            )
+        write_line(
+            f"bht {role}: WARNING: --insecure: wire messages are NOT authenticated; any process "
+            "that reaches this Zenoh session can forge, replay or inject samples"
+        )
+        return None, None
+    if args.insecure:
+        raise BhtError("--key-file and --insecure exclude each other")
+    session_key = read_key_file(args.key_file)
+    peer = "slave" if role == "console" else "console"
+    wire.validate_session(args.session)
+    return (
+        auth.sender_key(session_key, args.session, role),
+        auth.sender_key(session_key, args.session, peer),
+    )
+
+
 def run_station(role: str, args: argparse.Namespace) -> int:
     """Process main of one station (see the module docstring)."""
     if args.out is not None:  # checked first: the results are written only when the run ends
-        output_dir(args.out, "--out")
+        check_output_dir(args.out, "--out")
     if args.save is not None:
         output_file(args.save, "--save")
+    keys = wire_keys(role, args)  # then the key, before anything is created
+    if args.out is not None:
+        output_dir(args.out, "--out")
     stop = _Stop()
     stop.install()
     tune_process_for_realtime()
@@ -262,6 +307,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         "station_id": args.station_id,
         "peer_id": args.peer_id,
         "spin_wait": args.spin_wait,
+        "authenticated": keys[0] is not None,
     }
     run: _Run | None = None
     sink = _open_sink(role, args, station, device) if (args.connect or args.save) else None
@@ -278,7 +324,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
                 _log(args, f"{tag}: error: no peer within {args.wait_peer:g} s")
                 result["stopped_by"] = "no peer"
                 return 3
-            run = _Run(role, args, cfg, station, device, tp, stop.event, sink)
+            run = _Run(role, args, cfg, station, device, tp, stop.event, sink, keys)
             _log(args, f"{tag}: running {duration:g} s at {1 / cfg.dt:g} Hz")
             run.loop(int(round(duration / cfg.dt)))
             stopped = "duration" if stop.signum is None else signal.Signals(stop.signum).name
@@ -313,7 +359,9 @@ def _one_line(r: dict) -> str:
 class _Run:
     """The control loop of one station and everything it records."""
 
-    def __init__(self, role, args, cfg, station, device, tp, stop: threading.Event, sink) -> None:
+    def __init__(
+        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None, None)
+    ) -> None:
         self.role, self.args, self.cfg = role, args, cfg
         self.station, self.device, self.tp, self.stop = station, device, tp, stop
         self.sink = sink
@@ -326,6 +374,7 @@ class _Run:
         # this run's wire epoch: a receiver rejects the messages of earlier runs (replay) and
         # takes a restarted peer's new epoch once consecutive samples confirm it
         self.wire_epoch = secrets.randbits(64) or 1
+        self.key, self.peer_key = keys  # sender keys (None, None: --insecure)
         self.counters = LinkCounters()
         # --spin-wait: spin the whole period (a tick after a sleep runs 1.7-2.3x slower)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -362,7 +411,7 @@ class _Run:
             self._supervise_peer()
             reading = dev.read()
             tau, out, srow = st.step(now, reading, sample)
-            tp.publish(self.encode(out, self.args.station_id, self.wire_epoch))
+            tp.publish(self.encode(out, self.args.station_id, self.wire_epoch, self.key))
             dev.write(tau)
             if k % STATE_PERIOD_TICKS == 0:
                 self._announce(now, out.state)
@@ -393,7 +442,7 @@ class _Run:
             return None, math.nan
         buf, t_recv = got
         try:
-            sample = self.decode(buf, self.args.peer_id)
+            sample = self.decode(buf, self.args.peer_id, key=self.peer_key)
             self.filter.check(wire.epoch_of(buf), sample.seq, sample.t_send, t_recv)
         except wire.WireError as exc:
             self._reject(exc, t_recv)
@@ -439,7 +488,7 @@ class _Run:
         if got is None:
             return
         try:
-            msg = wire.decode_state(got[0], self.tp.peer, self.args.peer_id)
+            msg = wire.decode_state(got[0], self.tp.peer, self.args.peer_id, self.peer_key)
         except wire.WireError as exc:
             self._reject(exc, got[1])
             return
@@ -448,7 +497,9 @@ class _Run:
     def _announce(self, now: float, state: OperatingState) -> None:
         self.state_seq += 1
         self.tp.publish_state(
-            wire.encode_state(self.state_seq, now, state, self.args.station_id, self.wire_epoch)
+            wire.encode_state(
+                self.state_seq, now, state, self.args.station_id, self.wire_epoch, self.key
+            )
         )
 
     def summary(self, tp) -> dict:

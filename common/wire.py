@@ -2,7 +2,9 @@
 
 Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 40-byte
 header (magic, schema version, message kind, station id, operating state, seq, monotonic send
-time, the sender's per-run epoch) followed by a payload of float64 values in SI units. Nothing is pickled or serialised as
+time, the sender's per-run epoch), a payload of float64 values in SI units, and a 16-byte tag
+(common.auth: HMAC-SHA-256 over all bytes before it, keyed per session and sender; all zeros from
+a sender without a key, and unchecked by a receiver without one). Nothing is pickled or serialised as
 text. Decoding validates everything before a value reaches a controller and raises `WireError`
 with a short machine-readable `reason` (so telemetry can count rejections by reason).
 
@@ -24,6 +26,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from common import auth
 from common.errors import BhtError
 from common.messages import MasterSample, OperatingState, SlaveSample
 
@@ -32,12 +35,13 @@ SCHEMA_VERSION = 2  # 2: the per-run epoch in the header (1 had none, 32-byte he
 ROLES = ("console", "slave")
 
 # Header: magic 4s | version u8 | kind u8 | station_id u16 | state u8 | reserved 7x | seq u64
-# | t_send f64 | epoch u64
+# | t_send f64 | epoch u64; every message ends with the 16-byte tag
 HEADER = struct.Struct("<4sBBHB7xQdQ")
-MASTER = struct.Struct("<4sBBHB7xQdQ9d")  # header + x(3) v(3) a(3)
-SLAVE = struct.Struct("<4sBBHB7xQdQ9d")  # header + f_env(3) x(3) v(3)
-STATE = HEADER  # header only
-assert HEADER.size == 40 and MASTER.size == SLAVE.size == 112
+MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
+SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
+STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
+assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
+_NO_TAG = bytes(auth.TAG_SIZE)
 
 _SEQ_MAX = 2**64 - 1
 _EPOCH_MAX = 2**64 - 1
@@ -57,7 +61,7 @@ class WireError(BhtError, ValueError):
 
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
-        "epoch", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
+        "epoch", "mac", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
         "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator",
     )  # fmt: skip
 
@@ -163,30 +167,52 @@ def _check_out(seq: int, t_send: float, station_id: int, epoch: int) -> None:
         raise WireError("time", f"t_send {t_send} must be finite and > 0")
 
 
-def encode_master(sample: MasterSample, station_id: int, epoch: int) -> bytes:
-    """MasterSample -> 112 bytes (kind 1); `epoch` is the sender's per-run epoch."""
+def encode_master(
+    sample: MasterSample, station_id: int, epoch: int, key: bytes | None = None
+) -> bytes:
+    """MasterSample -> 128 bytes (kind 1); `epoch` is the sender's per-run epoch, `key` its
+    sender key (common.auth.sender_key; None: an all-zero tag)."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
-    return MASTER.pack(
+    buf = MASTER.pack(
         MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
-        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
+        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a), _NO_TAG,
     )  # fmt: skip
+    return _signed(buf, key)
 
 
-def encode_slave(sample: SlaveSample, station_id: int, epoch: int) -> bytes:
-    """SlaveSample -> 112 bytes (kind 2); `epoch` is the sender's per-run epoch."""
+def encode_slave(
+    sample: SlaveSample, station_id: int, epoch: int, key: bytes | None = None
+) -> bytes:
+    """SlaveSample -> 128 bytes (kind 2); `epoch` and `key` as for encode_master."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
-    return SLAVE.pack(
+    buf = SLAVE.pack(
         MAGIC, SCHEMA_VERSION, Kind.SLAVE, station_id, int(sample.state), sample.seq,
-        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
+        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v), _NO_TAG,
     )  # fmt: skip
+    return _signed(buf, key)
 
 
 def encode_state(
-    seq: int, t_send: float, state: OperatingState, station_id: int, epoch: int
+    seq: int,
+    t_send: float,
+    state: OperatingState,
+    station_id: int,
+    epoch: int,
+    key: bytes | None = None,
 ) -> bytes:
-    """Operating state -> 40 bytes (kind 3, header only)."""
+    """Operating state -> 56 bytes (kind 3, header and tag)."""
     _check_out(seq, t_send, station_id, epoch)
-    return STATE.pack(MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send, epoch)
+    buf = STATE.pack(
+        MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send, epoch, _NO_TAG
+    )
+    return _signed(buf, key)
+
+
+def _signed(buf: bytes, key: bytes | None) -> bytes:
+    if key is None:
+        return buf
+    body = buf[: -auth.TAG_SIZE]
+    return body + auth.tag(key, body)
 
 
 def epoch_of(buf: bytes) -> int:
@@ -207,7 +233,9 @@ def _vec3(v: np.ndarray) -> list[float]:
 # ---------------------------------------------------------------------------------------- decode
 
 
-def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None) -> tuple:
+def _header(
+    buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None, key: bytes | None
+) -> tuple:
     if len(buf) != layout.size:
         if len(buf) > 4 and buf[:4] == MAGIC and buf[4] != SCHEMA_VERSION:
             raise _version(buf[4])  # another version has another size: say so, not "length"
@@ -218,6 +246,8 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
         raise WireError("magic", f"magic must be {MAGIC!r}, got {magic!r}")
     if version != SCHEMA_VERSION:
         raise _version(version)
+    if key is not None and not auth.verify(key, buf[: -auth.TAG_SIZE], f[-1]):
+        raise WireError("mac", "authentication tag does not match the sender's key")
     if got_kind != kind:
         raise WireError("kind", f"message kind must be {int(kind)} ({kind.name}), got {got_kind}")
     if sid == 0 or (station_id is not None and sid != station_id):
@@ -231,7 +261,7 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
         raise WireError("time", f"t_send must be finite and > 0, got {t_send}")
     if epoch == 0:
         raise WireError("epoch", "epoch must be >= 1 (0 marks an invalid message)")
-    values = f[8:]
+    values = f[8:-1]
     for x in values:
         if not math.isfinite(x):
             raise WireError("nonfinite", "payload holds NaN or Inf")
@@ -260,10 +290,14 @@ def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
 
 
 def decode_master(
-    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+    buf: bytes,
+    station_id: int | None = None,
+    bounds: Bounds = DEFAULT_BOUNDS,
+    key: bytes | None = None,
 ) -> MasterSample:
-    """112 bytes -> MasterSample; `station_id`, if given, is the only sender accepted."""
-    state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id)
+    """128 bytes -> MasterSample; `station_id`, if given, is the only sender accepted; `key`, if
+    given, the sender's key the tag must verify under (else the tag is not checked)."""
+    state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id, key)
     x = _bounded(p[0:3], bounds.position_m, "position")
     v = _bounded(p[3:6], bounds.velocity_m_s, "velocity")
     a = _bounded(p[6:9], bounds.acceleration_m_s2, "acceleration")
@@ -271,17 +305,22 @@ def decode_master(
 
 
 def decode_slave(
-    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+    buf: bytes,
+    station_id: int | None = None,
+    bounds: Bounds = DEFAULT_BOUNDS,
+    key: bytes | None = None,
 ) -> SlaveSample:
-    """112 bytes -> SlaveSample; `station_id`, if given, is the only sender accepted."""
-    state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id)
+    """128 bytes -> SlaveSample; `station_id` and `key` as for decode_master."""
+    state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id, key)
     f = _bounded(p[0:3], bounds.force_n, "force")
     x = _bounded(p[3:6], bounds.position_m, "position")
     v = _bounded(p[6:9], bounds.velocity_m_s, "velocity")
     return SlaveSample(seq, t, state, f, x, v)
 
 
-def decode_state(buf: bytes, role: str, station_id: int | None = None) -> StateMessage:
-    """40 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
-    state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id)
+def decode_state(
+    buf: bytes, role: str, station_id: int | None = None, key: bytes | None = None
+) -> StateMessage:
+    """56 bytes -> StateMessage; `role` is the sender's role, taken from the key expression."""
+    state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id, key)
     return StateMessage(seq, t, state, _role(role))

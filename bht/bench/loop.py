@@ -52,6 +52,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from bht.keys import write_key_file
 from common.errors import BhtError
 
 Progress = Callable[[str], None] | None
@@ -139,6 +140,7 @@ def _station_cmd(role: str, duration_s: float, d: Path, ports, session: str, rid
         sys.executable, "-m", "bht.cli", role, "--duration", str(duration_s),
         "--session", session, "--config", CONFIG, "--recording-id", rid, "--out", str(d),
         "--wait-peer", "30", "--quiet", *endpoints[role], "--save", str(d / f"{role}.rrd"),
+        "--key-file", str(d / "session.key"),  # authenticated, as `bht demo` runs them
     ]  # fmt: skip
 
 
@@ -152,6 +154,7 @@ def run_pair(duration_s: float, d: Path) -> dict:
     from bht.demo import free_ports
 
     session, rid = f"bench{os.getpid()}{uuid.uuid4().hex[:6]}", str(uuid.uuid4())
+    write_key_file(d / "session.key", force=True)
     ports = free_ports(2)
     procs: dict[str, subprocess.Popen] = {}
     logs = {r: d / f"{r}.log" for r in ROLES}

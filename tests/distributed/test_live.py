@@ -66,7 +66,7 @@ class ThirdParty:
 
     @classmethod
     def decode(cls, buf: bytes) -> dict:
-        assert len(buf) == 112
+        assert len(buf) == 128
         magic, version, kind, station, state, seq, t_send, epoch = struct.unpack_from(
             cls.HEADER, buf, 0
         )
@@ -74,7 +74,8 @@ class ThirdParty:
         b = struct.unpack_from("<3d", buf, 64)
         c = struct.unpack_from("<3d", buf, 88)
         return dict(magic=magic, version=version, kind=kind, station=station, state=state,
-                    seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c)  # fmt: skip
+                    seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c,
+                    tag=buf[112:128])  # fmt: skip
 
 
 WATCHDOG = (
@@ -210,6 +211,7 @@ def test_third_party_subscriber_decodes_live_stream(live):
         role = "console" if kind == 1 else "slave"
         want = int(json.loads((out / f"{role}.json").read_text())["wire_epoch"], 16)
         assert want != 0 and {m["epoch"] for m in msgs} == {want}
+        assert all(m["tag"] != bytes(16) for m in msgs)  # the demo authenticates (ephemeral key)
         # ENABLED until the slave engages, then ENGAGED; the station that stops second sees its
         # peer's liveliness go and publishes PAUSED (3) for its last few ticks, nothing else
         n_end = 0

@@ -42,6 +42,7 @@ def _console(tmp, session, pc, reaper, tag="console"):
         str(tmp / tag),
         "--zenoh-listen",
         f"tcp/127.0.0.1:{pc}",
+        "--insecure",
         *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))
@@ -63,6 +64,7 @@ def _slave(tmp, session, pc, ps, reaper):
         f"tcp/127.0.0.1:{pc}",
         "--wait-peer",
         "120",
+        "--insecure",
         *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))

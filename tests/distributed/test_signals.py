@@ -39,7 +39,7 @@ class Lines:
 def _start_pair(tmp: Path, session: str, reaper):
     pc, ps = free_ports(2)
     common = ["--duration", "60", "--session", session, "--recording-id", session, "--out",
-              str(tmp)]  # fmt: skip
+              str(tmp), "--insecure"]  # fmt: skip
     console = bht("console", *common, "--zenoh-listen", f"tcp/127.0.0.1:{pc}",
                   "--save", str(tmp / "console.rrd"))  # fmt: skip
     slave = bht("slave", *common, "--zenoh-listen", f"tcp/127.0.0.1:{ps}",

@@ -20,7 +20,8 @@ def _console_cpu_s(tmp_path, tag: str, *extra: str) -> tuple[float, dict]:
     out = tmp_path / tag
     p = bht("console", "--duration", str(DURATION), "--wait-peer", "0", "--quiet", "--session",
             f"spin{tag}", "--zenoh-listen", f"tcp/127.0.0.1:{listen}", "--zenoh-connect",
-            f"tcp/127.0.0.1:{nobody}", "--out", str(out), *extra, stdout=subprocess.DEVNULL)  # fmt: skip
+            f"tcp/127.0.0.1:{nobody}", "--out", str(out), "--insecure", *extra,
+            stdout=subprocess.DEVNULL)  # fmt: skip
     try:
         _, status, usage = os.wait4(p.pid, 0)
     finally:

@@ -69,7 +69,7 @@ def test_recording_is_complete_under_cpu_stress(tmp_path, reaper):
 
 def test_killed_slave_is_noticed_by_the_console(tmp_path, reaper):
     pc, ps = free_ports(2)
-    common = ["--duration", "60", "--session", "kills", *WATCHDOG]
+    common = ["--duration", "60", "--session", "kills", "--insecure", *WATCHDOG]
     console = bht(
         "console",
         *common,

@@ -162,7 +162,7 @@ def test_stations_through_bht_router(tmp_path: Path, reaper):
     reaper.append(psutil.Process(router.pid))
     time.sleep(1.0)
     common = ["--duration", "2", "--session", "viarouter", "--zenoh-connect", ep,
-              "--out", str(tmp_path), "--quiet"]  # fmt: skip
+              "--out", str(tmp_path), "--quiet", "--insecure"]  # fmt: skip
     slave = bht("slave", "--zenoh-config", str(DEPLOY / "slave-via-router.json5"), *common)
     console = bht("console", "--zenoh-config", str(DEPLOY / "console-via-router.json5"), *common)
     reaper.extend(psutil.Process(p.pid) for p in (slave, console))

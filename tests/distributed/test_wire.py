@@ -1,5 +1,7 @@
 """common.wire: round trips, every rejection reason, and decoding arbitrary bytes."""
 
+import hashlib
+import hmac
 import math
 import struct
 
@@ -8,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common import wire
+from common import auth, wire
 from common.errors import BhtError
 from common.linkfilter import LinkBounds, LinkFilter
 from common.messages import MasterSample, OperatingState, SlaveSample
@@ -17,6 +19,9 @@ X = np.array([0.01, -0.002, 0.003])
 V = np.array([0.1, 0.2, -0.3])
 A = np.array([1.0, -2.0, 3.0])
 EPOCH = 0x0123456789ABCDEF
+SESSION_KEY = bytes(range(32))
+KEY = auth.sender_key(SESSION_KEY, "or1", "console")
+KEY_S = auth.sender_key(SESSION_KEY, "or1", "slave")
 
 
 def master(seq=7, t=12.5, state=OperatingState.ENGAGED, x=X, v=V, a=A):
@@ -31,7 +36,7 @@ def slave(seq=3, t=1.25, f=(1.0, -0.5, 0.0), x=(0.35, 0.01, 0.0), v=(0.01, 0.0, 
 
 def test_master_round_trip():
     buf = wire.encode_master(master(), 1, EPOCH)
-    assert len(buf) == 112
+    assert len(buf) == 128
     assert wire.epoch_of(buf) == EPOCH
     got = wire.decode_master(buf, 1)
     assert (got.seq, got.t_send, got.state) == (7, 12.5, OperatingState.ENGAGED)
@@ -49,7 +54,7 @@ def test_slave_round_trip():
 
 def test_state_round_trip():
     buf = wire.encode_state(5, 2.0, OperatingState.PAUSED, 2, EPOCH)
-    assert len(buf) == 40
+    assert len(buf) == 56
     assert wire.epoch_of(buf) == EPOCH
     got = wire.decode_state(buf, "slave", 2)
     assert (got.seq, got.t_send, got.state, got.role) == (5, 2.0, OperatingState.PAUSED, "slave")
@@ -68,6 +73,10 @@ def test_layout_matches_the_documented_offsets():
     assert struct.unpack("<3d", buf[40:64]) == tuple(X)
     assert struct.unpack("<3d", buf[64:88]) == tuple(V)
     assert struct.unpack("<3d", buf[88:112]) == tuple(A)
+    assert buf[112:128] == bytes(16)  # no key: an all-zero tag
+    signed = wire.encode_master(master(), 513, EPOCH, KEY)
+    assert signed[:112] == buf[:112]
+    assert signed[112:] == hmac.new(KEY, buf[:112], hashlib.sha256).digest()[:16]
 
 
 def test_documented_example_bytes():
@@ -130,6 +139,9 @@ REJECTIONS = [
     ("time", lambda: wire.decode_master(_patch(GOOD_M, 24, "<d", -1.0))),
     ("epoch", lambda: wire.decode_master(_patch(GOOD_M, 32, "<Q", 0))),
     ("epoch", lambda: wire.encode_master(master(), 1, 0)),
+    ("mac", lambda: wire.decode_master(GOOD_M, key=KEY)),  # unsigned
+    ("mac", lambda: wire.decode_master(wire.encode_master(master(), 1, EPOCH, KEY_S), key=KEY)),
+    ("mac", lambda: wire.decode_state(wire.encode_state(1, 1.0, 1, 1, 9), "console", key=KEY)),
     ("nonfinite", lambda: wire.decode_master(_patch(GOOD_M, 48, "<d", math.inf))),
     ("nonfinite", lambda: wire.decode_slave(_patch(GOOD_S, 104, "<d", math.nan))),
     ("position", lambda: wire.decode_master(_patch(GOOD_M, 40, "<d", 1.5))),
@@ -218,7 +230,7 @@ def test_arbitrary_bytes_only_raise_wire_error(data):
 
 @settings(max_examples=300, deadline=None)
 @given(
-    st.binary(min_size=72, max_size=72),
+    st.binary(min_size=88, max_size=88),
     st.sampled_from([1, 2]),
     st.integers(0, 5),
     st.integers(0, 2**64 - 1),
@@ -246,3 +258,57 @@ def test_round_trip_property(vals, seq, t):
     got = wire.decode_master(wire.encode_master(m, 1, EPOCH))
     assert got.seq == seq and got.t_send == t
     np.testing.assert_array_equal(np.concatenate([got.x, got.v, got.a]), vals)
+
+
+def test_signed_round_trips_verify_with_the_senders_key_only():
+    m = wire.encode_master(master(), 1, EPOCH, KEY)
+    assert wire.decode_master(m, 1, key=KEY).seq == 7
+    assert wire.decode_master(m).seq == 7  # a receiver without a key does not check
+    sl = wire.encode_slave(slave(), 2, EPOCH, KEY_S)
+    assert wire.decode_slave(sl, 2, key=KEY_S).seq == 3
+    st_ = wire.encode_state(5, 2.0, OperatingState.PAUSED, 2, EPOCH, KEY_S)
+    assert wire.decode_state(st_, "slave", 2, key=KEY_S).seq == 5
+    others = (
+        KEY_S,  # the other role of the same session
+        auth.sender_key(SESSION_KEY, "or2", "console"),  # the same role in another session
+        auth.sender_key(bytes(32), "or1", "console"),  # another session key
+    )
+    for k in others:
+        with pytest.raises(wire.WireError) as e:
+            wire.decode_master(m, 1, key=k)
+        assert e.value.reason == "mac"
+
+
+def test_sender_key_is_rfc5869_hkdf_sha256():
+    """Cross-checked against the `cryptography` package's HKDF (another implementation)."""
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.kdf.hkdf import HKDF
+
+    ikm = bytes(range(40))
+    want = HKDF(hashes.SHA256(), 32, salt=None, info=b"bht wire v2|or7|slave").derive(ikm)
+    assert auth.sender_key(ikm, "or7", "slave") == want
+    with pytest.raises(ValueError):
+        auth.sender_key(bytes(31), "or7", "slave")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 127), st.integers(1, 255))
+def test_any_changed_byte_of_a_signed_message_is_rejected(pos, flip):
+    m = bytearray(wire.encode_master(master(), 1, EPOCH, KEY))
+    m[pos] ^= flip
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_master(bytes(m), 1, key=KEY)
+    assert e.value.reason == {0: "magic", 1: "magic", 2: "magic", 3: "magic", 4: "version"}.get(
+        pos, "mac"
+    )
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=128, max_size=128), st.sampled_from([1, 2]))
+def test_no_message_made_without_the_key_decodes(data, kind):
+    """Well-formed header, any payload and tag: a keyed receiver takes none of them."""
+    buf = wire.HEADER.pack(b"BHTW", 2, kind, 1, 2, 7, 1.0, EPOCH) + data[40:]
+    decode = wire.decode_master if kind == 1 else wire.decode_slave
+    with pytest.raises(wire.WireError) as e:
+        decode(buf, key=KEY)
+    assert e.value.reason == "mac"

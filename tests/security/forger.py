@@ -1,34 +1,41 @@
 """A third party that forges master samples against live stations, written from docs/protocol.md
-alone: `struct` and `zenoh`, nothing imported from this project.
+alone: `struct`, `hmac` and `zenoh`, nothing imported from this project.
 
-    python tests/security/forger.py SESSION CONSOLE_PORT SLAVE_PORT REPEAT [WAIT_S]
+    python tests/security/forger.py SESSION CONSOLE_PORT SLAVE_PORT REPEAT WAIT_S [KEY_FILE]
 
 Joins the stations' peer session on loopback (the documented transport settings), watches
 `slave/operating_state` until the slave announces ENGAGED, waits a second, then puts on
-`console/measured_cp`, REPEAT times each, 20 ms apart (so each forged sample sits alone between
-the real console's samples), well-formed ENGAGED master samples of the console's station id and
+`console/measured_cp`, REPEAT times each, 20 ms apart and each right after a real console sample
+arrived (so it sits alone between two real samples and is the newest when the slave next ticks), well-formed ENGAGED master samples of the console's station id and
 of the console's own epoch (copied from its stream) carrying a forged position of 5 cm:
 
     seq_jump   seq = 2^63, t_send = now                  (once took over the sequence filter)
     clock      seq = last real seq + 5, t_send = 1e9 s   (once poisoned the staleness minimum)
     seq_jump   seq = 2^64 - 1, t_send = 1.0 s            (the secure-mode glitch of issue 13)
     version    a schema-1 sample (32-byte header without the epoch, 104 bytes), seq = last + 5
+    mac        seq = last + 5, t_send = now, an all-zero tag (a forger without the key)
+
+With KEY_FILE (the session key) the first three carry a valid tag under the console's key (a
+glitching console, or one whose key was stolen); without it they carry a zero tag.
 
 Prints one JSON line {"engaged_seen": bool, "sent": {reason: n}, "last_real_seq": n}.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
 import struct
 import sys
+import threading
 import time
 from collections import Counter
 
 import zenoh
 
 HEADER = "<4sBBHB7xQdQ"  # magic, version, kind, station id, state, reserved, seq, t_send, epoch
-MASTER = HEADER + "9d"  # + x(3) v(3) a(3)
+MASTER = HEADER + "9d"  # + x(3) v(3) a(3), then the 16-byte tag
+TAG = 16
 ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 2
 FORGED_X = (0.05, 0.05, 0.0)  # [m]
 
@@ -38,15 +45,26 @@ def schema_1(seq: int) -> bytes:
     return struct.pack("<4sBBHB7xQd9d", *fields, *FORGED_X, *(0.0,) * 6)
 
 
-def forged(seq: int, t_send: float, epoch: int) -> bytes:
+def console_key(key_file: str, session: str) -> bytes:
+    """HKDF-SHA-256 of the session key, zero salt, info "bht wire v2|<session>|console"."""
+    ikm = bytes.fromhex(open(key_file).read().strip())
+    prk = hmac.digest(bytes(32), ikm, "sha256")
+    return hmac.digest(prk, f"bht wire v2|{session}|console".encode() + b"\x01", "sha256")
+
+
+def forged(seq: int, t_send: float, epoch: int, key: bytes | None) -> bytes:
     zeros = (0.0,) * 6
-    return struct.pack(
+    body = struct.pack(
         MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, epoch,
         *FORGED_X, *zeros,
     )  # fmt: skip
+    return body + (hmac.digest(key, body, "sha256")[:TAG] if key else bytes(TAG))
 
 
-def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: float) -> int:
+def main(
+    session: str, console_port: int, slave_port: int, repeat: int, wait_s: float, key_file=None
+) -> int:
+    key = console_key(key_file, session) if key_file else None
     conf = {
         "mode": "peer",
         "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in (console_port, slave_port)]},
@@ -55,17 +73,19 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
         "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
     }
     seen = {"slave_state": None, "seq": 0, "epoch": 1}
+    real = threading.Event()  # set on every real console sample
 
     def on_state(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(HEADER):
+        if len(b) == struct.calcsize(HEADER) + TAG:
             seen["slave_state"] = b[8]
 
     def on_master(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(MASTER) and struct.unpack_from("<3d", b, 40) != FORGED_X:
+        if len(b) == struct.calcsize(MASTER) + TAG and struct.unpack_from("<3d", b, 40) != FORGED_X:
             h = struct.unpack_from(HEADER, b)  # a real sample
             seen["seq"], seen["epoch"] = max(seen["seq"], h[5]), h[7]
+            real.set()
 
     session_z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
     sent: Counter = Counter()
@@ -83,14 +103,17 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
             time.sleep(1.0)
             for _ in range(repeat):
                 for reason, make in (
-                    ("seq_jump", lambda: forged(2**63, time.monotonic(), seen["epoch"])),
-                    ("clock", lambda: forged(seen["seq"] + 5, 1e9, seen["epoch"])),
-                    ("seq_jump", lambda: forged(2**64 - 1, 1.0, seen["epoch"])),
+                    ("seq_jump", lambda: forged(2**63, time.monotonic(), seen["epoch"], key)),
+                    ("clock", lambda: forged(seen["seq"] + 5, 1e9, seen["epoch"], key)),
+                    ("seq_jump", lambda: forged(2**64 - 1, 1.0, seen["epoch"], key)),
                     ("version", lambda: schema_1(seen["seq"] + 5)),
+                    ("mac", lambda: forged(seen["seq"] + 5, time.monotonic(), seen["epoch"], None)),
                 ):
+                    time.sleep(0.02)
+                    real.clear()
+                    real.wait(0.1)
                     pub.put(make())
                     sent[reason] += 1
-                    time.sleep(0.02)
         for s in subs:
             s.undeclare()
         out = {"engaged_seen": engaged, "sent": dict(sent), "last_real_seq": seen["seq"]}
@@ -102,4 +125,4 @@ def main(session: str, console_port: int, slave_port: int, repeat: int, wait_s: 
 
 if __name__ == "__main__":
     a = sys.argv[1:]
-    sys.exit(main(a[0], int(a[1]), int(a[2]), int(a[3]), float(a[4]) if len(a) > 4 else 40.0))
+    sys.exit(main(a[0], int(a[1]), int(a[2]), int(a[3]), float(a[4]), *a[5:6]))

@@ -14,10 +14,13 @@ from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from bht import certs
+from bht.keys import read_key_file
 
 from .conftest import PY, REPO
 
-FILES = ["ca.pem", "ca.key"] + [f"{n}.{e}" for n in certs.IDENTITIES for e in ("pem", "key")]
+FILES = ["ca.pem", "ca.key", "session.key"] + [
+    f"{n}.{e}" for n in certs.IDENTITIES for e in ("pem", "key")
+]
 
 
 def bht_certs(*args: str) -> subprocess.CompletedProcess:
@@ -52,6 +55,9 @@ def test_cli_writes_the_documented_files_with_names_chains_and_validity(tmp_path
         assert stat.S_IMODE((out / f"{n}.key").stat().st_mode) == 0o600
     assert stat.S_IMODE((out / "ca.key").stat().st_mode) == 0o600
     assert "CN=console" in r.stdout
+    # the session key of the wire authentication, 0600, read back by the stations' loader
+    assert stat.S_IMODE((out / "session.key").stat().st_mode) == 0o600
+    assert len(read_key_file(out / "session.key")) == 32
 
 
 def test_refuses_to_overwrite_without_force(tmp_path):
@@ -151,7 +157,12 @@ def test_rotation_reuses_the_ca_for_one_identity(tmp_path):
     assert bht_certs("--out", str(old)).returncode == 0
     r = bht_certs("--out", str(new), "--ca", str(old), "--names", "console", "--days", "7")
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in new.iterdir()) == ["ca.pem", "console.key", "console.pem"]
+    assert sorted(p.name for p in new.iterdir()) == [
+        "ca.pem",
+        "console.key",
+        "console.pem",
+        "session.key",
+    ]
     fresh, before = load(new / "console.pem"), load(old / "console.pem")
     fresh.verify_directly_issued_by(load(old / "ca.pem"))
     assert fresh.serial_number != before.serial_number

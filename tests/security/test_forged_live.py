@@ -1,9 +1,11 @@
 """Single forged messages against live stations in the default peer configuration (issue 13, part
-3): a third party (tests/security/forger.py: struct and zenoh only, written from
-docs/protocol.md) puts well-formed master samples with seq = 2^63, with t_send = 1e9 s and with
-seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied from its stream), and
-schema-1 samples, between the real console's samples. Before, one of them locked
-the slave out of the real console for the rest of the run (PAUSED 31-46 %).
+3): a third party (tests/security/forger.py: struct, hmac and zenoh only, written from
+docs/protocol.md) holding the session key, as a glitching console would, puts well-formed,
+validly authenticated master samples with seq = 2^63, with t_send = 1e9 s and with
+seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied from its stream), plus
+schema-1 samples and samples without a valid tag, between the real console's samples. Before,
+one of the first three locked the slave out of the real console for the rest of the run
+(PAUSED 31-46 %).
 
 The bound comes from the configuration, not from this machine's speed: a rejected message
 changes no filter state, so the real stream is never rejected because of one, and the slave
@@ -20,6 +22,7 @@ import json
 import numpy as np
 import pytest
 
+from bht.keys import write_key_file
 from common.safety import SafetyConfig
 from slave_station.station import LAYOUT as SL
 
@@ -36,7 +39,9 @@ PAUSED_MAX = 0.01
 def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(procs, tmp_path):
     session = "forge1"
     pc, ps = free_port(), free_port()
+    key = write_key_file(tmp_path / "session.key")
     common = ["--session", session, "--out", str(tmp_path), "--wait-peer", "60", "--quiet",
+              "--key-file", str(key),
               "--set", f"slave.safety.link_timeout_s={TIMEOUT_S}",
               "--set", f"master.safety.link_timeout_s={TIMEOUT_S}"]  # fmt: skip
     # the console outlives the slave, whose whole run is then with its real peer
@@ -45,7 +50,7 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     slave = procs.start([PY, "-m", "bht.cli", "slave", *common, "--duration", str(DURATION),
                          "--zenoh-listen", f"tcp/127.0.0.1:{ps}",
                          "--zenoh-connect", f"tcp/127.0.0.1:{pc}"])  # fmt: skip
-    forger = procs.start([PY, FORGER, session, str(pc), str(ps), str(REPEAT), "60"])
+    forger = procs.start([PY, FORGER, session, str(pc), str(ps), str(REPEAT), "60", str(key)])
     f_out, f_err = forger.communicate(timeout=DURATION + 90)
     _, c_err = console.communicate(timeout=DURATION + 90)
     _, s_err = slave.communicate(timeout=DURATION + 90)
@@ -54,17 +59,21 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     lines = [ln for ln in f_out.splitlines() if ln.startswith("{")]
     assert lines, f_err[-2000:]
     attack = json.loads(lines[-1])
-    want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT}
+    want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT, "mac": REPEAT}
     assert attack["engaged_seen"] and attack["sent"] == want
 
     info = json.loads((tmp_path / "slave.json").read_text())
     link, station = info["link"], info["station"]
     assert info["stopped_by"] == "duration"
     # each forged sample was rejected by its reason or overwritten in the latest-value mailbox by
-    # the next real sample before a tick took it; nothing else was rejected
-    assert set(link["rejected"]) == set(want), link["rejected"]
+    # the next real sample before a tick took it; nothing else was rejected. The t_send = 1e9
+    # sample has seq = the last real seq the forger saw + 5: if the forger lagged the slave by
+    # more than that, the seq check rejects it first (out_of_order or duplicate).
+    got = dict(link["rejected"])
+    late = sum(got.pop(r, 0) for r in ("out_of_order", "duplicate"))
+    assert set(got) == set(want), link["rejected"]
     for reason, n in attack["sent"].items():
-        assert 1 <= link["rejected"][reason] <= n, (reason, link["rejected"])
+        assert 1 <= got[reason] + (late if reason == "clock" else 0) <= n, (reason, got)
     assert link["streams_adopted"] == 0  # no forged stream ever replaced the real one
     assert station["link_losses"] == 0
 

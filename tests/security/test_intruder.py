@@ -116,7 +116,8 @@ def test_authorised_garbage_is_rejected_by_reason_and_the_slave_keeps_running(
     )
     slave = procs.start(
         [PY, "-m", "bht.cli", "slave", "--zenoh-config", str(slave_cfg), "--session", session,
-         "--duration", str(duration), "--out", str(tmp_path), "--wait-peer", "40", "--quiet"],
+         "--duration", str(duration), "--out", str(tmp_path), "--wait-peer", "40", "--quiet",
+         "--insecure"],  # the decoder's reasons are under test, not the authentication
     )  # fmt: skip
     key = f"bht/{session}/console/measured_cp"
     token = f"bht/{session}/alive/console"

@@ -100,7 +100,7 @@ class Deployment:
             p = self.procs[role] = self.net.popen(
                 role, [PY, "-m", "bht.cli", role, "--zenoh-config", str(self.cfg[role]),
                        "--session", self.session, "--duration", str(duration),
-                       "--out", str(self.out), "--wait-peer", "40", *WATCHDOG],
+                       "--out", str(self.out), "--wait-peer", "40", "--insecure", *WATCHDOG],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
             threading.Thread(target=self._read_station, args=(role, p), daemon=True).start()
