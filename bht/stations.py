@@ -251,7 +251,9 @@ def _rt_priority(text: str) -> int:
     return n
 
 
-def wire_keys(role: str, args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
+def wire_keys(
+    role: str, args: argparse.Namespace
+) -> tuple[auth.SenderKey | None, auth.SenderKey | None]:
     """(own sending key, the peer's key) from --key-file, or (None, None) with --insecure."""
     if args.key_file is None:
         if not args.insecure:
@@ -270,8 +272,8 @@ def wire_keys(role: str, args: argparse.Namespace) -> tuple[bytes | None, bytes 
     peer = "slave" if role == "console" else "console"
     wire.validate_session(args.session)
     return (
-        auth.sender_key(session_key, args.session, role),
-        auth.sender_key(session_key, args.session, peer),
+        auth.SenderKey(auth.sender_key(session_key, args.session, role)),
+        auth.SenderKey(auth.sender_key(session_key, args.session, peer)),
     )
 
 

@@ -168,10 +168,10 @@ def _check_out(seq: int, t_send: float, station_id: int, epoch: int) -> None:
 
 
 def encode_master(
-    sample: MasterSample, station_id: int, epoch: int, key: bytes | None = None
+    sample: MasterSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
 ) -> bytes:
     """MasterSample -> 128 bytes (kind 1); `epoch` is the sender's per-run epoch, `key` its
-    sender key (common.auth.sender_key; None: an all-zero tag)."""
+    sender key (common.auth.SenderKey; None: an all-zero tag)."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
     buf = MASTER.pack(
         MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
@@ -181,7 +181,7 @@ def encode_master(
 
 
 def encode_slave(
-    sample: SlaveSample, station_id: int, epoch: int, key: bytes | None = None
+    sample: SlaveSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
 ) -> bytes:
     """SlaveSample -> 128 bytes (kind 2); `epoch` and `key` as for encode_master."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
@@ -198,7 +198,7 @@ def encode_state(
     state: OperatingState,
     station_id: int,
     epoch: int,
-    key: bytes | None = None,
+    key: auth.SenderKey | None = None,
 ) -> bytes:
     """Operating state -> 56 bytes (kind 3, header and tag)."""
     _check_out(seq, t_send, station_id, epoch)
@@ -208,11 +208,11 @@ def encode_state(
     return _signed(buf, key)
 
 
-def _signed(buf: bytes, key: bytes | None) -> bytes:
+def _signed(buf: bytes, key: auth.SenderKey | None) -> bytes:
     if key is None:
         return buf
     body = buf[: -auth.TAG_SIZE]
-    return body + auth.tag(key, body)
+    return body + key.tag(body)
 
 
 def epoch_of(buf: bytes) -> int:
@@ -234,7 +234,11 @@ def _vec3(v: np.ndarray) -> list[float]:
 
 
 def _header(
-    buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None, key: bytes | None
+    buf: bytes,
+    layout: struct.Struct,
+    kind: Kind,
+    station_id: int | None,
+    key: auth.SenderKey | None,
 ) -> tuple:
     if len(buf) != layout.size:
         if len(buf) > 4 and buf[:4] == MAGIC and buf[4] != SCHEMA_VERSION:
@@ -246,7 +250,7 @@ def _header(
         raise WireError("magic", f"magic must be {MAGIC!r}, got {magic!r}")
     if version != SCHEMA_VERSION:
         raise _version(version)
-    if key is not None and not auth.verify(key, buf[: -auth.TAG_SIZE], f[-1]):
+    if key is not None and not key.verify(buf[: -auth.TAG_SIZE], f[-1]):
         raise WireError("mac", "authentication tag does not match the sender's key")
     if got_kind != kind:
         raise WireError("kind", f"message kind must be {int(kind)} ({kind.name}), got {got_kind}")
@@ -293,7 +297,7 @@ def decode_master(
     buf: bytes,
     station_id: int | None = None,
     bounds: Bounds = DEFAULT_BOUNDS,
-    key: bytes | None = None,
+    key: auth.SenderKey | None = None,
 ) -> MasterSample:
     """128 bytes -> MasterSample; `station_id`, if given, is the only sender accepted; `key`, if
     given, the sender's key the tag must verify under (else the tag is not checked)."""
@@ -308,7 +312,7 @@ def decode_slave(
     buf: bytes,
     station_id: int | None = None,
     bounds: Bounds = DEFAULT_BOUNDS,
-    key: bytes | None = None,
+    key: auth.SenderKey | None = None,
 ) -> SlaveSample:
     """128 bytes -> SlaveSample; `station_id` and `key` as for decode_master."""
     state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id, key)
@@ -319,7 +323,7 @@ def decode_slave(
 
 
 def decode_state(
-    buf: bytes, role: str, station_id: int | None = None, key: bytes | None = None
+    buf: bytes, role: str, station_id: int | None = None, key: auth.SenderKey | None = None
 ) -> StateMessage:
     """56 bytes -> StateMessage; `role` is the sender's role, taken from the key expression."""
     state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id, key)

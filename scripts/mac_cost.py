@@ -5,7 +5,8 @@
 A station's tick encodes its own sample and decodes the peer's: the tick's extra cost is one
 tag computed (encode) plus one verified (decode). Measured here as the difference between the
 codec with and without a key, in this process, for a MasterSample: encode alone, decode alone, and
-the pair, each the median over R repeats of N messages (µs per message, min-max in brackets).
+the pair, each the median over R repeats of N messages (µs per message, min-max in brackets),
+and the difference of the fastest repeats (on a loaded machine the least disturbed figure).
 Figures go to docs/benchmarks.md; nothing here is a test.
 """
 
@@ -21,7 +22,8 @@ from common import auth, wire
 from common.messages import MasterSample, OperatingState
 
 EPOCH = 0x0123456789ABCDEF
-KEY = auth.sender_key(bytes(range(32)), "bench", "console")
+RAW = auth.sender_key(bytes(range(32)), "bench", "console")
+KEY = auth.SenderKey(RAW)
 
 
 def _sample(seq: int) -> MasterSample:
@@ -45,7 +47,8 @@ def measure(n: int, repeats: int) -> dict[str, list[float]]:
         "encode+tag": lambda s: wire.encode_master(samples[s - 1], 1, EPOCH, KEY),
         "decode": lambda s: wire.decode_master(plain[s - 1], 1),
         "decode+verify": lambda s: wire.decode_master(signed[s - 1], 1, key=KEY),
-        "tag alone": lambda s: auth.tag(KEY, plain[s - 1][:112]),
+        "tag alone": lambda s: KEY.tag(plain[s - 1][:112]),
+        "hmac.digest": lambda s: auth.reference_tag(RAW, plain[s - 1][:112]),
     }
     out: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(repeats):
@@ -71,6 +74,13 @@ def main() -> int:
     tick = [e + d for e, d in zip(enc, dec, strict=True)]
     print(f"{'tag cost':>14}: {fmt(enc)} us (encode), {fmt(dec)} us (decode)")
     print(f"{'per tick':>14}: {fmt(tick)} us (one tag computed + one verified)")
+    # on a loaded machine the fastest repeat of each is the least disturbed one
+    e_min = min(r["encode+tag"]) - min(r["encode"])
+    d_min = min(r["decode+verify"]) - min(r["decode"])
+    print(
+        f"{'fastest':>14}: {e_min:.2f} us (encode) + {d_min:.2f} us (decode) = "
+        f"{e_min + d_min:.2f} us per tick (difference of the fastest repeats)"
+    )
     return 0
 
 

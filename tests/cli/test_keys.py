@@ -51,10 +51,11 @@ def _args(**kw) -> argparse.Namespace:
 
 def test_keys_per_role_and_session(tmp_path):
     k = write_key_file(tmp_path / "s.key")
-    own_c, peer_c = wire_keys("console", _args(key_file=k))
-    own_s, peer_s = wire_keys("slave", _args(key_file=k))
+    m = b"a message body"
+    own_c, peer_c = (x.tag(m) for x in wire_keys("console", _args(key_file=k)))
+    own_s, peer_s = (x.tag(m) for x in wire_keys("slave", _args(key_file=k)))
     assert own_c == peer_s and own_s == peer_c and own_c != own_s
-    assert wire_keys("console", _args(key_file=k, session="or2"))[0] != own_c
+    assert wire_keys("console", _args(key_file=k, session="or2"))[0].tag(m) != own_c
 
 
 def test_without_a_key_the_station_refuses_unless_insecure(tmp_path, capsys):

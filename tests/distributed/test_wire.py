@@ -20,8 +20,8 @@ V = np.array([0.1, 0.2, -0.3])
 A = np.array([1.0, -2.0, 3.0])
 EPOCH = 0x0123456789ABCDEF
 SESSION_KEY = bytes(range(32))
-KEY = auth.sender_key(SESSION_KEY, "or1", "console")
-KEY_S = auth.sender_key(SESSION_KEY, "or1", "slave")
+KEY = auth.SenderKey(auth.sender_key(SESSION_KEY, "or1", "console"))
+KEY_S = auth.SenderKey(auth.sender_key(SESSION_KEY, "or1", "slave"))
 
 
 def master(seq=7, t=12.5, state=OperatingState.ENGAGED, x=X, v=V, a=A):
@@ -76,7 +76,8 @@ def test_layout_matches_the_documented_offsets():
     assert buf[112:128] == bytes(16)  # no key: an all-zero tag
     signed = wire.encode_master(master(), 513, EPOCH, KEY)
     assert signed[:112] == buf[:112]
-    assert signed[112:] == hmac.new(KEY, buf[:112], hashlib.sha256).digest()[:16]
+    raw = auth.sender_key(SESSION_KEY, "or1", "console")
+    assert signed[112:] == hmac.new(raw, buf[:112], hashlib.sha256).digest()[:16]
 
 
 def test_documented_example_bytes():
@@ -270,8 +271,8 @@ def test_signed_round_trips_verify_with_the_senders_key_only():
     assert wire.decode_state(st_, "slave", 2, key=KEY_S).seq == 5
     others = (
         KEY_S,  # the other role of the same session
-        auth.sender_key(SESSION_KEY, "or2", "console"),  # the same role in another session
-        auth.sender_key(bytes(32), "or1", "console"),  # another session key
+        auth.SenderKey(auth.sender_key(SESSION_KEY, "or2", "console")),  # another session
+        auth.SenderKey(auth.sender_key(bytes(32), "or1", "console")),  # another session key
     )
     for k in others:
         with pytest.raises(wire.WireError) as e:
@@ -312,3 +313,10 @@ def test_no_message_made_without_the_key_decodes(data, kind):
     with pytest.raises(wire.WireError) as e:
         decode(buf, key=KEY)
     assert e.value.reason == "mac"
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(min_size=32, max_size=32), st.binary(min_size=0, max_size=300))
+def test_sender_key_tags_equal_the_standard_librarys_hmac(key, body):
+    assert auth.SenderKey(key).tag(body) == auth.reference_tag(key, body)
+    assert auth.SenderKey(key).verify(body, auth.reference_tag(key, body))
