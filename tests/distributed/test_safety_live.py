@@ -12,6 +12,7 @@ import numpy as np
 import psutil
 import pytest
 
+from bht.keys import write_key_file
 from common.messages import OperatingState as S
 from slave_station.station import LAYOUT as SL
 
@@ -31,6 +32,13 @@ WATCHDOG = (
 )
 
 
+def _key(tmp: Path) -> Path:
+    """The session key of the pair (and of a restarted console): authenticated stations, so a
+    replay of the first console's samples carries valid tags and only its epoch gives it away."""
+    path = tmp / "session.key"
+    return path if path.exists() else write_key_file(path)
+
+
 def _console(tmp, session, pc, reaper, tag="console"):
     p = bht(
         "console",
@@ -42,7 +50,8 @@ def _console(tmp, session, pc, reaper, tag="console"):
         str(tmp / tag),
         "--zenoh-listen",
         f"tcp/127.0.0.1:{pc}",
-        "--insecure",
+        "--key-file",
+        str(_key(tmp)),
         *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))
@@ -64,7 +73,8 @@ def _slave(tmp, session, pc, ps, reaper):
         f"tcp/127.0.0.1:{pc}",
         "--wait-peer",
         "120",
-        "--insecure",
+        "--key-file",
+        str(_key(tmp)),
         *WATCHDOG,
     )
     reaper.append(psutil.Process(p.pid))
@@ -229,11 +239,12 @@ def _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec
     print(f"largest reference step {1e6 * step.max():.0f} um")
     assert step.max() < 1e-3  # never a reference step above 1 mm
     # the new console's epoch was taken (after link_confirm samples); the replayed samples of
-    # the first run were rejected as replays, and no stream but the new console's was adopted
+    # the first run (same session key, valid tags) were rejected as replays, and no stream but the new console's was adopted
     link = json.loads((tmp_path / "slave" / "slave.json").read_text())["link"]
     second = json.loads((tmp_path / "console2" / "console.json").read_text())["wire_epoch"]
     first = {int.from_bytes(m[32:40], "little") for m in old}
     assert len(old) == 500 and first != {int(second, 16)} and len(first) == 1
+    assert all(m[112:] != bytes(16) for m in old)  # the replayed samples carry their valid tags
     print(f"slave after the restart and replay: {link['rejected']}, adopted "
           f"{link['streams_adopted']}")  # fmt: skip
     assert link["streams_adopted"] == 1
