@@ -16,7 +16,9 @@ of the console's own epoch (copied from its stream) carrying a forged position o
     mac        seq = last + 5, t_send = now, an all-zero tag (a forger without the key)
 
 With KEY_FILE (the session key) the first three carry a valid tag under the console's key (a
-glitching console, or one whose key was stolen); without it they carry a zero tag.
+glitching console, or one whose key was stolen); without it they carry a zero tag. Then, without
+the key, a stream: 10 * REPEAT consecutive ENGAGED samples at 1 kHz from seq 2^62 with the
+console's epoch and a tag of zeros (counted as "stream" in the output; the slave's reason: mac).
 
 Prints one JSON line {"engaged_seen": bool, "sent": {reason: n}, "last_real_seq": n}.
 """
@@ -114,6 +116,10 @@ def main(
                     real.wait(0.1)
                     pub.put(make())
                     sent[reason] += 1
+            for k in range(10 * repeat):  # a consistent stream, as the issue's forger sent
+                pub.put(forged(2**62 + k, time.monotonic(), seen["epoch"], None))
+                sent["stream"] += 1
+                time.sleep(0.001)
         for s in subs:
             s.undeclare()
         out = {"engaged_seen": engaged, "sent": dict(sent), "last_real_seq": seen["seq"]}

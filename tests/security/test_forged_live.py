@@ -3,7 +3,9 @@
 docs/protocol.md) holding the session key, as a glitching console would, puts well-formed,
 validly authenticated master samples with seq = 2^63, with t_send = 1e9 s and with
 seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied from its stream), plus
-schema-1 samples and samples without a valid tag, between the real console's samples. Before,
+schema-1 samples and samples without a valid tag, between the real console's samples, then a
+stream of consecutive key-less samples from seq 2^62 (which, unauthenticated, once made the slave
+follow it). Before,
 one of the first three locked the slave out of the real console for the rest of the run
 (PAUSED 31-46 %).
 
@@ -60,7 +62,7 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     assert lines, f_err[-2000:]
     attack = json.loads(lines[-1])
     want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT, "mac": REPEAT}
-    assert attack["engaged_seen"] and attack["sent"] == want
+    assert attack["engaged_seen"] and attack["sent"] == {**want, "stream": 10 * REPEAT}
 
     info = json.loads((tmp_path / "slave.json").read_text())
     link, station = info["link"], info["station"]
@@ -72,8 +74,10 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     got = dict(link["rejected"])
     late = sum(got.pop(r, 0) for r in ("out_of_order", "duplicate"))
     assert set(got) == set(want), link["rejected"]
-    for reason, n in attack["sent"].items():
+    for reason, n in want.items():
+        n += 10 * REPEAT if reason == "mac" else 0  # the stream without the key: all mac
         assert 1 <= got[reason] + (late if reason == "clock" else 0) <= n, (reason, got)
+    assert got["mac"] > REPEAT  # the key-less stream was taken too, and failed the tag check
     assert link["streams_adopted"] == 0  # no forged stream ever replaced the real one
     assert station["link_losses"] == 0
 
