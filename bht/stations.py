@@ -1,9 +1,12 @@
 """`bht console` and `bht slave`: one station per process, 1 kHz over Zenoh, telemetry to Rerun.
 
-    bht console [--config table1] [--set k=v ...] [--duration S] [--session NAME]
-                [--zenoh-config FILE] [--connect URL] [--save FILE.rrd] [--recording-id ID]
-                [--out DIR]
+    bht console (--key-file FILE | --insecure) [--config table1] [--set k=v ...] [--duration S]
+                [--session NAME] [--zenoh-config FILE] [--connect URL] [--save FILE.rrd]
+                [--recording-id ID] [--out DIR] [--device NAME]
     bht slave   (the same options)
+
+Every wire message is authenticated (common.auth) with keys derived from the session key file;
+without one a station refuses to start unless --insecure is given (logged as a warning).
 
 Each process builds its station and simulated device with sim.scenario (the same classes the
 lockstep runner steps), declares its Zenoh publishers, subscribers and liveliness token, waits
@@ -41,7 +44,9 @@ import numpy as np
 
 from bht.cliutil import OneLineParser, report_errors, write_line
 from bht.configio import add_override_argument, check_duration
-from bht.paths import output_dir, output_file
+from bht.keys import read_key_file
+from bht.paths import check_output_dir, output_dir, output_file
+from common import auth, wire
 from common.errors import BhtError
 from console.role import CONSOLE
 from runtime.devices import resolve as resolve_device
@@ -168,6 +173,20 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "bht.devices (built in: sim, the MuJoCo robot of sim/) or module:factory "
         "(docs/devices.md; default sim)",
     )
+    p.add_argument(
+        "--key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="session key (0600 file, `bht certs` writes session.key): every message is "
+        "authenticated with a key derived from it for the session and sender",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run without --key-file: messages are neither authenticated nor checked "
+        "(any process that reaches the session can forge samples); logged as a warning",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -207,12 +226,41 @@ def _rt_priority(text: str) -> int:
     return n
 
 
+def wire_keys(
+    role: str, args: argparse.Namespace
+) -> tuple[auth.SenderKey | None, auth.SenderKey | None]:
+    """(own sending key, the peer's key) from --key-file, or (None, None) with --insecure."""
+    if args.key_file is None:
+        if not args.insecure:
+            raise BhtError(
+                "no --key-file: refusing to run unauthenticated (give a session key file, "
+                "e.g. from `bht certs`, or --insecure to run without authentication)"
+            )
+        write_line(
+            f"bht {role}: WARNING: --insecure: wire messages are NOT authenticated; any process "
+            "that reaches this Zenoh session can forge, replay or inject samples"
+        )
+        return None, None
+    if args.insecure:
+        raise BhtError("--key-file and --insecure exclude each other")
+    session_key = read_key_file(args.key_file)
+    peer = ROLES[role].peer
+    wire.validate_session(args.session)
+    return (
+        auth.SenderKey(auth.sender_key(session_key, args.session, role)),
+        auth.SenderKey(auth.sender_key(session_key, args.session, peer)),
+    )
+
+
 def run_station(role: str, args: argparse.Namespace) -> int:
     """Process main of one station (see the module docstring)."""
     if args.out is not None:  # checked first: the results are written only when the run ends
-        output_dir(args.out, "--out")
+        check_output_dir(args.out, "--out")
     if args.save is not None:
         output_file(args.save, "--save")
+    keys = wire_keys(role, args)  # then the key, before anything is created
+    if args.out is not None:
+        output_dir(args.out, "--out")
     stop = _Stop()
     stop.install()
     tune_process_for_realtime()
@@ -240,6 +288,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         "peer_id": args.peer_id,
         "spin_wait": args.spin_wait,
         "device": {"name": args.device},
+        "authenticated": keys[0] is not None,
     }
     run: _Run | None = None
     sink = _open_sink(role, args, station, device) if (args.connect or args.save) else None
@@ -256,7 +305,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
                 _log(args, f"{tag}: error: no peer within {args.wait_peer:g} s")
                 result["stopped_by"] = "no peer"
                 return 3
-            run = _Run(role, args, cfg, station, device, tp, stop.event, sink)
+            run = _Run(role, args, cfg, station, device, tp, stop.event, sink, keys)
             _log(args, f"{tag}: running {duration:g} s at {1 / cfg.dt:g} Hz")
             run.run(int(round(duration / cfg.dt)))
             stopped = "duration" if stop.signum is None else signal.Signals(stop.signum).name
@@ -290,8 +339,11 @@ def _one_line(r: dict) -> str:
 class _Run:
     """The station's StationLoop paced by the real-time Ticker, and what the process reports."""
 
-    def __init__(self, role, args, cfg, station, device, tp, stop: threading.Event, sink) -> None:
+    def __init__(
+        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None, None)
+    ) -> None:
         self.spec, self.args, self.tp, self.stop = ROLES[role], args, tp, stop
+        self.keys = keys  # (own sender key, the peer's), (None, None) with --insecure
         self.station, self.device, self.sink = station, device, sink
         # --spin-wait: spin the whole period instead of sleeping (docs/benchmarks.md)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -303,6 +355,7 @@ class _Run:
         self.loop = loop = StationLoop(
             self.spec, self.station, self.device, self.tp, n,
             station_id=self.args.station_id, peer_id=self.args.peer_id, clock=tk.clock,
+            key=self.keys[0], peer_key=self.keys[1],
             sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
             warn=write_line, info=lambda m: _log(self.args, m),
         )  # fmt: skip
@@ -331,6 +384,7 @@ class _Run:
         link["peer_liveliness_changes"] = self.tp.watch.changes
         return {
             "epoch": self.epoch,
+            "wire_epoch": f"{self.loop.wire_epoch:#018x}",
             "loop": self.ticker.stats().to_dict(),
             "link": link,
             "station": self.loop.station_summary(),

@@ -1,8 +1,10 @@
 """Wire protocol between the stations: key expressions and a fixed binary layout (docs/protocol.md).
 
-Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 32-byte
+Pure: no Zenoh, no clock, no I/O. Every message is one little-endian, fixed-size record: a 40-byte
 header (magic, schema version, message kind, station id, operating state, seq, monotonic send
-time) followed by a payload of float64 values in SI units. Nothing is pickled or serialised as
+time, the sender's per-run epoch), a payload of float64 values in SI units, and a 16-byte tag
+(common.auth: HMAC-SHA-256 over all bytes before it, keyed per session and sender; all zeros from
+a sender without a key, and unchecked by a receiver without one). Nothing is pickled or serialised as
 text. Decoding validates everything before a value reaches a controller and raises `WireError`
 with a short machine-readable `reason` (so telemetry can count rejections by reason).
 
@@ -24,22 +26,25 @@ from enum import IntEnum
 
 import numpy as np
 
+from common import auth
 from common.errors import BhtError
 from common.messages import MasterSample, OperatingState, SlaveSample
 
 MAGIC = b"BHTW"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the per-run epoch in the header (1 had none, 32-byte header)
 ROLES = ("console", "slave")
 
 # Header: magic 4s | version u8 | kind u8 | station_id u16 | state u8 | reserved 7x | seq u64
-# | t_send f64
-HEADER = struct.Struct("<4sBBHB7xQd")
-MASTER = struct.Struct("<4sBBHB7xQd9d")  # header + x(3) v(3) a(3)
-SLAVE = struct.Struct("<4sBBHB7xQd9d")  # header + f_env(3) x(3) v(3)
-STATE = HEADER  # header only
-assert HEADER.size == 32 and MASTER.size == SLAVE.size == 104
+# | t_send f64 | epoch u64; every message ends with the 16-byte tag
+HEADER = struct.Struct("<4sBBHB7xQdQ")
+MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
+SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
+STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
+assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
+_NO_TAG = bytes(auth.TAG_SIZE)
 
 _SEQ_MAX = 2**64 - 1
+_EPOCH_MAX = 2**64 - 1
 _SESSION = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 
@@ -56,7 +61,8 @@ class WireError(BhtError, ValueError):
 
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
-        "position", "velocity", "acceleration", "force", "duplicate", "out_of_order", "key",
+        "epoch", "mac", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
+        "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator",
     )  # fmt: skip
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -150,7 +156,9 @@ def _role(role: str) -> str:
 # ---------------------------------------------------------------------------------------- encode
 
 
-def _check_out(seq: int, t_send: float, station_id: int) -> None:
+def _check_out(seq: int, t_send: float, station_id: int, epoch: int) -> None:
+    if not 1 <= epoch <= _EPOCH_MAX:
+        raise WireError("epoch", f"epoch {epoch} must be in [1, 2^64-1]")
     if not 1 <= seq <= _SEQ_MAX:
         raise WireError("seq", f"seq {seq} must be in [1, 2^64-1]")
     if not 1 <= station_id <= 0xFFFF:
@@ -159,28 +167,60 @@ def _check_out(seq: int, t_send: float, station_id: int) -> None:
         raise WireError("time", f"t_send {t_send} must be finite and > 0")
 
 
-def encode_master(sample: MasterSample, station_id: int) -> bytes:
-    """MasterSample -> 104 bytes (kind 1)."""
-    _check_out(sample.seq, sample.t_send, station_id)
-    return MASTER.pack(
+def encode_master(
+    sample: MasterSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
+) -> bytes:
+    """MasterSample -> 128 bytes (kind 1); `epoch` is the sender's per-run epoch, `key` its
+    sender key (common.auth.SenderKey; None: an all-zero tag)."""
+    _check_out(sample.seq, sample.t_send, station_id, epoch)
+    buf = MASTER.pack(
         MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
-        sample.t_send, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
+        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a), _NO_TAG,
     )  # fmt: skip
+    return _signed(buf, key)
 
 
-def encode_slave(sample: SlaveSample, station_id: int) -> bytes:
-    """SlaveSample -> 104 bytes (kind 2)."""
-    _check_out(sample.seq, sample.t_send, station_id)
-    return SLAVE.pack(
+def encode_slave(
+    sample: SlaveSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
+) -> bytes:
+    """SlaveSample -> 128 bytes (kind 2); `epoch` and `key` as for encode_master."""
+    _check_out(sample.seq, sample.t_send, station_id, epoch)
+    buf = SLAVE.pack(
         MAGIC, SCHEMA_VERSION, Kind.SLAVE, station_id, int(sample.state), sample.seq,
-        sample.t_send, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
+        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v), _NO_TAG,
     )  # fmt: skip
+    return _signed(buf, key)
 
 
-def encode_state(seq: int, t_send: float, state: OperatingState, station_id: int) -> bytes:
-    """Operating state -> 32 bytes (kind 3, header only)."""
-    _check_out(seq, t_send, station_id)
-    return STATE.pack(MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send)
+def encode_state(
+    seq: int,
+    t_send: float,
+    state: OperatingState,
+    station_id: int,
+    epoch: int,
+    key: auth.SenderKey | None = None,
+) -> bytes:
+    """Operating state -> 56 bytes (kind 3, header and tag)."""
+    _check_out(seq, t_send, station_id, epoch)
+    buf = STATE.pack(
+        MAGIC, SCHEMA_VERSION, Kind.STATE, station_id, int(state), seq, t_send, epoch, _NO_TAG
+    )
+    return _signed(buf, key)
+
+
+def _signed(buf: bytes, key: auth.SenderKey | None) -> bytes:
+    if key is None:
+        return buf
+    body = buf[: -auth.TAG_SIZE]
+    return body + key.tag(body)
+
+
+def epoch_of(buf: bytes) -> int:
+    """The sender's epoch of a message that a decode_* function accepted."""
+    return _EPOCH.unpack_from(buf, 32)[0]
+
+
+_EPOCH = struct.Struct("<Q")
 
 
 def _vec3(v: np.ndarray) -> list[float]:
@@ -193,15 +233,25 @@ def _vec3(v: np.ndarray) -> list[float]:
 # ---------------------------------------------------------------------------------------- decode
 
 
-def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | None) -> tuple:
+def _header(
+    buf: bytes,
+    layout: struct.Struct,
+    kind: Kind,
+    station_id: int | None,
+    key: auth.SenderKey | None,
+) -> tuple:
     if len(buf) != layout.size:
+        if len(buf) > 4 and buf[:4] == MAGIC and buf[4] != SCHEMA_VERSION:
+            raise _version(buf[4])  # another version has another size: say so, not "length"
         raise WireError("length", f"{kind.name} message is {layout.size} bytes, got {len(buf)}")
     f = layout.unpack(buf)
-    magic, version, got_kind, sid, state, seq, t_send = f[:7]
+    magic, version, got_kind, sid, state, seq, t_send, epoch = f[:8]
     if magic != MAGIC:
         raise WireError("magic", f"magic must be {MAGIC!r}, got {magic!r}")
     if version != SCHEMA_VERSION:
-        raise WireError("version", f"schema version must be {SCHEMA_VERSION}, got {version}")
+        raise _version(version)
+    if key is not None and not key.verify(buf[: -auth.TAG_SIZE], f[-1]):
+        raise WireError("mac", "authentication tag does not match the sender's key")
     if got_kind != kind:
         raise WireError("kind", f"message kind must be {int(kind)} ({kind.name}), got {got_kind}")
     if sid == 0 or (station_id is not None and sid != station_id):
@@ -213,7 +263,9 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
         raise WireError("seq", "seq must be >= 1 (0 marks an invalid message)")
     if not (math.isfinite(t_send) and t_send > 0.0):
         raise WireError("time", f"t_send must be finite and > 0, got {t_send}")
-    values = f[7:]
+    if epoch == 0:
+        raise WireError("epoch", "epoch must be >= 1 (0 marks an invalid message)")
+    values = f[8:-1]
     for x in values:
         if not math.isfinite(x):
             raise WireError("nonfinite", "payload holds NaN or Inf")
@@ -221,6 +273,17 @@ def _header(buf: bytes, layout: struct.Struct, kind: Kind, station_id: int | Non
 
 
 _STATES = frozenset(int(s) for s in OperatingState)
+
+
+def _version(version: int) -> WireError:
+    if version == 1:
+        detail = (
+            f"schema version 1 (no per-run epoch) is no longer accepted; this receiver implements "
+            f"version {SCHEMA_VERSION}: upgrade the sender"
+        )
+    else:
+        detail = f"schema version must be {SCHEMA_VERSION}, got {version}"
+    return WireError("version", detail)
 
 
 def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
@@ -231,10 +294,14 @@ def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
 
 
 def decode_master(
-    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+    buf: bytes,
+    station_id: int | None = None,
+    bounds: Bounds = DEFAULT_BOUNDS,
+    key: auth.SenderKey | None = None,
 ) -> MasterSample:
-    """104 bytes -> MasterSample; `station_id`, if given, is the only sender accepted."""
-    state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id)
+    """128 bytes -> MasterSample; `station_id`, if given, is the only sender accepted; `key`, if
+    given, the sender's key the tag must verify under (else the tag is not checked)."""
+    state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id, key)
     x = _bounded(p[0:3], bounds.position_m, "position")
     v = _bounded(p[3:6], bounds.velocity_m_s, "velocity")
     a = _bounded(p[6:9], bounds.acceleration_m_s2, "acceleration")
@@ -242,68 +309,22 @@ def decode_master(
 
 
 def decode_slave(
-    buf: bytes, station_id: int | None = None, bounds: Bounds = DEFAULT_BOUNDS
+    buf: bytes,
+    station_id: int | None = None,
+    bounds: Bounds = DEFAULT_BOUNDS,
+    key: auth.SenderKey | None = None,
 ) -> SlaveSample:
-    """104 bytes -> SlaveSample; `station_id`, if given, is the only sender accepted."""
-    state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id)
+    """128 bytes -> SlaveSample; `station_id` and `key` as for decode_master."""
+    state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id, key)
     f = _bounded(p[0:3], bounds.force_n, "force")
     x = _bounded(p[3:6], bounds.position_m, "position")
     v = _bounded(p[6:9], bounds.velocity_m_s, "velocity")
     return SlaveSample(seq, t, state, f, x, v)
 
 
-def decode_state(buf: bytes, role: str, station_id: int | None = None) -> StateMessage:
-    """32 bytes -> StateMessage; `role` is the sender's role, taken from the key."""
-    state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id)
+def decode_state(
+    buf: bytes, role: str, station_id: int | None = None, key: auth.SenderKey | None = None
+) -> StateMessage:
+    """56 bytes -> StateMessage; `role` is the sender's role, taken from the key expression."""
+    state, seq, t, _ = _header(buf, STATE, Kind.STATE, station_id, key)
     return StateMessage(seq, t, state, _role(role))
-
-
-class StalenessFilter:
-    """Rejects a sample that is older than `timeout_s` on arrival (reason "stale").
-
-    The sender's monotonic clock is not the receiver's (other host, other epoch), so the age is
-    measured against the smallest t_recv - t_send seen so far: that minimum is the clock offset
-    plus the link's best latency, and a sample whose t_recv - t_send exceeds it by more than the
-    timeout sat somewhere (a queue, a retransmission) for too long. `reset()` when the peer
-    restarts (new clock epoch).
-    """
-
-    def __init__(self, timeout_s: float) -> None:
-        if not timeout_s > 0:
-            raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
-        self.timeout_s = timeout_s
-        self.reset()
-
-    def reset(self) -> None:
-        self.min_delay = math.inf
-
-    def check(self, t_send: float, t_recv: float) -> float:
-        """Accept (returning the excess delay over the best seen, s) or raise WireError."""
-        delay = t_recv - t_send
-        if delay < self.min_delay:
-            self.min_delay = delay
-        excess = delay - self.min_delay
-        if excess > self.timeout_s:
-            raise WireError("stale", f"sample {1e3 * excess:.1f} ms older than the freshest path")
-        return excess
-
-
-class SequenceFilter:
-    """Rejects a message whose seq is not newer than the last accepted one.
-
-    seq == last accepted: reason "duplicate"; seq < last: "out_of_order". Gaps are allowed
-    (latest value wins: a newer sample supersedes any lost ones) and counted in `gaps`.
-    """
-
-    def __init__(self, last_gaps: int = 0) -> None:
-        self.last = 0
-        self.gaps = last_gaps  # messages skipped between accepted ones (carried over a restart)
-
-    def check(self, seq: int) -> None:
-        if seq == self.last:
-            raise WireError("duplicate", f"seq {seq} already accepted")
-        if seq < self.last:
-            raise WireError("out_of_order", f"seq {seq} older than last accepted {self.last}")
-        if self.last:
-            self.gaps += seq - self.last - 1
-        self.last = seq

@@ -3,8 +3,9 @@ drives it (the lockstep simulation or a real-time process) and whatever carries 
 
 One tick (`StationLoop.tick`, or `sense` then `actuate` where a driver interleaves two loops):
 
-    take the newest peer payload (if any) -> decode + validate (common.wire: codec, bounds) ->
-    sequence and staleness filters -> peer liveliness -> operator commands -> read the device ->
+    take the newest peer payload (if any) -> decode + validate (common.wire: codec, tag, bounds)
+    -> link filter (common.linkfilter: epoch, sequence, clock, age) -> peer liveliness ->
+    operator commands -> read the device ->
     station.step(now, reading, sample) -> encode and publish its own sample -> write the device
     -> telemetry row (station row + link row) -> sink (Rerun), if any
 
@@ -20,6 +21,7 @@ per second per reason; it never reaches the station, which then sees no new samp
 from __future__ import annotations
 
 import math
+import secrets
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from common import wire
+from common import auth, wire
+from common.linkfilter import LinkBounds, LinkFilter
 from common.messages import OperatingState
 from common.telemetry import Layout
 from runtime.transport import Transport
@@ -60,8 +63,10 @@ class RoleSpec:
     name: str  # "console" or "slave"
     peer: str
     layout: Layout  # the station's telemetry row
-    encode: Callable[[Any, int], bytes]  # (own sample, station id) -> wire bytes
-    decode: Callable[[bytes, int | None], Any]  # (peer's bytes, peer id) -> sample; WireError
+    # (own sample, station id, epoch, key) -> wire bytes
+    encode: Callable[[Any, int, int, auth.SenderKey | None], bytes]
+    # (peer's bytes, peer id, key=...) -> sample; raises WireError
+    decode: Callable[..., Any]
     station_id: int  # default station id on the wire
     peer_id: int  # default id expected of the peer
     send_blueprint: bool = False  # this station's Rerun sink sends the viewer layout
@@ -93,6 +98,10 @@ class StationLoop:
     wire_offset_s: added to the station's time on the wire (a simulation whose clock starts at
       t = 0 uses it, since a zero send time is invalid on the wire) and taken off again from the
       peer's samples before the station sees them.
+    key, peer_key: common.auth sender keys of this station and of its peer; with None the tags
+      are all zeros and not checked (--insecure).
+    wire_epoch: this run's epoch on the wire (default: random), so that the peer rejects the
+      messages of an earlier run of this station as replays.
     warn: where rejections are reported (one line each, rate-limited); info: other notices.
     """
 
@@ -110,6 +119,9 @@ class StationLoop:
         sink: Any = None,
         scene: Callable[[], np.ndarray | None] | None = None,
         wire_offset_s: float = 0.0,
+        key: auth.SenderKey | None = None,
+        peer_key: auth.SenderKey | None = None,
+        wire_epoch: int | None = None,
         warn: Callable[[str], None] = _quiet,
         info: Callable[[str], None] = _quiet,
     ) -> None:
@@ -118,9 +130,10 @@ class StationLoop:
         self.peer_id = role.peer_id if peer_id is None else peer_id
         self.clock, self.sink, self.scene = clock, sink, scene
         self.wire_offset_s = wire_offset_s
+        self.key, self.peer_key = key, peer_key
+        self.wire_epoch = (secrets.randbits(64) or 1) if wire_epoch is None else wire_epoch
         self.warn, self.info = warn, info
-        self.seq = wire.SequenceFilter()
-        self.stale = wire.StalenessFilter(station.safety.link_timeout_s)
+        self.filter = LinkFilter(LinkBounds.of(station.safety))
         self.counters = LinkCounters()
         self.n_station = role.layout.width
         self.table = np.full((n_ticks, self.n_station), np.nan)
@@ -159,12 +172,14 @@ class StationLoop:
         tau, out, srow = self.station.step(now, reading, sample)
         if self.wire_offset_s:
             out = out._replace(t_send=out.t_send + self.wire_offset_s)
-        self.tp.publish(self.role.encode(out, self.station_id))
+        self.tp.publish(self.role.encode(out, self.station_id, self.wire_epoch, self.key))
         if k % STATE_PERIOD_TICKS == 0:
             self.state_seq += 1
             t_wire = now + self.wire_offset_s
             self.tp.publish_state(
-                wire.encode_state(self.state_seq, t_wire, out.state, self.station_id)
+                wire.encode_state(
+                    self.state_seq, t_wire, out.state, self.station_id, self.wire_epoch, self.key
+                )
             )
         self.table[k] = srow
         lr = self.link[k]
@@ -188,9 +203,8 @@ class StationLoop:
             return None, math.nan
         buf, t_recv = got
         try:
-            sample = self.role.decode(buf, self.peer_id)
-            self.seq.check(sample.seq)
-            self.stale.check(sample.t_send, t_recv)
+            sample = self.role.decode(buf, self.peer_id, key=self.peer_key)
+            self.filter.check(wire.epoch_of(buf), sample.seq, sample.t_send, t_recv)
         except wire.WireError as exc:
             self._reject(exc, t_recv)
             return None, math.nan
@@ -210,17 +224,15 @@ class StationLoop:
             self.warn(f"bht {self.role.name}: rejected {n} message(s) ({exc.reason}): {exc}")
 
     def _supervise_peer(self) -> bool:
-        """Liveliness loss (peer killed) -> the station treats the link as lost at once; the peer
-        back -> filters reset (a restarted process counts from seq 1 again); operator commands
-        (pedal / buttons) -> engage, clutch, reset. True on the tick the peer was lost."""
+        """Liveliness loss (peer killed) -> the station treats the link as lost at once (a
+        restarted peer's new epoch is taken by the link filter once its samples confirm it);
+        operator commands (pedal / buttons) -> engage, clutch, reset. True on the tick the peer
+        was lost."""
         alive = self.tp.peer_alive
         lost = self._peer_alive and not alive
         if lost:
             self.station.peer_lost()
             self.peer_losses += 1
-        elif alive and not self._peer_alive and self.peer_losses:
-            self.seq = wire.SequenceFilter(last_gaps=self.seq.gaps)
-            self.stale.reset()
         self._peer_alive = alive
         got = self.tp.operator_in.take()
         if got is None:
@@ -241,7 +253,7 @@ class StationLoop:
         if got is None:
             return
         try:
-            msg = wire.decode_state(got[0], self.tp.peer, self.peer_id)
+            msg = wire.decode_state(got[0], self.tp.peer, self.peer_id, self.peer_key)
         except wire.WireError as exc:
             self._reject(exc, got[1])
             return
@@ -267,7 +279,8 @@ class StationLoop:
             "messages_received": tp.sample_in.received,
             "messages_accepted": c.accepted,
             "messages_overwritten": tp.sample_in.overwritten,
-            "seq_gaps": self.seq.gaps,
+            "seq_gaps": self.filter.gaps,
+            "streams_adopted": self.filter.adopted,
             "rejected_total": c.rejected_total,
             "rejected": dict(c.rejected),
             "peer_alive_at_end": tp.peer_alive,

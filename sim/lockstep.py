@@ -3,13 +3,16 @@
 Two `runtime.loop.StationLoop`s, the very loop the real-time processes run, over the in-process
 transport (runtime.transport.InProcessTransport): the samples travel as wire bytes through the
 codec and the receive filters, with an optional delay of N control periods (at least one: a
-sample published at tick i is first seen at tick i + 1, as over a real link). Simulated time
+sample published at tick i is first seen at tick i + 1, as over a real link), authenticated
+with keys derived from an ephemeral session key as the real stations' are. Simulated time
 starts at t = 0; on the wire it is offset by WIRE_OFFSET_S, as a zero send time is invalid there.
-Deterministic for a seed.
+Deterministic for a seed (the key and the stations' wire epochs are random, and change no
+result).
 """
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections import deque
 from collections.abc import Callable
@@ -18,6 +21,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from common import auth
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
@@ -29,6 +33,15 @@ T = TypeVar("T")
 
 TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
 WIRE_OFFSET_S = 1.0  # [s] simulated time 0 is 1 s on the wire (send times must be > 0)
+SESSION = "lockstep"  # the session name the in-process stations' keys are derived for
+
+
+def ephemeral_keys() -> dict[str, auth.SenderKey]:
+    """Sender keys of both stations from a new random session key (common.auth)."""
+    session_key = secrets.token_bytes(auth.KEY_SIZE)
+    return {
+        r: auth.SenderKey(auth.sender_key(session_key, SESSION, r)) for r in ("console", "slave")
+    }
 
 
 class InProcessLink(Generic[T]):
@@ -104,8 +117,11 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     n = int(round(cfg.duration_s / cfg.dt))
     delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
     to_c, to_s = InProcessTransport.pair("console", "slave", delay)
-    cl = StationLoop(CONSOLE, console, mdev, to_c, n, wire_offset_s=WIRE_OFFSET_S)
-    sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S)
+    keys = ephemeral_keys()
+    cl = StationLoop(CONSOLE, console, mdev, to_c, n, wire_offset_s=WIRE_OFFSET_S,
+                     key=keys["console"], peer_key=keys["slave"])  # fmt: skip
+    sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S,
+                     key=keys["slave"], peer_key=keys["console"])  # fmt: skip
     truth = np.empty((n, len(TRUTH_FIELDS)))
     s_truth, dt = sdev.truth, cfg.dt
     t0 = time.perf_counter()

@@ -34,7 +34,7 @@ from common import wire
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import Mailbox
-from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult
+from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult, ephemeral_keys
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
@@ -155,15 +155,16 @@ def run_parallel(
     n = int(round(cfg.duration_s / cfg.dt))
     d = max(1, int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt)))
     sh = _Shared(n, 2 * d + 2)  # a slot is rewritten only after its reader took it (skew <= d)
+    keys = ephemeral_keys()  # before the fork: both sides hold them
     ctx = mp.get_context("fork")
-    child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d), daemon=True)
+    child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d, keys), daemon=True)
     console, mdev = build_console(cfg)
     c_tab = np.empty((n, CONSOLE.layout.width))
     child.start()
     try:
         t0 = time.perf_counter()
         try:
-            _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress)
+            _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress, keys)
             _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
         except KeyboardInterrupt:  # the child ignores SIGINT; `finally` stops it
             wall = time.perf_counter() - t0
@@ -187,10 +188,11 @@ def run_parallel(
         sh.close()
 
 
-def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:  # type: ignore[no-untyped-def]
+def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress, keys) -> None:  # type: ignore[no-untyped-def]
     tp = _RingTransport("slave", sh.to_slave, sh.to_slave_len, sh.to_console, sh.to_console_len,
                         sh.ctrl, 1, d, alive)  # fmt: skip
-    loop = StationLoop(CONSOLE, console, mdev, tp, n, wire_offset_s=WIRE_OFFSET_S)
+    loop = StationLoop(CONSOLE, console, mdev, tp, n, wire_offset_s=WIRE_OFFSET_S,
+                       key=keys["console"], peer_key=keys["slave"])  # fmt: skip
     loop.table = c_tab  # rows land in the caller's table
     ctrl, dt = sh.ctrl, cfg.dt
     for i in range(n):
@@ -203,7 +205,7 @@ def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress) -> None:
             progress(i + 1, n)
 
 
-def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int) -> None:
+def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int, keys: dict) -> None:
     ctrl = sh.ctrl
     # Ctrl-C reaches the whole process group: the parent handles it and stops this child
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -216,7 +218,8 @@ def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int) -> None:
 
         tp = _RingTransport("console", sh.to_console, sh.to_console_len, sh.to_slave,
                             sh.to_slave_len, ctrl, 0, d, alive)  # fmt: skip
-        loop = StationLoop(SLAVE, slave, sdev, tp, n, wire_offset_s=WIRE_OFFSET_S)
+        loop = StationLoop(SLAVE, slave, sdev, tp, n, wire_offset_s=WIRE_OFFSET_S,
+                           key=keys["slave"], peer_key=keys["console"])  # fmt: skip
         loop.table = sh.slave
         truth, t_tab, dt = sdev.truth, sh.truth, cfg.dt
         for i in range(n):

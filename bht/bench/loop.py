@@ -56,6 +56,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from bht.keys import write_key_file
 from bht.procs import free_ports, rerun_exe
 from common.errors import BhtError
 from runtime.loop import LINK_FIELDS, SCENE_PERIOD_TICKS
@@ -146,6 +147,7 @@ def _station_cmd(role: str, duration_s: float, d: Path, ports, session: str, rid
         sys.executable, "-m", "bht.cli", role, "--duration", str(duration_s),
         "--session", session, "--config", CONFIG, "--recording-id", rid, "--out", str(d),
         "--wait-peer", "30", "--quiet", *endpoints[role], "--save", str(d / f"{role}.rrd"),
+        "--key-file", str(d / "session.key"),  # authenticated, as `bht demo` runs them
     ]  # fmt: skip
 
 
@@ -158,6 +160,7 @@ def run_pair(duration_s: float, d: Path) -> dict:
     """
 
     session, rid = f"bench{os.getpid()}{uuid.uuid4().hex[:6]}", str(uuid.uuid4())
+    write_key_file(d / "session.key", force=True)
     ports = free_ports(2)
     procs: dict[str, subprocess.Popen] = {}
     logs = {r: d / f"{r}.log" for r in ROLES}

@@ -126,7 +126,7 @@ def test_two_sessions_exchange_samples_and_liveliness():
         assert _wait(lambda: c.sample_in.received >= 3)
         buf, t_recv = c.sample_in.take()
         assert wire.decode_slave(buf, 2).seq == 3  # the newest one
-        c.publish_state(wire.encode_state(1, 1.0, wire.OperatingState.ENGAGED, 1))
+        c.publish_state(wire.encode_state(1, 1.0, wire.OperatingState.ENGAGED, 1, 7))
         assert _wait(lambda: s.state_in.received >= 1)
         assert wire.decode_state(s.state_in.take()[0], "console", 1).state == 2
         assert c.sent == 0 and s.sent == 3
@@ -141,7 +141,8 @@ def _slave_bytes(seq: int) -> bytes:
     from common.messages import OperatingState, SlaveSample
 
     z = np.zeros(3)
-    return wire.encode_slave(SlaveSample(seq, 1.0 + seq, OperatingState.ENGAGED, z, z, z), 2)
+    sample = SlaveSample(seq, 1.0 + seq, OperatingState.ENGAGED, z, z, z)
+    return wire.encode_slave(sample, 2, 7)  # any non-zero epoch
 
 
 def test_close_is_idempotent():
@@ -161,7 +162,7 @@ def test_stations_through_bht_router(tmp_path: Path, reaper):
     reaper.append(psutil.Process(router.pid))
     time.sleep(1.0)
     common = ["--duration", "2", "--session", "viarouter", "--zenoh-connect", ep,
-              "--out", str(tmp_path), "--quiet"]  # fmt: skip
+              "--out", str(tmp_path), "--quiet", "--insecure"]  # fmt: skip
     slave = bht("slave", "--zenoh-config", str(DEPLOY / "slave-via-router.json5"), *common)
     console = bht("console", "--zenoh-config", str(DEPLOY / "console-via-router.json5"), *common)
     reaper.extend(psutil.Process(p.pid) for p in (slave, console))

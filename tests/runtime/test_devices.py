@@ -63,7 +63,7 @@ def _console(tmp_path, device: str, pythonpath, duration: float = 1.0):
     env = {**os.environ, "PYTHONPATH": str(pythonpath)}
     out = tmp_path / "out"
     r = subprocess.run(
-        [PY, "-m", "bht.cli", "console", "--device", device, "--duration", str(duration),
+        [PY, "-m", "bht.cli", "console", "--insecure", "--device", device, "--duration", str(duration),
          "--wait-peer", "0", "--quiet", "--session", "dev", "--zenoh-listen",
          f"tcp/127.0.0.1:{port}", "--zenoh-connect", f"tcp/127.0.0.1:{nobody}", "--out",
          str(out)],
@@ -99,13 +99,13 @@ def test_the_example_driver_runs_a_console_station(example_driver, tmp_path, spe
 def test_the_example_driver_refuses_the_slave_role_in_one_line(example_driver, tmp_path):
     (port,) = free_ports(1)
     r = subprocess.run(
-        [PY, "-m", "bht.cli", "slave", "--device", "example", "--duration", "1", "--quiet",
+        [PY, "-m", "bht.cli", "slave", "--insecure", "--device", "example", "--duration", "1", "--quiet",
          "--zenoh-listen", f"tcp/127.0.0.1:{port}"],
         capture_output=True, text=True, timeout=300, cwd=REPO, stdin=subprocess.DEVNULL,
         env={**os.environ, "PYTHONPATH": str(example_driver)},
     )  # fmt: skip
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [
+    assert _errors(r.stderr) == [
         "bht slave: error: the example driver is a master (console) device, not a slave one"
     ]
 
@@ -113,5 +113,10 @@ def test_the_example_driver_refuses_the_slave_role_in_one_line(example_driver, t
 def test_an_unknown_device_on_the_command_line_is_one_line(tmp_path):
     r, _ = _console(tmp_path, "phantom", "")
     assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
+    lines = _errors(r.stderr)
     assert len(lines) == 1 and "unknown device 'phantom'" in lines[0] and "sim" in lines[0]
+
+
+def _errors(stderr: str) -> list[str]:
+    """stderr without the --insecure warning these runs print first."""
+    return [ln for ln in stderr.strip().splitlines() if "WARNING: --insecure" not in ln]

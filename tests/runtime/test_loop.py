@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common import wire
+from common import auth, wire
 from common.messages import MasterSample
 from common.messages import OperatingState as S
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
+from sim.lockstep import ephemeral_keys
 from sim.scenario import build_console, build_slave, load_config
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SL
@@ -32,13 +33,19 @@ class Pair:
         self.cfg = load_config("table1", [f"duration_s={duration_s}", *overrides])
         self.n = int(round(duration_s / DT))
         self.tc, self.ts = InProcessTransport.pair("console", "slave", 1)
+        self.keys = ephemeral_keys()
         self.console, mdev = build_console(self.cfg)
         self.slave, sdev = build_slave(self.cfg)
-        self.cl = StationLoop(CONSOLE, self.console, mdev, self.tc, self.n, wire_offset_s=OFFSET)
-        self.sl = StationLoop(SLAVE, self.slave, sdev, self.ts, self.n, wire_offset_s=OFFSET)
+        self.cl = self.console_loop(self.console, mdev)
+        self.sl = StationLoop(SLAVE, self.slave, sdev, self.ts, self.n, wire_offset_s=OFFSET,
+                              key=self.keys["slave"], peer_key=self.keys["console"])  # fmt: skip
         self.i = 0
         self.warnings: list[str] = []
         self.sl.warn = self.cl.warn = self.warnings.append
+
+    def console_loop(self, console, mdev) -> StationLoop:
+        return StationLoop(CONSOLE, console, mdev, self.tc, self.n, wire_offset_s=OFFSET,
+                           key=self.keys["console"], peer_key=self.keys["slave"])  # fmt: skip
 
     def t_wire(self, i: int | None = None) -> float:
         return (self.i if i is None else i) * DT + OFFSET
@@ -62,32 +69,48 @@ class Pair:
 
 def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0),
             station: int = 1, state: int = int(S.ENGAGED), version: int = wire.SCHEMA_VERSION,
-            kind: int = int(wire.Kind.MASTER), magic: bytes = wire.MAGIC) -> bytes:  # fmt: skip
-    """A master sample's wire bytes packed by hand (docs/protocol.md), any field settable."""
-    return wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, *x, *v, *a)
+            kind: int = int(wire.Kind.MASTER), magic: bytes = wire.MAGIC, epoch: int = 0,
+            key: auth.SenderKey | None = None) -> bytes:  # fmt: skip
+    """A master sample's wire bytes packed by hand (docs/protocol.md), any field settable, signed
+    with `key` (a sender with the right key whose content is wrong: a glitch, not a forgery)."""
+    body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, *x, *v, *a,
+                            bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
+    return body + (key.tag(body) if key is not None else bytes(auth.TAG_SIZE))
 
 
 def _last_seq(p: Pair) -> int:
-    return p.sl.seq.last
+    return p.sl.filter.last
 
 
-# each: reason, payload builder from (last accepted seq, wire time now)
+# each: reason -> payload from (the pair, the last accepted seq, wire time now); signed with the
+# console's key unless the case is about the tag
+def _m(p: Pair, seq: int, t: float, **kw) -> bytes:
+    kw.setdefault("epoch", p.cl.wire_epoch)
+    kw.setdefault("key", p.keys["console"])
+    return _master(seq, t, **kw)
+
+
 CASES = {
-    "length": lambda s, t: _master(s + 1, t)[:-1],
-    "magic": lambda s, t: _master(s + 1, t, magic=b"XXXX"),
-    "version": lambda s, t: _master(s + 1, t, version=wire.SCHEMA_VERSION + 1),
-    "kind": lambda s, t: _master(s + 1, t, kind=int(wire.Kind.SLAVE)),
-    "station": lambda s, t: _master(s + 1, t, station=7),
-    "state": lambda s, t: _master(s + 1, t, state=9),
-    "seq": lambda s, t: _master(0, t),
-    "time": lambda s, t: _master(s + 1, float("nan")),
-    "nonfinite": lambda s, t: _master(s + 1, t, x=(float("nan"), 0.0, 0.0)),
-    "position": lambda s, t: _master(s + 1, t, x=(2.0, 0.0, 0.0)),
-    "velocity": lambda s, t: _master(s + 1, t, v=(0.0, 10.0, 0.0)),
-    "acceleration": lambda s, t: _master(s + 1, t, a=(0.0, 0.0, 2000.0)),
-    "duplicate": lambda s, t: _master(s, t),
-    "out_of_order": lambda s, t: _master(s - 1, t),
-    "stale": lambda s, t: _master(s + 1, t - 1.0),  # sent 1 s before now: far beyond 50 ms
+    "length": lambda p, s, t: _m(p, s + 1, t)[:-1],
+    "magic": lambda p, s, t: _m(p, s + 1, t, magic=b"XXXX"),
+    "version": lambda p, s, t: _m(p, s + 1, t, version=wire.SCHEMA_VERSION + 1),
+    "mac": lambda p, s, t: _m(p, s + 1, t, key=p.keys["slave"]),  # another sender's key
+    "kind": lambda p, s, t: _m(p, s + 1, t, kind=int(wire.Kind.SLAVE)),
+    "station": lambda p, s, t: _m(p, s + 1, t, station=7),
+    "state": lambda p, s, t: _m(p, s + 1, t, state=9),
+    "seq": lambda p, s, t: _m(p, 0, t),
+    "time": lambda p, s, t: _m(p, s + 1, float("nan")),
+    "epoch": lambda p, s, t: _m(p, s + 1, t, epoch=0),
+    "nonfinite": lambda p, s, t: _m(p, s + 1, t, x=(float("nan"), 0.0, 0.0)),
+    "position": lambda p, s, t: _m(p, s + 1, t, x=(2.0, 0.0, 0.0)),
+    "velocity": lambda p, s, t: _m(p, s + 1, t, v=(0.0, 10.0, 0.0)),
+    "acceleration": lambda p, s, t: _m(p, s + 1, t, a=(0.0, 0.0, 2000.0)),
+    "new_epoch": lambda p, s, t: _m(p, s + 1, t, epoch=p.cl.wire_epoch ^ 1),
+    "duplicate": lambda p, s, t: _m(p, s, t),
+    "out_of_order": lambda p, s, t: _m(p, s - 1, t),
+    "seq_jump": lambda p, s, t: _m(p, s + 10**6, t),
+    "clock": lambda p, s, t: _m(p, s + 1, t + 1.0),  # stamped 1 s in the receiver's future
+    "stale": lambda p, s, t: _m(p, s + 1, t - 1.0),  # sent 1 s before now: far beyond 50 ms
 }
 
 
@@ -100,7 +123,7 @@ def test_a_bad_master_sample_is_rejected_by_its_reason_and_never_reaches_the_sla
 
     def inject(pp: Pair) -> None:
         if pp.i == k:  # replaces the genuine sample delivered this tick (latest value wins)
-            pp.ts.sample_in.put(CASES[reason](_last_seq(pp), pp.t_wire()), pp.t_wire())
+            pp.ts.sample_in.put(CASES[reason](pp, _last_seq(pp), pp.t_wire()), pp.t_wire())
 
     p.run_to(0.5 + 3 * DT, inject)
     assert p.sl.counters.rejected[reason] == 1
@@ -118,10 +141,11 @@ def test_a_bad_slave_force_is_rejected_by_the_console():
 
     def inject(pp: Pair) -> None:
         if pp.i == k:
-            s = pp.cl.seq.last + 1
-            buf = wire.SLAVE.pack(wire.MAGIC, wire.SCHEMA_VERSION, int(wire.Kind.SLAVE), 2,
-                                  int(S.ENGAGED), s, pp.t_wire(), 100.0, *[0.0] * 8)  # fmt: skip
-            pp.tc.sample_in.put(buf, pp.t_wire())
+            s = pp.cl.filter.last + 1
+            body = wire.SLAVE.pack(wire.MAGIC, wire.SCHEMA_VERSION, int(wire.Kind.SLAVE), 2,
+                                   int(S.ENGAGED), s, pp.t_wire(), pp.sl.wire_epoch, 100.0,
+                                   *[0.0] * 8, bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
+            pp.tc.sample_in.put(body + pp.keys["slave"].tag(body), pp.t_wire())
 
     p.run_to(0.5 + 2 * DT, inject)
     assert p.cl.counters.rejected["force"] == 1
@@ -133,7 +157,8 @@ def test_the_wire_codec_round_trips_the_stations_samples():
     p.run_to(0.1)
     got = p.ts.sample_in._latest
     assert got is not None
-    m = wire.decode_master(got[0], 1)
+    m = wire.decode_master(got[0], 1, key=p.keys["console"])  # the tag verifies
+    assert wire.epoch_of(got[0]) == p.cl.wire_epoch
     assert m.t_send == pytest.approx((p.i - 2) * DT + OFFSET, abs=1e-12)  # sent a tick before
     assert isinstance(m, MasterSample) and m.state == S.ENGAGED
 
@@ -176,7 +201,7 @@ def test_link_loss_pauses_the_slave_at_the_timeout_and_only_an_explicit_reengage
     assert np.abs(np.diff(target, axis=0)).max() < 1e-3  # no reference step above 1 mm
 
 
-def test_liveliness_loss_pauses_at_once_and_a_restarted_console_is_accepted_from_seq_1():
+def test_liveliness_loss_pauses_at_once_and_a_restarted_console_is_taken_once_confirmed():
     p = Pair(4.0)
     p.run_to(1.0)
     p.ts.peer_alive = False  # the console was killed: its token went, nothing more arrives
@@ -185,14 +210,36 @@ def test_liveliness_loss_pauses_at_once_and_a_restarted_console_is_accepted_from
     p.run_to(1.0 + DT)
     # PAUSED on that very tick, though a sample sent before the kill arrived in it
     assert p.slave_col("state")[k] == S.PAUSED and p.sl.peer_losses == 1
-    # a new console process on the same link: its own station and device, seq from 1
+    # a new console process on the same link: its own station, device and wire epoch, seq from 1
     p.console, mdev = build_console(p.cfg)
-    p.cl = StationLoop(CONSOLE, p.console, mdev, p.tc, p.n, wire_offset_s=OFFSET)
+    p.cl = p.console_loop(p.console, mdev)
     p.tc.cut = False
-    p.run_to(1.2)  # its samples (seq 1, 2, ...) arrive before its token does: refused
-    assert p.sl.counters.rejected["out_of_order"] > 0
-    accepted = p.sl.counters.accepted
-    p.ts.peer_alive = True  # its token appears: the filters start over
+    p.ts.peer_alive = True  # its token appears
     p.run_to(1.5)
-    assert p.sl.counters.accepted - accepted == pytest.approx(0.3 / DT, abs=2)
-    assert p.slave.state == S.PAUSED  # still needs an explicit re-engage
+    confirm = p.slave.safety.link_confirm
+    # its first samples are a new stream: refused until `confirm` consecutive ones agree, then taken
+    assert p.sl.counters.rejected["new_epoch"] == confirm - 1
+    assert p.sl.filter.adopted == 1 and p.sl.filter.epoch == p.cl.wire_epoch
+    assert p.slave_col("master_age")[-1] == 0.0  # following the new console's samples
+    assert p.slave.state == S.PAUSED  # but it needs an explicit re-engage
+
+
+def test_a_replay_of_the_previous_console_after_a_restart_is_rejected():
+    p = Pair(3.0)
+    p.run_to(1.0)
+    old = p.ts.sample_in._latest[0]  # a genuine sample of the first console
+    p.console, mdev = build_console(p.cfg)
+    p.cl = p.console_loop(p.console, mdev)  # restarted: new epoch
+    p.run_to(1.2)
+    assert p.sl.filter.epoch == p.cl.wire_epoch
+    before = p.sl.counters.accepted
+    k = p.i
+
+    def replay(pp: Pair) -> None:
+        if pp.i == k:  # in place of the genuine sample of tick k
+            pp.ts.sample_in.put(old, pp.t_wire())
+
+    p.run_to(1.2 + 2 * DT, replay)
+    assert p.sl.counters.rejected["replay"] == 1
+    assert p.sl.counters.accepted == before + 1  # only the genuine sample of the next tick
+    assert p.slave_col("master_age")[k] == pytest.approx(DT)
