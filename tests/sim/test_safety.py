@@ -1,7 +1,7 @@
 """Safety of the stations in lockstep: link loss, clutch, re-engage, garbage input, stiff/fast heart.
 
-A fault-injection loop drives the very station classes the processes run, with an in-process link
-that can be cut in either direction.
+A fault-injection loop drives the very station loop (runtime.StationLoop) and station classes the
+processes run, over the in-process transport, cut in either direction on demand.
 """
 
 from __future__ import annotations
@@ -13,13 +13,33 @@ import pytest
 
 from common.devices import Reading
 from common.messages import OperatingState as S
+from console.role import CONSOLE
 from console.station import LAYOUT as CL
-from sim.lockstep import InProcessLink
+from runtime.loop import StationLoop
+from runtime.transport import InProcessTransport
+from sim.lockstep import WIRE_OFFSET_S, ephemeral_keys
 from sim.scenario import build_console, build_slave, load_config
+from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SL
 
 pytestmark = pytest.mark.slow
 DT = 1e-3
+
+
+class _Glitching:
+    """The slave device with its force sensor reading NaN at one instant (a glitch)."""
+
+    def __init__(self, device, t_bad: float | None) -> None:
+        self.device, self.t_bad = device, t_bad
+
+    def read(self) -> Reading:
+        r = self.device.read()
+        if self.t_bad is not None and abs(r.t - self.t_bad) < DT / 2:
+            r = Reading(r.t, r.q, r.v, np.array([np.nan, 0.0]))
+        return r
+
+    def write(self, tau: np.ndarray) -> None:
+        self.device.write(tau)
 
 
 def run_faults(
@@ -29,34 +49,40 @@ def run_faults(
     cut_to_console=None,
     events: dict[float, Callable] | None = None,
     corrupt_slave_at: float | None = None,
+    device_events: dict[float, Callable] | None = None,
 ):
-    """Lockstep run; cut_*: (t0, t1) during which messages in that direction are dropped."""
+    """Lockstep run of the two station loops (runtime.StationLoop over the in-process transport,
+    as sim.lockstep runs them); cut_*: (t0, t1) during which what that side publishes is dropped;
+    events: {t: f(console, slave)}; device_events: {t: f(master device, slave device)}."""
     cfg = load_config("table1", [f"duration_s={duration}", *overrides])
     console, mdev = build_console(cfg)
     slave, sdev = build_slave(cfg)
-    to_s, to_c = InProcessLink(1), InProcessLink(1)
+    keys = ephemeral_keys()
+    tc, ts = InProcessTransport.pair("console", "slave", 1)
     n = int(round(duration / DT))
-    c_tab, s_tab = np.empty((n, CL.width)), np.empty((n, SL.width))
+    cl = StationLoop(CONSOLE, console, mdev, tc, n, wire_offset_s=WIRE_OFFSET_S,
+                     key=keys["console"], peer_key=keys["slave"])  # fmt: skip
+    sl = StationLoop(SLAVE, slave, _Glitching(sdev, corrupt_slave_at), ts, n,
+                     wire_offset_s=WIRE_OFFSET_S, key=keys["slave"],
+                     peer_key=keys["console"])  # fmt: skip
     truth = np.empty(n)
     pending = dict(sorted((events or {}).items()))
+    pending_dev = dict(sorted((device_events or {}).items()))
     for i in range(n):
         t = i * DT
         for te in [te for te in pending if te <= t]:
             pending.pop(te)(console, slave)
-        rm, rs = mdev.read(), sdev.read()
-        if corrupt_slave_at is not None and abs(t - corrupt_slave_at) < DT / 2:
-            rs = Reading(rs.t, rs.q, rs.v, np.array([np.nan, 0.0]))
-        tau_m, ms, row_m = console.step(t, rm, to_c.receive(i))
-        tau_s, ss, row_s = slave.step(t, rs, to_s.receive(i))
-        if not (cut_to_slave and cut_to_slave[0] <= t < cut_to_slave[1]):
-            to_s.send(i, ms)
-        if not (cut_to_console and cut_to_console[0] <= t < cut_to_console[1]):
-            to_c.send(i, ss)
-        c_tab[i], s_tab[i] = row_m, row_s
+        for te in [te for te in pending_dev if te <= t]:
+            pending_dev.pop(te)(mdev, sdev)
+        tc.cut = bool(cut_to_slave and cut_to_slave[0] <= t < cut_to_slave[1])
+        ts.cut = bool(cut_to_console and cut_to_console[0] <= t < cut_to_console[1])
+        tc.deliver(i, t + WIRE_OFFSET_S)
+        ts.deliver(i, t + WIRE_OFFSET_S)
+        tau_m, tau_s = cl.sense(i, t), sl.sense(i, t)
         truth[i] = sdev.contact_force()[0]
-        mdev.write(tau_m)
-        sdev.write(tau_s)
-    return cfg, console, slave, c_tab, s_tab, truth
+        cl.actuate(tau_m)
+        sl.actuate(tau_s)
+    return cfg, console, slave, cl.table, sl.table, truth
 
 
 def _first(mask: np.ndarray) -> int:
@@ -208,35 +234,24 @@ def test_hand_presence_sensor_pauses_following_and_blocks_engage_until_the_hand_
     console stops following at once, the slave holds its reference (compliant), the reflection
     ramps out; engage() is refused while the hand is away; with the hand back it re-engages and
     the slave re-indexes (no reference step)."""
-    cfg = load_config("table1", ["duration_s=22"])
-    console, mdev = build_console(cfg)
-    slave, sdev = build_slave(cfg)
-    to_s, to_c = InProcessLink(1), InProcessLink(1)
-    n = int(round(cfg.duration_s / DT))
-    c_tab, s_tab = np.empty((n, CL.width)), np.empty((n, SL.width))
-    refused = None
-    for i in range(n):
-        t = i * DT
-        if abs(t - 15.0) < DT / 2:
-            mdev.hand_present = False
-        if abs(t - 17.0) < DT / 2:
-            console.engage()  # the surgeon presses engage without holding the stylus
-            refused = console.state
-        if abs(t - 19.0) < DT / 2:
-            mdev.hand_present = True
-        if abs(t - 19.5) < DT / 2:
-            console.engage()
-        tau_m, ms, c_tab[i] = console.step(t, mdev.read(), to_c.receive(i))
-        tau_s, ss, s_tab[i] = slave.step(t, sdev.read(), to_s.receive(i))
-        to_s.send(i, ms)
-        to_c.send(i, ss)
-        mdev.write(tau_m)
-        sdev.write(tau_s)
+    refused = []
+
+    def engage_without_hand(c, s) -> None:
+        c.engage()  # the surgeon presses engage without holding the stylus
+        refused.append(c.state)
+
+    def hand(present: bool):
+        return lambda m, s: setattr(m, "hand_present", present)
+
+    _, console, _, c_tab, s_tab, _ = run_faults(
+        [], 22.0, events={17.0: engage_without_hand, 19.5: lambda c, s: c.engage()},
+        device_events={15.0: hand(False), 19.0: hand(True)},
+    )  # fmt: skip
     tc, cs = CL.get(c_tab, "t")[:, 0], CL.get(c_tab, "state")[:, 0]
     ss_, target = SL.get(s_tab, "state")[:, 0], SL.get(s_tab, "kp_x_m")
     assert np.all(cs[(tc > 14.0) & (tc < 15.0)] == S.ENGAGED)
     assert np.all(cs[(tc >= 15.0) & (tc < 19.5)] == S.PAUSED)  # at once, and engage refused
-    assert refused == S.PAUSED and console.presence_pauses == 1
+    assert refused == [S.PAUSED] and console.presence_pauses == 1
     assert np.all(ss_[(tc > 15.01) & (tc < 19.5)] == S.PAUSED)  # the slave holds
     assert np.ptp(target[(tc > 15.01) & (tc < 19.5)], axis=0).max() < 1e-9
     refl = CL.get(c_tab, "reflection")[:, 0]
