@@ -115,8 +115,9 @@ MASTER_LAB = LabDevice(
     encoder_step_rad=tuple(MASTER_TIP_RESOLUTION_M / lever for lever in MASTER_LEVERS_M),
     armature=tuple(2.0 * MASTER_ROTOR_KGM2 * r * r for r in MASTER_RATIOS),
     # ASSUMPTION: PHANToM joint friction of the order of its backdrive friction (~0.04 N at the
-    # tip, from memory) times a 0.2 m lever.
-    friction=StribeckConfig(coulomb=0.004, static=0.008, viscous=0.002),
+    # tip, from memory) times a 0.2 m lever. v_eps: the smoothed sign's slope F_s / v_eps is an
+    # explicit damper; h F_s / v_eps < I_min (6.5e-4 kg m^2, the elbow) keeps it stable at 4 kHz.
+    friction=StribeckConfig(coulomb=0.004, static=0.008, viscous=0.002, v_eps=0.005),
 )
 SLAVE_LAB = LabDevice(
     encoder_step_rad=(2 * math.pi / SLAVE_COUNTS_PER_REV,) * 2,

@@ -239,6 +239,21 @@ def test_stribeck_is_not_in_the_span_of_the_regressor_friction_columns():
     assert np.max(np.abs(A @ coef - y)) > 0.1 * (f.static - f.coulomb)
 
 
+def test_smoothed_friction_is_a_stable_explicit_damper_at_the_substep():
+    """Near v = 0 the smoothed sign is a damper of slope F_s / v_eps + b, applied explicitly
+    (qfrc_applied); h lambda_max(M^-1) slope < 2 is the explicit-Euler bound, kept with margin."""
+    cfg = _lab()
+    for build in (build_console, build_slave):
+        _, dev = build(cfg)
+        p = dev.plant
+        M = np.zeros((p.model.nv, p.model.nv))
+        mujoco.mj_fullM(p.model, p.data, M)
+        f = p.lab.friction
+        slope = f.static / f.v_eps + f.viscous
+        lam = np.linalg.eigvalsh(np.linalg.inv(M[: p.n, : p.n])).max()
+        assert p.model.opt.timestep * lam * slope < 1.5
+
+
 def test_plant_applies_stribeck_friction():
     _, dev = build_slave(_lab("slave.plant.disturbance=0.0"))
     p = dev.plant
