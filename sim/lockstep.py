@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import secrets
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -28,8 +26,6 @@ from runtime.transport import InProcessTransport
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
-
-T = TypeVar("T")
 
 TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
 WIRE_OFFSET_S = 1.0  # [s] simulated time 0 is 1 s on the wire (send times must be > 0)
@@ -42,23 +38,6 @@ def ephemeral_keys() -> dict[str, auth.SenderKey]:
     return {
         r: auth.SenderKey(auth.sender_key(session_key, SESSION, r)) for r in ("console", "slave")
     }
-
-
-class InProcessLink(Generic[T]):
-    """Delivers each message `delay` ticks after it was sent; the receiver sees only the newest."""
-
-    def __init__(self, delay_ticks: int) -> None:
-        self.delay = max(1, int(delay_ticks))
-        self._queue: deque[tuple[int, T]] = deque()
-
-    def send(self, tick: int, msg: T) -> None:
-        self._queue.append((tick + self.delay, msg))
-
-    def receive(self, tick: int) -> T | None:
-        latest = None
-        while self._queue and self._queue[0][0] <= tick:
-            latest = self._queue.popleft()[1]
-        return latest
 
 
 @dataclass

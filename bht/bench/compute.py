@@ -84,35 +84,57 @@ def sim_models(calls: int, runs: int, progress: Progress = None) -> dict:
 
 
 # ---- 1. control step per station ---------------------------------------------------------------
+class _TimedStep:
+    """A station whose step() records its own duration (perf_counter) into `times`."""
+
+    def __init__(self, station: Any, times: np.ndarray) -> None:
+        self._station, self._times, self._i = station, times, 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._station, name)
+
+    def step(self, t: float, reading: Any, sample: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self._station.step(t, reading, sample)
+        self._times[self._i] = time.perf_counter() - t0
+        self._i += 1
+        return out
+
+
 def station_steps(duration_s: float, runs: int, progress: Progress = None) -> dict:
-    """p50/p99 [µs] of each station's step within lockstep table1 runs of duration_s."""
-    from sim.lockstep import InProcessLink
+    """p50/p99 [µs] of each station's step within lockstep table1 runs of duration_s (the step
+    alone, timed inside the lockstep runner's two StationLoops: codec and filters left out)."""
+    from console.role import CONSOLE
+    from runtime.loop import StationLoop
+    from runtime.transport import InProcessTransport
+    from sim.lockstep import WIRE_OFFSET_S, ephemeral_keys
     from sim.scenario import build_console, build_slave, load_config
+    from slave_station.role import SLAVE
 
     cfg = load_config("table1", [f"duration_s={duration_s}"])
     n = int(round(cfg.duration_s / cfg.dt))
     skip = min(1000, n // 10)  # the first second: caches and allocator warm up
     per_run: dict[str, list[dict[str, float]]] = {"console": [], "slave": []}
-    clock = time.perf_counter
     for r in range(runs):
         _say(progress, f"control step: run {r + 1}/{runs} ({duration_s:g} s of table1)")
         console, mdev = build_console(cfg)
         slave, sdev = build_slave(cfg)
-        to_s, to_c = InProcessLink(1), InProcessLink(1)
         tc, ts = np.empty(n), np.empty(n)
+        keys = ephemeral_keys()
+        to_c, to_s = InProcessTransport.pair("console", "slave", 1)
+        cl = StationLoop(CONSOLE, _TimedStep(console, tc), mdev, to_c, n,
+                         wire_offset_s=WIRE_OFFSET_S, key=keys["console"],
+                         peer_key=keys["slave"])  # fmt: skip
+        sl = StationLoop(SLAVE, _TimedStep(slave, ts), sdev, to_s, n,
+                         wire_offset_s=WIRE_OFFSET_S, key=keys["slave"],
+                         peer_key=keys["console"])  # fmt: skip
         for i in range(n):
             t = i * cfg.dt
-            rm, rs = mdev.read(), sdev.read()
-            t0 = clock()
-            tau_m, ms, _ = console.step(t, rm, to_c.receive(i))
-            t1 = clock()
-            tau_s, ss, _ = slave.step(t, rs, to_s.receive(i))
-            t2 = clock()
-            tc[i], ts[i] = t1 - t0, t2 - t1
-            to_s.send(i, ms)
-            to_c.send(i, ss)
-            mdev.write(tau_m)
-            sdev.write(tau_s)
+            to_c.deliver(i, t + WIRE_OFFSET_S)
+            to_s.deliver(i, t + WIRE_OFFSET_S)
+            tau_m, tau_s = cl.sense(i, t), sl.sense(i, t)
+            cl.actuate(tau_m)
+            sl.actuate(tau_s)
         per_run["console"].append(percentiles_us(tc[skip:]))
         per_run["slave"].append(percentiles_us(ts[skip:]))
     target = 150.0
