@@ -3,6 +3,7 @@ what they must be independently of the code (1 kHz for the run's length, sizes f
 time), and a clean stop on Ctrl-C (no station or logger left, temp folders removed)."""
 
 import _thread
+import signal
 import tempfile
 import threading
 import time
@@ -103,6 +104,9 @@ def test_per_tick_cost_is_positive_and_ordered(result, role):
 def test_ctrl_c_stops_the_stations_and_cleans_up():
     before = _bench_dirs()
     duration_s = 30.0
+    # Python's own Ctrl-C handler, even when this process was started with SIGINT ignored (a
+    # background job of a shell without job control), where interrupt_main would do nothing
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(4.0, _thread.interrupt_main)
     timer.start()
     t0 = time.monotonic()
@@ -111,6 +115,7 @@ def test_ctrl_c_stops_the_stations_and_cleans_up():
             loop.run_loop(duration_s=duration_s, runs=1)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, old)
     assert time.monotonic() - t0 < duration_s  # stopped, not run to its end
     assert not _live_children()
     assert _bench_dirs() <= before

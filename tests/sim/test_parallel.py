@@ -62,9 +62,12 @@ def test_ctrl_c_stops_both_processes_quietly(tmp_path):
 
     cmd = [sys.executable, "-m", "bht.cli", "experiment", "table1", "--parallel", "--no-progress"]
     cmd += ["--out", str(tmp_path / "x"), "--no-plots", "--no-rrd"]
+    # SIGINT back to its default in the child, as from a terminal, even if this test runs with it
+    # ignored (a background job of a shell without job control)
     p = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
-    )
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     time.sleep(4.0)  # inside the 40 s run
     os_children = psutil.Process(p.pid).children(recursive=True)
     assert os_children, "the slave side runs in a child process"
