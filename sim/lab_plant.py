@@ -30,7 +30,20 @@ from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER
 
 
-class LabMaster(SimMaster):
+class _StribeckJoints:
+    """The lab plants' joint torque: the command, Stribeck friction of `self.lab.friction` (in place
+    of the ideal plant's viscous + Coulomb) and the bounded disturbance."""
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        f, qfrc = self.lab.friction, []
+        self._ctrl_n[:] = tau
+        dist = self.dist.values(self.t)
+        for v, dq in zip(self._qvel_n.tolist(), dist, strict=True):
+            qfrc.append(-stribeck(v, f) + dq)
+        self._qfrc_n[:] = qfrc
+
+
+class LabMaster(_StribeckJoints, SimMaster):
     """The master plant with a compliant grip: the 0.55 kg hand moves on world x/y/z slides and
     pulls the stylus through f_grip = k (p_hand - p_handle) + c (v_hand - v_handle).
 
@@ -59,15 +72,7 @@ class LabMaster(SimMaster):
         hand = spec.worldbody.add_body(name=self.HAND, pos=at)
         for name, axis in zip(self.HAND_JOINTS, np.eye(3), strict=True):
             hand.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis)
-        hand.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[0.02, 0, 0],
-            contype=0,
-            conaffinity=0,
-            rgba=[0.9, 0.75, 0.6, 0.6],
-            mass=hand_mass,
-        )
-        hand.add_site(name=self.GRIP_SITE, pos=[0, 0, 0])
+        self._dress_hand(hand, hand_mass)
 
     def hand(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and velocity of the hand (3,), (3,)."""
@@ -82,13 +87,6 @@ class LabMaster(SimMaster):
     def _update_force(self) -> None:
         if hasattr(self, "_hand_q"):  # SimMaster's constructor calls this before the hand exists
             self._f_sur = self._grip_force()
-
-    def _apply_torque(self, tau: np.ndarray) -> None:
-        f, qfrc = self.lab.friction, []
-        self._ctrl_n[:] = tau
-        for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True):
-            qfrc.append(-stribeck(v, f) + dq)
-        self._qfrc_n[:] = qfrc
 
     def write(self, tau: np.ndarray) -> None:
         ph, vh = self.hand()
@@ -107,20 +105,13 @@ class LabMaster(SimMaster):
         self._update_force()
 
 
-class LabSlave(SimSlave):
+class LabSlave(_StribeckJoints, SimSlave):
     """The slave plant with substeps and Stribeck friction; the heart stage and the tissue force
     are updated every substep."""
 
     def __init__(self, *args, lab: LabDevice, **kwargs) -> None:
         self.lab = lab
         super().__init__(*args, **kwargs)
-
-    def _apply_torque(self, tau: np.ndarray) -> None:
-        f, qfrc = self.lab.friction, []
-        self._ctrl_n[:] = tau
-        for v, dq in zip(self._qvel_n.tolist(), self.dist.values(self.t), strict=True):
-            qfrc.append(-stribeck(v, f) + dq)
-        self._qfrc_n[:] = qfrc
 
     def write(self, tau: np.ndarray) -> None:
         h = self.dt / self.substeps

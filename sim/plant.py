@@ -149,6 +149,16 @@ class SimMaster(_Plant):
     def _add_hand(self, spec: mujoco.MjSpec, hand_mass: float) -> None:
         """The hand body welded to the stylus, with the grip force sensor on it."""
         hand = spec.body("stylus").add_body(name=self.HAND, pos=[0, 0, 0])
+        self._dress_hand(hand, hand_mass)
+        spec.add_sensor(
+            name=self.GRIP_SENSOR,
+            type=mujoco.mjtSensor.mjSENS_FORCE,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=self.GRIP_SITE,
+        )
+
+    def _dress_hand(self, hand, hand_mass: float) -> None:  # type: ignore[no-untyped-def]
+        """The hand body's massive, contact-free sphere and its grip site (both plants)."""
         hand.add_geom(
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
             size=[0.02, 0, 0],
@@ -158,12 +168,6 @@ class SimMaster(_Plant):
             mass=hand_mass,
         )
         hand.add_site(name=self.GRIP_SITE, pos=[0, 0, 0])
-        spec.add_sensor(
-            name=self.GRIP_SENSOR,
-            type=mujoco.mjtSensor.mjSENS_FORCE,
-            objtype=mujoco.mjtObj.mjOBJ_SITE,
-            objname=self.GRIP_SITE,
-        )
 
     @property
     def hold_window(self) -> tuple[float, float] | None:

@@ -27,6 +27,18 @@ def free_ports(n: int) -> list[int]:
     return ports
 
 
+def listener_config(ports) -> dict:
+    """A plain Zenoh peer's config (no listen, scouting off) that connects to the stations on
+    `ports`: the outsider's view the protocol tests take."""
+    return {
+        "mode": "peer",
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports]},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+    }
+
+
 def bht(*args: str, **kw) -> subprocess.Popen:
     """`python -m bht.cli ARGS` as a child process (stdout/stderr to pipes unless given)."""
     kw.setdefault("stdout", subprocess.PIPE)

@@ -31,7 +31,7 @@ import zenoh
 
 from console.station import LAYOUT as CL
 
-from .conftest import REPO, bht, free_ports, has_display_tools
+from .conftest import REPO, bht, free_ports, has_display_tools, listener_config
 
 pytestmark = pytest.mark.slow
 DURATION = 15.0  # table1's surgeon starts holding at ~11.8 s
@@ -44,13 +44,7 @@ class ThirdParty:
     HEADER = "<4sBBHB7xQdQ"  # schema 2: ... seq, t_send, epoch
 
     def __init__(self, ports: tuple[int, int]) -> None:
-        conf = {
-            "mode": "peer",
-            "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports]},
-            "listen": {"endpoints": []},
-            "scouting": {"multicast": {"enabled": False}},
-            "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
-        }
+        conf = listener_config(ports)
         self.raw: dict[str, list[bytes]] = {"measured_cp": [], "measured_cf": []}
         self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
         self.subs = [

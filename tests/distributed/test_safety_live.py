@@ -16,7 +16,7 @@ from bht.keys import write_key_file
 from common.messages import OperatingState as S
 from slave_station.station import LAYOUT as SL
 
-from .conftest import bht, free_ports
+from .conftest import bht, free_ports, listener_config
 from .test_signals import Lines
 
 pytestmark = pytest.mark.slow
@@ -173,13 +173,7 @@ class Recorder:
     def __init__(self, session: str, ports) -> None:
         import zenoh
 
-        conf = {
-            "mode": "peer",
-            "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports]},
-            "listen": {"endpoints": []},
-            "scouting": {"multicast": {"enabled": False}},
-            "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
-        }
+        conf = listener_config(ports)
         self.key = f"bht/{session}/console/measured_cp"
         self.got: list[bytes] = []
         self.z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
