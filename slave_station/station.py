@@ -131,7 +131,10 @@ class SlaveStation:
         else:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
-        self.ctrl_state, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
+        new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
+        if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+            return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
+        self.ctrl_state = new_ctrl
         tau = saturate_torque(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)

@@ -3,7 +3,7 @@ never outputs a non-finite or over-limit torque, and any non-finite input ends i
 torque (which only reset() leaves)."""
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from common.config import PRESETS
@@ -54,6 +54,10 @@ def _check(station, tau, inputs_finite):
     state=st.sampled_from(list(OperatingState)),
     seq=st.integers(0, 2**32),
 )
+# found by this test: an infinite master position reached the adaptation memory (beta_hat NaN),
+# since the slave committed BRAIC's new state before checking it (the console checked first)
+@example(q=np.zeros(2), v=np.zeros(2), f=np.zeros(2), mx=np.array([0.0, np.inf, 0.0]),
+         state=OperatingState.ENGAGED, seq=0)  # fmt: skip
 def test_slave_step_is_total(q, v, f, mx, state, seq):
     s = new_slave()
     master = MasterSample(seq, 0.0, state, mx, np.zeros(3), np.zeros(3))
