@@ -240,7 +240,7 @@ class ConsoleStation:
     def _telemetry(self, t, x, xd, f_sur, eps, tau, fresh) -> None:
         """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices).
 
-        tests/stations/test_telemetry_rows.py checks that each field holds what it names.
+        tests/console/test_station.py checks that each field holds what it names.
         """
         kf_f = self.cfg.scaling.k_f  # k_f f_env as measured, before the ramp
         f_env = self.f_env.tolist()

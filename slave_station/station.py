@@ -218,7 +218,7 @@ class SlaveStation:
     def _telemetry(self, t, x, xd, ref_x, f_env, eps, tau, fresh) -> np.ndarray:
         """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices).
 
-        tests/stations/test_telemetry_rows.py checks that each field holds what it names.
+        tests/slave_station/test_station.py checks that each field holds what it names.
         """
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
         row = self.row
