@@ -8,6 +8,10 @@ from collections.abc import Callable, Sequence
 
 from bht.cliutil import Command, OneLineParser, report_errors
 
+# each command's module is imported when the parser is built or the command is chosen, and the
+# experiment's only when it runs: `bht --help` and a mistyped argument answer at once, without
+# loading MuJoCo, Pinocchio, Zenoh or Rerun first.
+
 
 def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Command]]]:
     from bht import certs, tune

@@ -36,14 +36,19 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from bht.cliutil import write_line
 from bht.configio import add_override_argument, check_duration
 from bht.keys import write_key_file
 from bht.paths import output_dir
 from bht.procs import free_ports, rerun_exe
-from common.errors import BhtError
-from runtime.zenoh_transport import ROUTER_DEFAULT
+from common.errors import BhtError, ConfigError
+from runtime.realtime import raise_thread_priority, tune_process_for_realtime
+from runtime.zenoh_transport import ROUTER_DEFAULT, open_session, zenoh_message
+
+# sim (MuJoCo, Pinocchio) is imported in the functions that run or score a scenario: `bht router`
+# lives in this module too and starts without them.
 
 ROLES = ("console", "slave")
 LOOP_KEYS = ("cycles", "deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us")
@@ -502,12 +507,6 @@ def run_router(args: argparse.Namespace) -> int:
     from 0.82 to 0.66 ms; the p50 rose by 13-25 % (an RT thread woken by an RT thread of the same
     priority is placed on the other CPU, a costly cross-vCPU wake-up here).
     """
-    import zenoh
-
-    from common.errors import ConfigError
-    from runtime.realtime import raise_thread_priority, tune_process_for_realtime
-    from runtime.zenoh_transport import open_session, zenoh_message
-
     stop = threading.Event()
     got: list[int] = []
 

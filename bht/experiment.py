@@ -20,6 +20,9 @@ from bht.configio import add_override_argument
 from bht.paths import output_dir
 from common.errors import ConfigError
 
+# sim (MuJoCo, Pinocchio), rerun, matplotlib and tqdm are imported where they are used: a bad
+# argument fails at once, and a run without figures, recording or progress never loads them.
+
 
 def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("name", nargs="?", help="scenario name (see --list)")

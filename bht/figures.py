@@ -11,6 +11,8 @@ from slave_station.station import LAYOUT as SL
 
 
 def _plt():
+    # matplotlib is slow to import: only a run that writes figures loads it, with the Agg
+    # backend chosen before pyplot is imported (no display needed)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -114,6 +114,7 @@ def _text(name: str, cfg: Bilateral, result: dict[str, Assessment]) -> str:
 
 
 def plot_bode(cfg: Bilateral, path: Path) -> None:
+    # matplotlib only when a plot is asked for; Agg chosen before pyplot loads (no display)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -37,6 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+# rerun is imported by the functions that log (the logger process, bht experiment's recording):
+# the station process that only fills the ring never loads it.
+
 APP_ID = "beating_heart_teleop"
 TIMELINE = "time"
 AXES = ("x", "y", "z")

@@ -23,6 +23,7 @@ from common import auth
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
+from sim.metrics import compute_metrics
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
@@ -69,8 +70,6 @@ class RunResult:
 
     def metrics(self, realtime_factor: float | None = None) -> dict[str, object]:
         """The run's metrics.json (sim.metrics); realtime_factor: this run's, rounded, if None."""
-        from sim.metrics import compute_metrics
-
         cfg = self.config
         rtf = round(self.realtime_factor, 2) if realtime_factor is None else realtime_factor
         return compute_metrics(

@@ -23,6 +23,9 @@ from typing import Any
 from bht.paths import output_file
 from common.errors import BhtError
 
+# each section's module is imported when the section runs: `bht bench --only SECTION` loads only
+# what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
+
 SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 

@@ -64,14 +64,20 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from bht.procs import free_ports
 from common import wire
 from common.errors import BhtError
 from common.messages import MasterSample, OperatingState
+from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
+
+# zenoh and zmq are imported in the functions of their own path: each child process loads only the
+# library it measures, and the UDP path runs where pyzmq is missing.
 
 PATHS = ("zenoh_peer", "zenoh_router", "udp", "zmq")
 RATE_HZ = 1000
@@ -181,8 +187,6 @@ def _receiver(rec: Recorder, settings: dict | None = None) -> Callable[[list[str
 
 
 def _sender(send: Callable[[bytes], None]) -> Callable[[list[str]], str | None]:
-    from runtime.realtime import Ticker
-
     def handle(words: list[str]) -> str | None:
         if words[0] != "send":
             raise BenchError(f"sender: unknown command {words[0]!r}; valid: send, quit")
@@ -352,8 +356,6 @@ def zenoh_settings(tp) -> dict:
 
 
 def _zenoh_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("eclipse-zenoh")
     except PackageNotFoundError:  # pragma: no cover - zenoh from a source tree
@@ -362,8 +364,6 @@ def _zenoh_version() -> str:
 
 def child_main(args: argparse.Namespace) -> int:
     """Process main of one benchmark end (`--role send|recv --path P`)."""
-    from runtime.realtime import raise_thread_priority, tune_process_for_realtime
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends us (EOF, then SIGTERM)
     tune_process_for_realtime()
     args.rt_policy = raise_thread_priority(RT_PRIORITY)  # before the sockets' threads start
@@ -475,8 +475,6 @@ def _child_argv(role: str, path: str, *extra: str) -> list[str]:
 
 def _start(kids: list[Child], limit_s: float) -> dict[str, tuple[Child, Child]]:
     """Router, then every receiver and sender; returns {path: (sender, receiver)} once all ready."""
-    from bht.procs import free_ports
-
     p_send, p_recv, p_router = free_ports(3)
     ep = "tcp/127.0.0.1:{}".format
     session = f"bench{os.getpid()}"
