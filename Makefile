@@ -23,8 +23,10 @@ sysdeps:
 demo: $(STAMP)
 	$(VENV)/bin/bht demo --out $(OUT)/demo
 
+# in-process tests spread over the cores, then the live (multi-process) ones alone: tests/conftest.py
 test: $(STAMP) sysdeps
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n auto --dist loadgroup -m 'not live'
+	$(VENV)/bin/pytest -q -m live
 
 bench: $(STAMP)
 	mkdir -p $(OUT)
