@@ -184,8 +184,9 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument(
         "--insecure",
         action="store_true",
-        help="run without --key-file: messages are neither authenticated nor checked "
-        "(any process that reaches the session can forge samples); logged as a warning",
+        help="run without --key-file: messages and operator commands are neither authenticated "
+        "nor checked (any process that reaches the session can forge samples or press the "
+        "pedal); logged as a warning",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -228,8 +229,9 @@ def _rt_priority(text: str) -> int:
 
 def wire_keys(
     role: str, args: argparse.Namespace
-) -> tuple[auth.SenderKey | None, auth.SenderKey | None]:
-    """(own sending key, the peer's key) from --key-file, or (None, None) with --insecure."""
+) -> tuple[auth.SenderKey | None, auth.SenderKey | None, auth.SenderKey | None]:
+    """(own sending key, the peer's key, the key of this station's operator commands) from
+    --key-file, or (None, None, None) with --insecure."""
     if args.key_file is None:
         if not args.insecure:
             raise BhtError(
@@ -238,9 +240,10 @@ def wire_keys(
             )
         write_line(
             f"bht {role}: WARNING: --insecure: wire messages are NOT authenticated; any process "
-            "that reaches this Zenoh session can forge, replay or inject samples"
+            "that reaches this Zenoh session can forge, replay or inject samples and operator "
+            "commands"
         )
-        return None, None
+        return None, None, None
     if args.insecure:
         raise BhtError("--key-file and --insecure exclude each other")
     session_key = read_key_file(args.key_file)
@@ -249,6 +252,7 @@ def wire_keys(
     return (
         auth.SenderKey(auth.sender_key(session_key, args.session, role)),
         auth.SenderKey(auth.sender_key(session_key, args.session, peer)),
+        auth.SenderKey(auth.sender_key(session_key, args.session, wire.operator_role(role))),
     )
 
 
@@ -340,10 +344,10 @@ class _Run:
     """The station's StationLoop paced by the real-time Ticker, and what the process reports."""
 
     def __init__(
-        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None, None)
+        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None,) * 3
     ) -> None:
         self.spec, self.args, self.tp, self.stop = ROLES[role], args, tp, stop
-        self.keys = keys  # (own sender key, the peer's), (None, None) with --insecure
+        self.keys = keys  # (own sender key, the peer's, the operator's), Nones with --insecure
         self.station, self.device, self.sink = station, device, sink
         # --spin-wait: spin the whole period instead of sleeping (docs/benchmarks.md)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -355,7 +359,7 @@ class _Run:
         self.loop = loop = StationLoop(
             self.spec, self.station, self.device, self.tp, n,
             station_id=self.args.station_id, peer_id=self.args.peer_id, clock=tk.clock,
-            key=self.keys[0], peer_key=self.keys[1],
+            key=self.keys[0], peer_key=self.keys[1], operator_key=self.keys[2],
             sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
             warn=write_line, info=lambda m: _log(self.args, m),
         )  # fmt: skip

@@ -200,3 +200,64 @@ def _detail(reason: str, seq: int, last: int, excess_s: float) -> str:
     if reason == "clock":
         return f"t_send {-1e3 * excess_s:.1f} ms ahead of the peer clock-offset estimate"
     return f"sample {1e3 * excess_s:.1f} ms older than the freshest path"
+
+
+OPERATOR_MAX_AGE_S = 1.0  # oldest operator command a station takes (station clock) [s]
+OPERATOR_CLOCK_SLACK_S = 0.05  # how far ahead of the station clock a command may be stamped [s]
+
+
+class OperatorFilter:
+    """Which authenticated operator commands (common.wire.OperatorCommand) a station takes.
+
+    A command names the station run it is for (`target_epoch`, the station's wire epoch, which
+    `bht operator` reads from the station's authenticated operating_state) and is stamped with the
+    sender's estimate of the station's clock (that message's t_send plus the time since it
+    arrived). Each `bht operator` run has its own epoch and numbers its commands from 1. Checked
+    in this order, nothing changing before all pass:
+
+        replay         target_epoch is not this station run's (a command of an earlier run), or
+                       the sender epoch was retired (an earlier `bht operator` run's command)
+        duplicate      same sender epoch, seq == last
+        out_of_order   same sender epoch, seq <  last
+        stale          t_recv - t_send > OPERATOR_MAX_AGE_S (held back, then released)
+        clock          t_send more than OPERATOR_CLOCK_SLACK_S ahead of t_recv
+
+    A command of a new sender epoch is taken at once (one press is one message) and retires the
+    previous sender epoch, so a replay of any earlier command of this station run is refused
+    (the last RETIRED_KEPT sender epochs are remembered; older ones are also older than
+    OPERATOR_MAX_AGE_S unless the station took more than RETIRED_KEPT commands per second).
+    """
+
+    RETIRED_KEPT = 4096
+
+    def __init__(self, station_epoch: int) -> None:
+        self.station_epoch = station_epoch
+        self.epoch = 0  # sender epoch of the last accepted command (0: none yet)
+        self.last = 0  # its seq
+        self._retired: deque[int] = deque(maxlen=self.RETIRED_KEPT)
+        self._retired_set: set[int] = set()
+
+    def check(self, epoch: int, seq: int, target_epoch: int, t_send: float, t_recv: float) -> None:
+        """Accept the command (return) or raise WireError naming the reason."""
+        if target_epoch != self.station_epoch:
+            raise WireError(
+                "replay", f"command for station run {target_epoch:#018x}, this run is "
+                f"{self.station_epoch:#018x}"
+            )  # fmt: skip
+        if epoch in self._retired_set:
+            raise WireError("replay", f"sender epoch {epoch:#018x} was replaced by a newer one")
+        if epoch == self.epoch:
+            why = _seq_reason(seq, self.last, 2**64)
+            if why is not None:
+                raise WireError(why, _detail(why, seq, self.last, 0.0))
+        age = t_recv - t_send
+        if age > OPERATOR_MAX_AGE_S:
+            raise WireError("stale", f"command {age:.3f} s old (more than {OPERATOR_MAX_AGE_S} s)")
+        if age < -OPERATOR_CLOCK_SLACK_S:
+            raise WireError("clock", f"command stamped {-age:.3f} s ahead of the station clock")
+        if epoch != self.epoch and self.epoch:
+            if len(self._retired) == self._retired.maxlen:
+                self._retired_set.discard(self._retired[0])
+            self._retired.append(self.epoch)
+            self._retired_set.add(self.epoch)
+        self.epoch, self.last = epoch, seq

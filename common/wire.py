@@ -13,6 +13,7 @@ Key expressions (CRTK-style names, `<session>` is one path segment):
     bht/<session>/console/measured_cp       MasterSample  (kind 1)
     bht/<session>/slave/measured_cf         SlaveSample   (kind 2)
     bht/<session>/<role>/operating_state    StateMessage  (kind 3)
+    bht/<session>/<role>/operator           OperatorCommand (kind 4)
     bht/<session>/alive/<role>              liveliness token (no payload)
 """
 
@@ -40,7 +41,9 @@ HEADER = struct.Struct("<4sBBHB7xQdQ")
 MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
 SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
 STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
+OPERATOR = struct.Struct("<4sBBHB7xQdQQB7x16s")  # header + target epoch + command + tag
 assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
+assert OPERATOR.size == 72
 _NO_TAG = bytes(auth.TAG_SIZE)
 
 _SEQ_MAX = 2**64 - 1
@@ -54,6 +57,7 @@ class Kind(IntEnum):
     MASTER = 1  # console -> slave, measured_cp
     SLAVE = 2  # slave -> console, measured_cf
     STATE = 3  # either way, operating_state
+    OPERATOR = 4  # bht operator -> a station, operator
 
 
 class WireError(BhtError, ValueError):
@@ -62,7 +66,7 @@ class WireError(BhtError, ValueError):
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
         "epoch", "mac", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
-        "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator",
+        "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator", "overflow",
     )  # fmt: skip
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -120,26 +124,88 @@ def key_state(session: str, role: str) -> str:
 
 
 def key_operator(session: str, role: str) -> str:
-    """Key of a station's operator commands (pedal / buttons at that station): ASCII words."""
+    """Key of a station's operator commands (pedal / buttons at that station): kind 4."""
     return f"bht/{validate_session(session)}/{_role(role)}/operator"
 
 
 OPERATOR_COMMANDS = {"console": ("engage", "clutch", "reset"), "slave": ("reset",)}
+OPERATOR_CODES = {"engage": 1, "clutch": 2, "reset": 3}  # payload byte of kind 4
+_OPERATOR_WORDS = {code: word for word, code in OPERATOR_CODES.items()}
 
 
-def decode_operator(buf: bytes, role: str) -> str:
-    """An operator command for `role`; WireError("operator") for anything else."""
-    try:
-        word = bytes(buf).decode("ascii").strip().lower()
-    except UnicodeDecodeError:
-        raise WireError("operator", "operator command is not ASCII") from None
-    if word not in OPERATOR_COMMANDS[_role(role)]:
+@dataclass(frozen=True)
+class OperatorCommand:
+    """An operator command (kind 4) for one station."""
+
+    seq: int  # per sender epoch, from 1
+    t_send: float  # [s] the sender's estimate of the addressed station's clock
+    epoch: int  # the sender's (one `bht operator` run's) epoch
+    target_epoch: int  # the addressed station's wire epoch, from its operating_state
+    command: str  # one of OPERATOR_COMMANDS[role]
+
+
+def operator_role(role: str) -> str:
+    """The sender label of `role`'s operator commands (common.auth.sender_key's `role`): a key of
+    its own, so that a station's sample tag never verifies as a command and vice versa."""
+    return f"{_role(role)}-operator"
+
+
+def encode_operator(
+    command: str,
+    role: str,
+    seq: int,
+    t_send: float,
+    station_id: int,
+    epoch: int,
+    target_epoch: int,
+    key: auth.SenderKey | None = None,
+) -> bytes:
+    """An operator command for station `station_id` of `role` -> 72 bytes (kind 4); `key` is the
+    key of operator_role(role) (None: an all-zero tag)."""
+    if command not in OPERATOR_COMMANDS[_role(role)]:
+        raise WireError("operator", _unknown_command(command, role))
+    _check_out(seq, t_send, station_id, epoch)
+    if not 1 <= target_epoch <= _EPOCH_MAX:
+        raise WireError("epoch", f"target epoch {target_epoch} must be in [1, 2^64-1]")
+    buf = OPERATOR.pack(
+        MAGIC, SCHEMA_VERSION, Kind.OPERATOR, station_id, 0, seq, t_send, epoch, target_epoch,
+        OPERATOR_CODES[command], _NO_TAG,
+    )  # fmt: skip
+    return _signed(buf, key)
+
+
+def decode_operator(
+    buf: bytes, role: str, station_id: int | None = None, key: auth.SenderKey | None = None
+) -> OperatorCommand:
+    """72 bytes -> OperatorCommand for `role`; `station_id`, if given, must be the addressed one,
+    `key` (of operator_role(role)), if given, the key the tag must verify under."""
+    buf = bytes(buf)
+    if len(buf) != OPERATOR.size and _is_ascii_command(buf):
         raise WireError(
-            "operator",
-            f"unknown operator command {word[:32]!r} for {role}; valid: "
-            f"{', '.join(OPERATOR_COMMANDS[role])}",
+            "version",
+            "an ASCII operator command (the unauthenticated form before kind 4) is no longer "
+            "accepted: upgrade bht operator",
         )
-    return word
+    _, seq, t, p = _header(buf, OPERATOR, Kind.OPERATOR, station_id, key)
+    target, code = p
+    if target == 0:
+        raise WireError("epoch", "target epoch must be >= 1 (0 marks an invalid message)")
+    word = _OPERATOR_WORDS.get(code, "")
+    if word not in OPERATOR_COMMANDS[_role(role)]:
+        raise WireError("operator", _unknown_command(word or f"code {code}", role))
+    return OperatorCommand(seq, t, epoch_of(buf), target, word)
+
+
+def _is_ascii_command(buf: bytes) -> bool:
+    word = buf.decode("ascii", "replace").strip().lower()
+    return any(word in words for words in OPERATOR_COMMANDS.values())
+
+
+def _unknown_command(word: str, role: str) -> str:
+    return (
+        f"unknown operator command {word[:32]!r} for {role}; valid: "
+        f"{', '.join(OPERATOR_COMMANDS[role])}"
+    )
 
 
 def key_alive(session: str, role: str) -> str:

@@ -5,7 +5,8 @@ One tick (`StationLoop.tick`, or `sense` then `actuate` where a driver interleav
 
     take the newest peer payload (if any) -> decode + validate (common.wire: codec, tag, bounds)
     -> link filter (common.linkfilter: epoch, sequence, clock, age) -> peer liveliness ->
-    operator commands -> read the device ->
+    operator commands (each waiting one, in order: tag, station run, sequence, age) -> read the
+    device ->
     station.step(now, reading, sample) -> encode and publish its own sample -> write the device
     -> telemetry row (station row + link row) -> sink (Rerun), if any
 
@@ -30,13 +31,14 @@ from typing import Any
 import numpy as np
 
 from common import auth, wire
-from common.linkfilter import LinkBounds, LinkFilter
+from common.linkfilter import LinkBounds, LinkFilter, OperatorFilter
 from common.messages import OperatingState
 from common.telemetry import Layout
 from runtime.transport import Transport
 
 STATE_PERIOD_TICKS = 100  # operating_state is announced every 100 ticks (100 ms at 1 kHz)
 SCENE_PERIOD_TICKS = 40  # 3-D scene to the sink every 40 ticks (25 Hz at 1 kHz)
+OPERATOR_PER_TICK = 16  # operator commands taken per tick at most (the rest wait for the next)
 
 # Link and loop telemetry appended to the station's own row (the station rows carry `latency`,
 # the age of the latest peer sample at the tick; `link/latency_ms` is the one-way transport latency
@@ -100,6 +102,8 @@ class StationLoop:
       peer's samples before the station sees them.
     key, peer_key: common.auth sender keys of this station and of its peer; with None the tags
       are all zeros and not checked (--insecure).
+    operator_key: the sender key of this station's operator commands (common.wire.operator_role);
+      with None their tags are not checked (--insecure).
     wire_epoch: this run's epoch on the wire (default: random), so that the peer rejects the
       messages of an earlier run of this station as replays.
     warn: where rejections are reported (one line each, rate-limited); info: other notices.
@@ -121,6 +125,7 @@ class StationLoop:
         wire_offset_s: float = 0.0,
         key: auth.SenderKey | None = None,
         peer_key: auth.SenderKey | None = None,
+        operator_key: auth.SenderKey | None = None,
         wire_epoch: int | None = None,
         warn: Callable[[str], None] = _quiet,
         info: Callable[[str], None] = _quiet,
@@ -130,10 +135,12 @@ class StationLoop:
         self.peer_id = role.peer_id if peer_id is None else peer_id
         self.clock, self.sink, self.scene = clock, sink, scene
         self.wire_offset_s = wire_offset_s
-        self.key, self.peer_key = key, peer_key
+        self.key, self.peer_key, self.operator_key = key, peer_key, operator_key
         self.wire_epoch = (secrets.randbits(64) or 1) if wire_epoch is None else wire_epoch
         self.warn, self.info = warn, info
         self.filter = LinkFilter(LinkBounds.of(station.safety))
+        self.operator_filter = OperatorFilter(self.wire_epoch)
+        self._operator_dropped = 0  # queue overflows already counted
         self.counters = LinkCounters()
         self.n_station = role.layout.width
         self.table = np.full((n_ticks, self.n_station), np.nan)
@@ -214,10 +221,10 @@ class StationLoop:
             sample = sample._replace(t_send=sample.t_send - self.wire_offset_s)
         return sample, lat
 
-    def _reject(self, exc: wire.WireError, now: float) -> None:
-        """Count a rejected message by reason; report it at most once per second per reason."""
+    def _reject(self, exc: wire.WireError, now: float, n: int = 1) -> None:
+        """Count n rejected messages by reason; report at most once per second per reason."""
         c = self.counters
-        c.rejected[exc.reason] += 1
+        c.rejected[exc.reason] += n
         if now - self._logged.get(exc.reason, -math.inf) >= 1.0:
             n = c.rejected[exc.reason] - self._logged_count.get(exc.reason, 0)
             self._logged[exc.reason], self._logged_count[exc.reason] = now, c.rejected[exc.reason]
@@ -234,19 +241,31 @@ class StationLoop:
             self.station.peer_lost()
             self.peer_losses += 1
         self._peer_alive = alive
-        got = self.tp.operator_in.take()
-        if got is None:
-            return lost
-        try:
-            cmd = wire.decode_operator(got[0], self.role.name)
-        except wire.WireError as exc:
-            self._reject(exc, got[1])
-            return lost
-        getattr(self.station, cmd)()
-        self.commands.append(cmd)
-        if cmd == "engage" and getattr(self.station, "presence", None) is False:
-            self.info("engage refused: the hand-presence sensor reports no hand on the handle")
+        self._operator_commands()
         return lost
+
+    def _operator_commands(self) -> None:
+        """Apply the waiting operator commands in arrival order (at most OPERATOR_PER_TICK)."""
+        q = self.tp.operator_in
+        if q.dropped != self._operator_dropped:
+            n, self._operator_dropped = q.dropped - self._operator_dropped, q.dropped
+            exc = wire.WireError("overflow", f"the operator queue was full ({q.bound} waiting)")
+            self._reject(exc, q.clock(), n)
+        for _ in range(OPERATOR_PER_TICK):
+            got = q.take()
+            if got is None:
+                return
+            buf, t_recv = got  # t_recv on the wire's time base, as the command's t_send
+            try:
+                cmd = wire.decode_operator(buf, self.role.name, self.station_id, self.operator_key)
+                self.operator_filter.check(cmd.epoch, cmd.seq, cmd.target_epoch, cmd.t_send, t_recv)
+            except wire.WireError as exc:
+                self._reject(exc, t_recv)
+                continue
+            getattr(self.station, cmd.command)()
+            self.commands.append(cmd.command)
+            if cmd.command == "engage" and getattr(self.station, "presence", None) is False:
+                self.info("engage refused: the hand-presence sensor reports no hand on the handle")
 
     def _receive_state(self) -> None:
         got = self.tp.state_in.take()

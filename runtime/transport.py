@@ -1,10 +1,13 @@
 """What a station loop exchanges with its peer through: the `Transport` protocol, the latest-value
-`Mailbox` every transport delivers into, and the in-process transport of the lockstep simulation.
+`Mailbox` and the bounded `CommandQueue` every transport delivers into, and the in-process
+transport of the lockstep simulation.
 
 A transport carries **bytes** (common.wire messages) both ways, so the lockstep simulation goes
-through the same codec and receive filters as the real-time processes. A received payload is kept
+through the same codec and receive filters as the real-time processes. A received sample is kept
 with its receive time in a one-slot mailbox: a newer one overwrites an unread older one (latest
-value wins; the overwritten ones are counted, never queued).
+value wins; the overwritten ones are counted, never queued). Operator commands are different: each
+press counts, so they wait in a bounded first-in-first-out queue, and what does not fit is
+dropped and counted.
 """
 
 from __future__ import annotations
@@ -56,6 +59,45 @@ class Mailbox:
         return self._latest[2] - self.taken if self._latest else 0
 
 
+class CommandQueue:
+    """Operator commands of one key in arrival order, at most `bound` waiting (more are dropped
+    and counted in `dropped`). Written by Zenoh's receive thread, read by the control thread:
+    deque.append and popleft are atomic under the GIL, so no lock (the bound may be exceeded by
+    one when two threads put at once)."""
+
+    __slots__ = ("_q", "bound", "received", "dropped", "clock")
+
+    def __init__(self, bound: int = 64, clock=time.monotonic) -> None:
+        if bound < 1:
+            raise ValueError(f"a command queue holds at least 1 command, got bound {bound}")
+        self._q: deque[tuple[bytes, float]] = deque()
+        self.bound = bound
+        self.received = 0  # payloads delivered
+        self.dropped = 0  # payloads dropped because `bound` were waiting
+        self.clock = clock
+
+    def callback(self, sample: Any) -> None:  # a zenoh.Sample
+        self.put(sample.payload.to_bytes(), self.clock())
+
+    def put(self, payload: bytes, t_recv: float) -> None:
+        """Queue a payload (tests, in-process transports); dropped if the queue is full."""
+        self.received += 1
+        if len(self._q) >= self.bound:
+            self.dropped += 1
+            return
+        self._q.append((payload, t_recv))
+
+    def take(self) -> tuple[bytes, float] | None:
+        """The oldest waiting payload and its receive time, or None."""
+        try:
+            return self._q.popleft()
+        except IndexError:
+            return None
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+
 class Transport(Protocol):
     """What StationLoop needs of a link to its peer (runtime.zenoh_transport.StationTransport and
     InProcessTransport implement it)."""
@@ -63,7 +105,7 @@ class Transport(Protocol):
     peer: str  # the peer's role
     sample_in: Mailbox  # the peer's samples
     state_in: Mailbox  # the peer's operating_state announcements
-    operator_in: Mailbox  # operator commands (pedal, buttons) for this station
+    operator_in: CommandQueue  # operator commands (pedal, buttons) for this station, in order
     sent: int  # samples published
 
     @property
@@ -88,7 +130,7 @@ class InProcessTransport:
     def __init__(self, role: str, peer: str, delay_ticks: int = 1) -> None:
         self.role, self.peer = role, peer
         self.delay = max(1, int(delay_ticks))
-        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), Mailbox()
+        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), CommandQueue()
         self.sent = 0
         self.cut = False
         self.peer_alive = True

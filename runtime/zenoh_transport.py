@@ -13,8 +13,8 @@ either way.
 
 A subscriber's callback runs on Zenoh's receive thread: it only stores the raw payload with its
 receive time (`Mailbox`); the control thread takes the latest one each tick and decodes it there.
-A newer message overwrites an unread older one (latest value wins; the overwritten ones are
-counted, never queued).
+A newer sample overwrites an unread older one (latest value wins; the overwritten ones are
+counted, never queued); operator commands wait in a bounded queue (`CommandQueue`), in order.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import zenoh
 
 from common import wire
 from common.errors import BhtError, ConfigError
-from runtime.transport import Mailbox
+from runtime.transport import CommandQueue, Mailbox
 
 DEFAULT_PORTS = {"console": 7450, "slave": 7451}
 # Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
@@ -161,7 +161,7 @@ class StationTransport:
         self.config = config
         self.sample_in = Mailbox()
         self.state_in = Mailbox()
-        self.operator_in = Mailbox()
+        self.operator_in = CommandQueue()
         self.watch = PeerWatch()
         self.sent = 0
         self._session: zenoh.Session | None = None

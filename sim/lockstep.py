@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import auth
+from common import auth, wire
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
@@ -33,11 +33,11 @@ SESSION = "lockstep"  # the session name the in-process stations' keys are deriv
 
 
 def ephemeral_keys() -> dict[str, auth.SenderKey]:
-    """Sender keys of both stations from a new random session key (common.auth)."""
+    """Sender keys of both stations and of their operator commands ("console-operator",
+    "slave-operator": common.wire.operator_role) from a new random session key (common.auth)."""
     session_key = secrets.token_bytes(auth.KEY_SIZE)
-    return {
-        r: auth.SenderKey(auth.sender_key(session_key, SESSION, r)) for r in ("console", "slave")
-    }
+    roles = ("console", "slave", *(wire.operator_role(r) for r in ("console", "slave")))
+    return {r: auth.SenderKey(auth.sender_key(session_key, SESSION, r)) for r in roles}
 
 
 @dataclass

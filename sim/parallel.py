@@ -33,7 +33,7 @@ import numpy as np
 from common import wire
 from console.role import CONSOLE
 from runtime.loop import StationLoop
-from runtime.transport import Mailbox
+from runtime.transport import CommandQueue, Mailbox
 from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult, ephemeral_keys
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
@@ -102,7 +102,7 @@ class _RingTransport:
 
     def __init__(self, peer, out_ring, out_len, in_ring, in_len, ctrl, peer_idx, d, alive) -> None:  # type: ignore[no-untyped-def]
         self.peer, self.peer_alive, self.sent = peer, True, 0
-        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), Mailbox()
+        self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), CommandQueue()
         self._out, self._out_len, self._in, self._in_len = out_ring, out_len, in_ring, in_len
         self._ctrl, self._peer_idx, self._d, self._alive = ctrl, peer_idx, d, alive
         self._cap, self._tick = len(out_ring), 0

@@ -52,9 +52,11 @@ def _args(**kw) -> argparse.Namespace:
 def test_keys_per_role_and_session(tmp_path):
     k = write_key_file(tmp_path / "s.key")
     m = b"a message body"
-    own_c, peer_c = (x.tag(m) for x in wire_keys("console", _args(key_file=k)))
-    own_s, peer_s = (x.tag(m) for x in wire_keys("slave", _args(key_file=k)))
+    own_c, peer_c, op_c = (x.tag(m) for x in wire_keys("console", _args(key_file=k)))
+    own_s, peer_s, op_s = (x.tag(m) for x in wire_keys("slave", _args(key_file=k)))
     assert own_c == peer_s and own_s == peer_c and own_c != own_s
+    # each station's operator commands have a key of their own: no sample key tags a command
+    assert len({own_c, own_s, op_c, op_s}) == 4
     assert wire_keys("console", _args(key_file=k, session="or2"))[0].tag(m) != own_c
 
 
@@ -63,7 +65,7 @@ def test_without_a_key_the_station_refuses_unless_insecure(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no --key-file: refusing to run unauthenticated" in err[0], err
     assert not (tmp_path / "o").exists()  # refused before anything was written
-    assert wire_keys("slave", _args(insecure=True)) == (None, None)
+    assert wire_keys("slave", _args(insecure=True)) == (None, None, None)
     err = capsys.readouterr().err
     assert "WARNING: --insecure: wire messages are NOT authenticated" in err
     k = write_key_file(tmp_path / "s.key")

@@ -22,6 +22,8 @@ EPOCH = 0x0123456789ABCDEF
 SESSION_KEY = bytes(range(32))
 KEY = auth.SenderKey(auth.sender_key(SESSION_KEY, "or1", "console"))
 KEY_S = auth.SenderKey(auth.sender_key(SESSION_KEY, "or1", "slave"))
+KEY_OP = auth.SenderKey(auth.sender_key(SESSION_KEY, "or1", "console-operator"))
+OP_EPOCH, TARGET = 0x5555_0000_0000_0001, 0x0AAA_0000_0000_0002  # bht operator's, the console's
 
 
 def master(seq=7, t=12.5, state=OperatingState.ENGAGED, x=X, v=V, a=A):
@@ -123,6 +125,13 @@ def _patch(buf: bytes, offset: int, fmt: str, value) -> bytes:
 GOOD_M = wire.encode_master(master(), 1, EPOCH)
 GOOD_S = wire.encode_slave(slave(), 2, EPOCH)
 
+
+def op(cmd="engage", role="console", seq=1, key=KEY_OP, sid=1, target=TARGET) -> bytes:
+    return wire.encode_operator(cmd, role, seq, 3.5, sid, OP_EPOCH, target, key)
+
+
+GOOD_OP = op()
+
 REJECTIONS = [
     ("length", lambda: wire.decode_master(GOOD_M[:-1])),
     ("length", lambda: wire.decode_master(GOOD_M + b"\0")),
@@ -152,7 +161,18 @@ REJECTIONS = [
     ("acceleration", lambda: wire.decode_master(_patch(GOOD_M, 96, "<d", 2000.0))),
     ("force", lambda: wire.decode_slave(_patch(GOOD_S, 40, "<d", 51.0))),
     ("key", lambda: wire.key_master("or/3")),
-    ("operator", lambda: wire.decode_operator(b"fly", "console")),
+    ("operator", lambda: wire.decode_operator(GOOD_OP, "slave", key=KEY_OP)),  # engage
+    ("operator", lambda: wire.decode_operator(_patch(GOOD_OP, 48, "<B", 9), "console")),
+    ("operator", lambda: wire.encode_operator("engage", "slave", 1, 1.0, 2, 1, 1)),
+    ("version", lambda: wire.decode_operator(b"engage", "console")),  # the old ASCII form
+    ("version", lambda: wire.decode_operator(b"reset\n", "slave")),
+    ("length", lambda: wire.decode_operator(b"fly", "console")),
+    ("kind", lambda: wire.decode_operator(_patch(GOOD_OP, 5, "<B", 3), "console")),
+    ("station", lambda: wire.decode_operator(GOOD_OP, "console", station_id=2)),
+    ("epoch", lambda: wire.decode_operator(_patch(GOOD_OP, 40, "<Q", 0), "console")),
+    ("mac", lambda: wire.decode_operator(GOOD_OP, "console", key=KEY)),  # the sample key
+    ("mac", lambda: wire.decode_operator(op(key=KEY), "console", key=KEY_OP)),
+    ("mac", lambda: wire.decode_operator(op(key=None), "console", key=KEY_OP)),
     (
         "replay",
         lambda: _filtered((1, 0.0), (1, 0.001, 2), (2, 0.002, 2), (3, 0.003, 2), (9, 0.004)),
@@ -189,7 +209,8 @@ def test_rejection_reasons(reason, call):
 
 def test_every_reason_is_exercised():
     covered = {r for r, _ in REJECTIONS}
-    assert covered == set(wire.WireError.REASONS)
+    # "overflow" (a full operator queue) is the station loop's: tests/runtime/test_loop.py
+    assert covered | {"overflow"} == set(wire.WireError.REASONS)
 
 
 def test_reserved_bytes_are_ignored():
@@ -320,3 +341,46 @@ def test_no_message_made_without_the_key_decodes(data, kind):
 def test_sender_key_tags_equal_the_standard_librarys_hmac(key, body):
     assert auth.SenderKey(key).tag(body) == auth.reference_tag(key, body)
     assert auth.SenderKey(key).verify(body, auth.reference_tag(key, body))
+
+
+# ------------------------------------------------------------------------ operator commands
+
+
+def test_operator_command_layout_matches_the_documented_offsets():
+    """Kind 4 read at the offsets of docs/protocol.md, independent of the encoder's Struct."""
+    buf = op("clutch", seq=5, key=None)
+    assert len(buf) == 72 and buf[0:4] == b"BHTW" and buf[4] == 2 and buf[5] == 4
+    assert int.from_bytes(buf[6:8], "little") == 1 and buf[8:16] == bytes(8)
+    assert int.from_bytes(buf[16:24], "little") == 5
+    assert struct.unpack("<d", buf[24:32])[0] == 3.5
+    assert int.from_bytes(buf[32:40], "little") == OP_EPOCH
+    assert int.from_bytes(buf[40:48], "little") == TARGET
+    assert buf[48] == 2 and buf[49:56] == bytes(7)  # engage 1, clutch 2, reset 3
+    raw = auth.sender_key(SESSION_KEY, "or1", "console-operator")
+    signed = op("clutch", seq=5)
+    assert signed[:56] == buf[:56]
+    assert signed[56:] == hmac.new(raw, buf[:56], hashlib.sha256).digest()[:16]
+
+
+def test_operator_command_round_trip_with_its_own_key():
+    got = wire.decode_operator(GOOD_OP, "console", station_id=1, key=KEY_OP)
+    assert got == wire.OperatorCommand(1, 3.5, OP_EPOCH, TARGET, "engage")
+    assert wire.operator_role("slave") == "slave-operator"
+    slave_reset = wire.encode_operator("reset", "slave", 2, 1.0, 2, OP_EPOCH, TARGET)
+    assert wire.decode_operator(slave_reset, "slave", station_id=2).command == "reset"
+
+
+def test_the_old_ascii_operator_form_is_rejected_with_a_message_that_says_so():
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_operator(b"clutch", "console")
+    assert e.value.reason == "version" and "ASCII operator command" in str(e.value)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=32, max_size=32), st.sampled_from(["console", "slave"]))
+def test_no_operator_command_made_without_the_key_decodes(data, role):
+    """A well-formed command with any target and tag: a keyed station takes none of them."""
+    body = wire.OPERATOR.pack(b"BHTW", 2, 4, 1, 0, 1, 1.0, OP_EPOCH, 1, 3, bytes(16))[:40]
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_operator(body + data, role, key=KEY_OP)
+    assert e.value.reason == "mac"

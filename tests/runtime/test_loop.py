@@ -38,14 +38,16 @@ class Pair:
         self.slave, sdev = build_slave(self.cfg)
         self.cl = self.console_loop(self.console, mdev)
         self.sl = StationLoop(SLAVE, self.slave, sdev, self.ts, self.n, wire_offset_s=OFFSET,
-                              key=self.keys["slave"], peer_key=self.keys["console"])  # fmt: skip
+                              key=self.keys["slave"], peer_key=self.keys["console"],
+                              operator_key=self.keys["slave-operator"])  # fmt: skip
         self.i = 0
         self.warnings: list[str] = []
         self.sl.warn = self.cl.warn = self.warnings.append
 
     def console_loop(self, console, mdev) -> StationLoop:
         return StationLoop(CONSOLE, console, mdev, self.tc, self.n, wire_offset_s=OFFSET,
-                           key=self.keys["console"], peer_key=self.keys["slave"])  # fmt: skip
+                           key=self.keys["console"], peer_key=self.keys["slave"],
+                           operator_key=self.keys["console-operator"])  # fmt: skip
 
     def t_wire(self, i: int | None = None) -> float:
         return (self.i if i is None else i) * DT + OFFSET
@@ -76,6 +78,29 @@ def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.
     body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, *x, *v, *a,
                             bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
     return body + (key.tag(body) if key is not None else bytes(auth.TAG_SIZE))
+
+
+OP_EPOCH = 0x0BE5_0000_0000_0001  # a `bht operator` run's epoch
+CODES = {"engage": 1, "clutch": 2, "reset": 3}  # docs/protocol.md, kind 4
+
+
+def _command(p: Pair, word: str, seq: int, epoch: int = OP_EPOCH, key="console-operator",
+             target: int | None = None, t_send: float | None = None, code: int | None = None,
+             ) -> bytes:  # fmt: skip
+    """An operator command for the console packed by hand (docs/protocol.md, kind 4), signed
+    with p.keys[key] (None: a zero tag), for the console's run `target` (default: its own)."""
+    target = p.cl.wire_epoch if target is None else target
+    t_send = p.t_wire() if t_send is None else t_send
+    body = wire.OPERATOR.pack(wire.MAGIC, 2, 4, 1, 0, seq, t_send, epoch, target,
+                              CODES[word] if code is None else code, bytes(16))[:56]  # fmt: skip
+    return body + (p.keys[key].tag(body) if key is not None else bytes(16))
+
+
+def _press(p: Pair, *payloads: bytes) -> None:
+    """Queue the payloads for the console and run one tick."""
+    for b in payloads:
+        p.tc.operator_in.put(b, p.t_wire())
+    p.run_to((p.i + 1) * DT)
 
 
 def _last_seq(p: Pair) -> int:
@@ -166,12 +191,74 @@ def test_the_wire_codec_round_trips_the_stations_samples():
 def test_an_unknown_operator_command_is_rejected_and_a_known_one_acts():
     p = Pair(1.0)
     p.run_to(0.5)
-    p.tc.operator_in.put(b"explode", p.t_wire())
-    p.run_to(0.5 + DT)
+    _press(p, _command(p, "engage", 1, code=9))
     assert p.cl.counters.rejected["operator"] == 1 and p.console.state == S.ENGAGED
-    p.tc.operator_in.put(b"clutch", p.t_wire())
-    p.run_to(0.5 + 2 * DT)
+    _press(p, _command(p, "clutch", 2))
     assert p.console.state == S.PAUSED and p.cl.commands == ["clutch"]
+
+
+def test_two_commands_in_one_tick_are_both_applied_in_order():
+    """A latest-value mailbox kept only the second of two presses within one control period."""
+    p = Pair(1.0)
+    p.run_to(0.5)
+    _press(p, _command(p, "clutch", 1), _command(p, "engage", 2))
+    assert p.cl.commands == ["clutch", "engage"] and p.console.state == S.ENGAGED
+    _press(p, _command(p, "engage", 3), _command(p, "clutch", 4))  # the other order: paused
+    assert p.cl.commands[2:] == ["engage", "clutch"] and p.console.state == S.PAUSED
+    assert p.cl.counters.rejected_total == 0
+
+
+def test_a_replayed_or_out_of_order_or_late_command_is_rejected():
+    p = Pair(1.0)
+    p.run_to(0.5)
+    clutch, engage, clutch2 = (_command(p, w, k) for k, w in enumerate(["clutch", "engage",
+                                                                         "clutch"], 1))  # fmt: skip
+    _press(p, clutch, engage, clutch2)
+    assert p.cl.commands == ["clutch", "engage", "clutch"] and p.console.state == S.PAUSED
+    _press(p, engage)  # the same bytes again: seq 2 after seq 3
+    _press(p, clutch2)  # seq 3 again
+    assert p.cl.counters.rejected["out_of_order"] == 1
+    assert p.cl.counters.rejected["duplicate"] == 1
+    # a later `bht operator` run (new epoch) is taken; then the earlier run's engage is a replay
+    _press(p, _command(p, "reset", 1, epoch=OP_EPOCH + 1))
+    _press(p, _command(p, "engage", 4))
+    assert p.cl.counters.rejected["replay"] == 1
+    # an engage for an earlier run of the console, and one held back 1.2 s before its release
+    _press(p, _command(p, "engage", 2, epoch=OP_EPOCH + 1, target=p.cl.wire_epoch ^ 1))
+    _press(p, _command(p, "engage", 3, epoch=OP_EPOCH + 1, t_send=p.t_wire() - 1.2))
+    assert p.cl.counters.rejected["replay"] == 2, p.cl.counters.rejected
+    assert p.cl.counters.rejected["stale"] == 1, p.cl.counters.rejected
+    assert p.cl.commands == ["clutch", "engage", "clutch", "reset"]
+    assert p.console.state == S.PAUSED  # no replayed or late engage acted
+    _press(p, _command(p, "engage", 4, epoch=OP_EPOCH + 1))  # the real next press does
+    assert p.console.state == S.ENGAGED
+
+
+def test_an_unsigned_or_wrongly_signed_command_is_rejected():
+    p = Pair(1.0)
+    p.run_to(0.5)
+    _press(p, _command(p, "clutch", 1, key=None))  # no key: a zero tag
+    _press(p, _command(p, "clutch", 2, key="console"))  # the console's sample key
+    _press(p, _command(p, "clutch", 3, key="slave-operator"))  # the slave's operator key
+    _press(p, b"clutch")  # the old unauthenticated form
+    assert p.cl.counters.rejected["mac"] == 3 and p.cl.counters.rejected["version"] == 1
+    assert p.cl.commands == [] and p.console.state == S.ENGAGED
+    # the slave does not take a command signed for the console either
+    p.ts.operator_in.put(_command(p, "reset", 1), p.t_wire())
+    p.run_to((p.i + 1) * DT)
+    assert p.sl.counters.rejected_total == 1 and p.sl.commands == []
+
+
+def test_a_full_operator_queue_drops_the_newest_and_counts_them():
+    p = Pair(1.0)
+    p.run_to(0.5)
+    bound = p.tc.operator_in.bound
+    words = ["clutch", "engage"] * bound
+    _press(p, *(_command(p, w, k) for k, w in enumerate(words[: bound + 5], 1)))
+    assert p.cl.counters.rejected["overflow"] == 5
+    p.run_to(p.i * DT + bound * DT)  # at most OPERATOR_PER_TICK taken per tick
+    assert p.cl.commands == words[:bound]  # the first `bound` of them, in order
+    assert p.cl.counters.rejected_total == 5
 
 
 def test_link_loss_pauses_the_slave_at_the_timeout_and_only_an_explicit_reengage_resumes():
@@ -189,10 +276,10 @@ def test_link_loss_pauses_the_slave_at_the_timeout_and_only_an_explicit_reengage
     assert np.all(state[first_paused:] == S.PAUSED)  # samples back, console still ENGAGED: held
     assert p.slave.link_losses == 1
     # the surgeon re-engages at the console: clutch, then engage
-    p.tc.operator_in.put(b"clutch", p.t_wire())
+    p.tc.operator_in.put(_command(p, "clutch", 1), p.t_wire())
     p.run_to(2.2)
     k_engage = p.i
-    p.tc.operator_in.put(b"engage", p.t_wire())
+    p.tc.operator_in.put(_command(p, "engage", 2), p.t_wire())
     p.run_to(2.6)
     state = p.slave_col("state")
     assert p.cl.commands == ["clutch", "engage"]
