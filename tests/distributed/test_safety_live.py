@@ -83,9 +83,11 @@ def _slave(tmp, session, pc, ps, reaper):
     return p, Lines(p)
 
 
-def _operator(session, station, cmd, port):
+def _operator(session, station, cmd, port, key):
+    argv = [BHT, "operator", station, cmd, "--session", session]
+    argv += ["--connect", f"tcp/127.0.0.1:{port}", "--key-file", str(key)]
     r = subprocess.run(
-        [BHT, "operator", station, cmd, "--session", session, "--connect", f"tcp/127.0.0.1:{port}"],
+        argv,
         capture_output=True,
         text=True,
         timeout=60,
@@ -209,10 +211,10 @@ def test_clutch_and_reengage_over_the_operator_key_and_console_restart(tmp_path,
 
 def _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec):
     time.sleep(2.0)
-    t_clutch = _operator("clutch", "console", "clutch", pc)
+    t_clutch = _operator("clutch", "console", "clutch", pc, _key(tmp_path))
     time.sleep(1.5)
     t_engage_sent = time.monotonic()
-    t_engage = _operator("clutch", "console", "engage", pc)
+    t_engage = _operator("clutch", "console", "engage", pc, _key(tmp_path))
     time.sleep(1.5)
     t_kill = time.monotonic()
     # a console restart: kill it and start a new one on the same session and port
@@ -226,9 +228,9 @@ def _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec
     rec.replay(old)  # the previous run's samples, byte for byte, while the slave holds
     time.sleep(0.5)
     t_before_reengage = time.monotonic()
-    _operator("clutch", "console", "clutch", pc)
+    _operator("clutch", "console", "clutch", pc, _key(tmp_path))
     time.sleep(0.5)
-    t_reengage = _operator("clutch", "console", "engage", pc)
+    t_reengage = _operator("clutch", "console", "engage", pc, _key(tmp_path))
     time.sleep(1.5)
     _stop(slave, sl), _stop(console2, cl2)
     tab = _slave_table(tmp_path)

@@ -138,7 +138,8 @@ class Deployment:
         """`bht operator console WORD` from the console host, with the console's identity."""
         return self.net.run(
             "console", [PY, "-m", "bht.cli", "operator", "console", word, "--session",
-                        self.session, "--zenoh-config", str(self.cfg["console"])],
+                        self.session, "--zenoh-config", str(self.cfg["console"]),
+                        "--insecure"],  # as the stations here
             timeout=60, cwd=REPO,
         )  # fmt: skip
 
