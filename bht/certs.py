@@ -1,29 +1,35 @@
 """`bht certs`: a development CA, per-identity certificates, and the secure Zenoh configs.
 
-    bht certs --out DIR [--days N] [--ip ADDR ...] [--dns NAME ...] [--force]
+    bht certs --out DIR [--ca-dir CA_DIR] [--days N] [--ip ADDR ...] [--dns NAME ...] [--force]
               [--ca CA_DIR] [--names console,slave,...]
-              [--zenoh-configs DIR2 [--router HOST:PORT ...]]
+              [--zenoh-configs DIR2 [--router HOST:PORT ...] [--session NAME]]
 
-Writes into DIR (file names are part of the deployment contract, docs/deploy.md):
+Writes into DIR (mode 0700; file names are part of the deployment contract, docs/deploy.md):
 
     ca.pem                the development CA certificate (give it to every host)
-    ca.key                the CA's private key (keep it off the surgery network)
     <identity>.pem        the identity's certificate, CN = the identity name
     <identity>.key        its private key, PKCS#8 PEM, mode 0600
+    session.key           the session key of the wire authentication, mode 0600
 
-for the identities console, slave, router and viewer. Keys are ECDSA P-256; certificates are
-signed by the CA, valid for --days (default 365), carry the extended key usages serverAuth and
-clientAuth (every link is mutually authenticated, either end may listen) and the subject
-alternative names localhost, the identity name, 127.0.0.1 and the netns test addresses
-(NETNS_ADDRESSES) plus any --ip / --dns given. The Zenoh router's access control
+for the identities console, slave, router and viewer, and into CA_DIR (default DIR-ca, mode
+0700, never referenced by a generated config; `bht certs` refuses a CA_DIR that is, holds or
+lies in DIR or DIR2) the CA's private key `ca.key` and a copy of `ca.pem`: keep that folder off
+the surgery network. Keys are ECDSA P-256; certificates are signed by the CA and valid for
+--days (default 365). Each has one role: only the router's certificate carries the extended key
+usage serverAuth and network names (the subject alternative names localhost, router,
+127.0.0.1, the netns router addresses ROUTER_NETNS_ADDRESSES and any --ip / --dns given), so a
+client that verifies its router (`verify_name_on_connect`) refuses a router started with any
+other certificate. Station and viewer certificates are clientAuth only and name nothing but
+their identity (a DNS name equal to the CN). The Zenoh router's access control
 (`cert_common_names`) matches the CN, so the CN is the identity: a certificate is the permission.
 
 `zenoh_config(role, ...)` builds the secure Zenoh config of one role (router with mutual TLS and a
-default-deny access control list; console, slave and viewer as TLS clients of it) as a dict;
-`write_zenoh_configs` writes the four as JSON5 files with absolute certificate paths. The
-templates in deploy/secure/*.json5 are the same function's output with the placeholders
-`${BHT_CERTS}` and `${BHT_ROUTER}` (tests/security checks they do not drift): substitute them
-by hand or with `envsubst`, or let `bht certs --zenoh-configs` write concrete ones.
+default-deny access control list of exact keys, for one session if one is given; console, slave
+and viewer as TLS clients of it) as a dict; `write_zenoh_configs` writes the four as JSON5 files
+with absolute certificate paths. The templates in deploy/secure/*.json5 are the same function's
+output with the placeholders `${BHT_CERTS}`, `${BHT_ROUTER}` and `${BHT_SESSION}`
+(tests/security checks they do not drift): substitute them by hand or with `envsubst`, or let
+`bht certs --zenoh-configs` write concrete ones.
 """
 
 from __future__ import annotations
@@ -39,12 +45,14 @@ from pathlib import Path
 
 from bht.keys import write_key_file
 from bht.paths import check_output_dir, output_dir
+from common import wire
 from common.errors import BhtError, ConfigError
 
 IDENTITIES = ("console", "slave", "router", "viewer")
-# Addresses of the two-host harness (tests/tools/netns.py): console link 10.77.1.0/24, slave link
-# 10.77.2.0/24, the router is .1 on both.
-NETNS_ADDRESSES = ("10.77.1.1", "10.77.1.2", "10.77.2.1", "10.77.2.2")
+ROUTER = "router"  # the one identity that serves TLS (serverAuth, network names)
+# Router addresses of the two-host harness (tests/tools/netns.py): console link 10.77.1.0/24,
+# slave link 10.77.2.0/24, the router is .1 on both.
+ROUTER_NETNS_ADDRESSES = ("10.77.1.1", "10.77.2.1")
 DEFAULT_DAYS = 365
 ROUTER_PORT = 7447
 CA_NAME = "bht development CA"
@@ -53,12 +61,11 @@ CA_NAME = "bht development CA"
 SNDBUF = 16384
 PLACEHOLDER_CERTS = "${BHT_CERTS}"
 PLACEHOLDER_ROUTER = "${BHT_ROUTER}"
+PLACEHOLDER_SESSION = "${BHT_SESSION}"
 
 _PUB = ["put", "delete"]  # Zenoh 1.x access-control message kinds that carry samples
-_KEYS_OF = {
-    "console": "bht/*/console/**",
-    "slave": "bht/*/slave/**",
-}
+_SAMPLE_KEY = {"console": "measured_cp", "slave": "measured_cf"}
+_PEER = {"console": "slave", "slave": "console"}
 
 
 class CertError(BhtError):
@@ -78,15 +85,41 @@ class Issued:
     keys: dict[str, Path]
 
 
-def cert_paths(out: Path, names: Sequence[str] = IDENTITIES) -> Issued:
-    """The file names `issue` writes into `out` (see the module docstring)."""
+def default_ca_dir(out: Path) -> Path:
+    """Where the CA's key goes unless told: the folder `<out>-ca` beside `out`."""
     out = Path(out)
+    return out.with_name(out.name + "-ca")
+
+
+def cert_paths(out: Path, names: Sequence[str] = IDENTITIES, ca_dir: Path | None = None) -> Issued:
+    """The file names `issue` writes into `out` and `ca_dir` (see the module docstring)."""
+    out = Path(out)
+    ca_dir = default_ca_dir(out) if ca_dir is None else Path(ca_dir)
     return Issued(
         out / "ca.pem",
-        out / "ca.key",
+        ca_dir / "ca.key",
         {n: out / f"{n}.pem" for n in names},
         {n: out / f"{n}.key" for n in names},
     )
+
+
+def check_ca_dir(ca_dir: Path, pointed: dict[str, Path]) -> None:
+    """Refuse a CA folder that is, holds or lies in a folder the configs point at (`pointed`:
+    option name -> folder)."""
+    c = Path(ca_dir).resolve()
+    for option, folder in pointed.items():
+        f = Path(folder).resolve()
+        if c == f or c.is_relative_to(f) or f.is_relative_to(c):
+            raise CertError(
+                f"--ca-dir {ca_dir}: the CA's key must not be where the configs point ({option} "
+                f"{folder}); give a folder outside it (default: {default_ca_dir(Path(folder))})"
+            )
+
+
+def _private_dir(path: Path) -> None:
+    """Create `path` if needed and make it 0700 (it holds private keys)."""
+    path.mkdir(parents=True, exist_ok=True)
+    os.chmod(path, 0o700)
 
 
 def issue(
@@ -97,11 +130,14 @@ def issue(
     dns: Sequence[str] = (),
     force: bool = False,
     ca: tuple[Path, Path] | None = None,
+    ca_dir: Path | None = None,
 ) -> Issued:
-    """Write a CA (or reuse `ca` = (cert, key)) and one certificate + key per name into `out`.
+    """Write a CA (or reuse `ca` = (cert, key)) and one certificate + key per name into `out`;
+    a new CA's key (and a copy of its certificate) into `ca_dir` (default `<out>-ca`).
 
-    Refuses to overwrite an existing file unless `force`. `names` may hold names other than the
-    four identities (tests issue wrong-CN certificates from the same CA).
+    Refuses to overwrite an existing file unless `force`, and a `ca_dir` that overlaps `out`.
+    `names` may hold names other than the four identities (tests issue wrong-CN certificates
+    from the same CA); every name but "router" gets a client certificate.
     """
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
@@ -114,10 +150,12 @@ def issue(
         if not n or not all(c.isalnum() or c in "-_." for c in n):
             raise CertError(f"identity name {n!r} must be letters, digits, '-', '_' or '.'")
     extra_ips = [_ip(a) for a in ips]
-    paths = cert_paths(out, names)
+    paths = cert_paths(out, names, ca_dir)
+    if ca is None:
+        check_ca_dir(paths.ca_key.parent, {"--out": Path(out)})
     wanted = [*paths.certs.values(), *paths.keys.values()]
     if ca is None:
-        wanted += [paths.ca_cert, paths.ca_key]
+        wanted += [paths.ca_cert, paths.ca_key, paths.ca_key.with_name("ca.pem")]
     elif Path(ca[0]).resolve() != paths.ca_cert.resolve():
         wanted.append(paths.ca_cert)
     existing = [p for p in wanted if p.exists()]
@@ -126,7 +164,7 @@ def issue(
             f"{existing[0]} exists ({len(existing)} of the files do); pass --force to overwrite"
         )
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    _private_dir(out)
     now = dt.datetime.now(dt.UTC) - dt.timedelta(minutes=5)  # tolerate small clock skew
     until = now + dt.timedelta(days=int(days))
 
@@ -148,8 +186,11 @@ def issue(
             )
             .sign(ca_key, hashes.SHA256())
         )
+        _private_dir(paths.ca_key.parent)
         _write_key(paths.ca_key, ca_key, serialization)
-        paths.ca_cert.write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
+        ca_pem = ca_cert.public_bytes(serialization.Encoding.PEM)
+        paths.ca_cert.write_bytes(ca_pem)
+        paths.ca_key.with_name("ca.pem").write_bytes(ca_pem)  # `--ca CA_DIR` signs with both
     else:
         ca_pem = Path(ca[0]).read_bytes()
         ca_cert = x509.load_pem_x509_certificate(ca_pem)
@@ -160,9 +201,14 @@ def issue(
 
     for n in names:
         key = ec.generate_private_key(ec.SECP256R1())
-        san = [x509.DNSName("localhost"), x509.DNSName(n), *(x509.DNSName(d) for d in dns)]
-        addrs = ["127.0.0.1", *NETNS_ADDRESSES, *extra_ips]
-        san += [x509.IPAddress(ipaddress.ip_address(a)) for a in dict.fromkeys(addrs)]
+        if n == ROUTER:  # the one server: serverAuth and the names clients dial
+            san = [x509.DNSName("localhost"), x509.DNSName(n), *(x509.DNSName(d) for d in dns)]
+            addrs = ["127.0.0.1", *ROUTER_NETNS_ADDRESSES, *extra_ips]
+            san += [x509.IPAddress(ipaddress.ip_address(a)) for a in dict.fromkeys(addrs)]
+            # clientAuth too: a router may connect to another router
+            usages = [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+        else:  # a client: it names only its identity, and cannot serve TLS
+            san, usages = [x509.DNSName(n)], [ExtendedKeyUsageOID.CLIENT_AUTH]
         cert = (
             x509.CertificateBuilder()
             .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, n)]))
@@ -173,12 +219,7 @@ def issue(
             .not_valid_after(min(until, ca_cert.not_valid_after_utc))
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(_key_usage(x509, cert_sign=False), critical=True)
-            .add_extension(
-                x509.ExtendedKeyUsage(
-                    [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
-                ),
-                critical=False,
-            )
+            .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
             .add_extension(x509.SubjectAlternativeName(san), critical=False)
             .add_extension(
                 x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),
@@ -259,53 +300,79 @@ def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> d
     }
 
 
-def access_control() -> dict:
-    """The router's access control: default deny, one policy per certificate CN.
+def station_keys(role: str, session: str = "*") -> dict[str, list[str]]:
+    """The exact keys of identity `role` (console or slave) in `session` ("*": any one):
+
+    put      its sample, its operating_state, and its own operator key (`bht operator` at that
+             station holds the station's identity)
+    receive  the peer's sample and operating_state, its own operator key (the station takes
+             the commands) and its own operating_state (`bht operator` reads the station's
+             epoch from it); never the peer's operator key
+    token    its liveliness token; watch: the peer's
+    """
+    peer, b = _PEER[role], f"bht/{session}"
+    return {
+        "put": [
+            f"{b}/{role}/{_SAMPLE_KEY[role]}", f"{b}/{role}/operating_state",
+            f"{b}/{role}/operator",
+        ],
+        "receive": [
+            f"{b}/{peer}/{_SAMPLE_KEY[peer]}", f"{b}/{peer}/operating_state",
+            f"{b}/{role}/operator", f"{b}/{role}/operating_state",
+        ],
+        "token": [f"{b}/alive/{role}"],
+        "watch": [f"{b}/alive/{peer}"],
+    }  # fmt: skip
+
+
+def access_control(session: str = "*") -> dict:
+    """The router's access control: default deny, one policy per certificate CN, exact keys of
+    `session` (default "*": any session; a name ties every identity to that session).
 
     Flows are seen from the router: `ingress` is what a remote sends to it, `egress` what it
-    forwards to a remote. A station may put only its own keys and announce only its own
-    liveliness token; it may subscribe to (and be sent) the peer's keys and token, and its own
-    operator key (`bht/<session>/<station>/operator`, which only its own identity may put). The
-    viewer may declare subscribers and liveliness subscribers and be sent everything under
-    bht/**; it may put nothing and declare no token. Any other CN (or a link without a
-    certificate, which TLS refuses anyway) matches no subject and gets the default: deny.
+    forwards to a remote. A station may put only its own keys (station_keys) and announce only
+    its own liveliness token; it may subscribe to (and be sent) the peer's sample and state, its
+    own operator key and its own state. The viewer may subscribe to (and be sent) the four sample
+    and state keys and watch both tokens; it may put nothing and declare no token. Any other CN
+    (or a link without a certificate, which TLS refuses anyway) matches no subject and gets the
+    default: deny. Zenoh matches a message's key against a rule by inclusion, so a sub-key
+    (`.../measured_cp/x`), another session or a wildcard subscription matches no rule.
     """
     rules: list[dict] = []
     policies: list[dict] = []
-    for own, peer in (("console", "slave"), ("slave", "console")):
-        own_keys, peer_keys = [_KEYS_OF[own]], [_KEYS_OF[peer]]
-        own_alive, peer_alive = [f"bht/*/alive/{own}"], [f"bht/*/alive/{peer}"]
-        own_op = [f"bht/*/{own}/operator"]
+    for own in ("console", "slave"):
+        k = station_keys(own, session)
         r = [
-            _rule(f"{own}-put-own", _PUB, ["ingress"], own_keys),
-            _rule(f"{own}-learn-subscribers", ["declare_subscriber"], ["egress"], own_keys),
-            _rule(f"{own}-subscribe-peer", ["declare_subscriber"], ["ingress"], peer_keys),
-            _rule(f"{own}-receive-peer", _PUB, ["egress"], peer_keys),
-            _rule(f"{own}-token-own", ["liveliness_token"], ["ingress"], own_alive),
+            _rule(f"{own}-put-own", _PUB, ["ingress"], k["put"]),
+            _rule(f"{own}-learn-subscribers", ["declare_subscriber"], ["egress"], k["put"]),
+            _rule(f"{own}-subscribe", ["declare_subscriber"], ["ingress"], k["receive"]),
+            _rule(f"{own}-receive", _PUB, ["egress"], k["receive"]),
+            _rule(f"{own}-token-own", ["liveliness_token"], ["ingress"], k["token"]),
             _rule(
                 f"{own}-watch-peer",
                 ["declare_liveliness_subscriber", "liveliness_query"],
                 ["ingress"],
-                peer_alive,
+                k["watch"],
             ),
-            _rule(f"{own}-see-peer-token", ["liveliness_token"], ["egress"], peer_alive),
-            # operator commands (bht operator: pedal and buttons at this station) arrive on the
-            # station's own operator key, put by a tool holding this station's identity
-            _rule(f"{own}-operator-in", ["declare_subscriber"], ["ingress"], own_op),
-            _rule(f"{own}-operator-deliver", _PUB, ["egress"], own_op),
+            _rule(f"{own}-see-peer-token", ["liveliness_token"], ["egress"], k["watch"]),
         ]
         rules += r
         policies.append({"id": f"{own}-policy", "rules": [x["id"] for x in r], "subjects": [own]})
+    seen = [
+        *station_keys("console", session)["put"][:2],
+        *station_keys("slave", session)["put"][:2],
+    ]
+    tokens = [f"bht/{session}/alive/console", f"bht/{session}/alive/slave"]
     viewer = [
-        _rule("viewer-subscribe", ["declare_subscriber"], ["ingress"], ["bht/**"]),
-        _rule("viewer-receive", _PUB, ["egress"], ["bht/**"]),
+        _rule("viewer-subscribe", ["declare_subscriber"], ["ingress"], seen),
+        _rule("viewer-receive", _PUB, ["egress"], seen),
         _rule(
             "viewer-watch",
             ["declare_liveliness_subscriber", "liveliness_query"],
             ["ingress"],
-            ["bht/*/alive/*"],
+            tokens,
         ),
-        _rule("viewer-see-tokens", ["liveliness_token"], ["egress"], ["bht/*/alive/*"]),
+        _rule("viewer-see-tokens", ["liveliness_token"], ["egress"], tokens),
     ]
     rules += viewer
     policies.append(
@@ -350,11 +417,13 @@ def zenoh_config(
     role: str,
     certs: str | Path = PLACEHOLDER_CERTS,
     router: Sequence[str] = (f"{PLACEHOLDER_ROUTER}:{ROUTER_PORT}",),
+    session: str = "*",
 ) -> dict:
     """The secure Zenoh config of `role` (router, console, slave or viewer) as a dict.
 
     certs: the folder of `bht certs` (absolute path, or the placeholder). router: host:port of
     the router; the router listens on all of them, a client connects to them (Zenoh tries each).
+    session: the one session the router's access control allows ("*": any).
     """
     if role not in IDENTITIES:
         raise ConfigError(f"role must be one of {', '.join(IDENTITIES)}; got {role!r}")
@@ -383,7 +452,7 @@ def zenoh_config(
             "connect": {"endpoints": []},
             "scouting": scouting,
             "transport": _transport(tls),
-            "access_control": access_control(),
+            "access_control": access_control(session),
         }
     tls = {
         "root_ca_certificate": ca,
@@ -417,9 +486,10 @@ def render_json5(role: str, cfg: dict, template: bool = False) -> str:
     if template:
         head += [
             "// Written by bht.certs.write_templates; edit bht/certs.py, not this file (a test",
-            "// compares them). Replace ${BHT_CERTS} with the folder `bht certs --out` wrote",
-            "// and ${BHT_ROUTER} with the router's address (envsubst does both), or let",
-            "// `bht certs --zenoh-configs DIR --router HOST:PORT` write concrete files.",
+            "// compares them). Replace ${BHT_CERTS} with the folder `bht certs --out` wrote,",
+            "// ${BHT_ROUTER} with the router's address and ${BHT_SESSION} with the session",
+            "// (operating room) name (envsubst does all three), or let `bht certs",
+            "// --zenoh-configs DIR --router HOST:PORT --session NAME` write concrete files.",
         ]
     else:
         head.append("// Written by `bht certs --zenoh-configs` (bht/certs.py); see docs/deploy.md.")
@@ -441,9 +511,10 @@ def _dump(v, level: int) -> str:
 
 
 def write_zenoh_configs(
-    out: Path, certs: Path, router: Sequence[str], force: bool = False
+    out: Path, certs: Path, router: Sequence[str], force: bool = False, session: str = "*"
 ) -> dict[str, Path]:
-    """Write router/console/slave/viewer.json5 into `out` with absolute certificate paths."""
+    """Write router/console/slave/viewer.json5 into `out` with absolute certificate paths (the
+    router's access control for `session`, "*": any)."""
     out = Path(out)
     files = {r: out / f"{r}.json5" for r in IDENTITIES}
     existing = [p for p in files.values() if p.exists()]
@@ -452,7 +523,7 @@ def write_zenoh_configs(
     out.mkdir(parents=True, exist_ok=True)
     certs = Path(certs).resolve()
     for role, path in files.items():
-        path.write_text(render_json5(role, zenoh_config(role, certs, router)))
+        path.write_text(render_json5(role, zenoh_config(role, certs, router, session)))
     return files
 
 
@@ -462,7 +533,8 @@ def write_templates(folder: Path) -> dict[str, Path]:
     folder.mkdir(parents=True, exist_ok=True)
     files = {r: folder / f"{r}.json5" for r in IDENTITIES}
     for role, path in files.items():
-        path.write_text(render_json5(role, zenoh_config(role), template=True))
+        cfg = zenoh_config(role, session=PLACEHOLDER_SESSION)
+        path.write_text(render_json5(role, cfg, template=True))
     return files
 
 
@@ -470,7 +542,17 @@ def write_templates(folder: Path) -> dict[str, Path]:
 
 
 def add_arguments(p: argparse.ArgumentParser):
-    p.add_argument("--out", type=Path, required=True, help="folder for the CA, certificates, keys")
+    p.add_argument(
+        "--out", type=Path, required=True, help="folder for the certificates and keys (0700)"
+    )
+    p.add_argument(
+        "--ca-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="folder for the new CA's private key (0700; default OUT-ca); never one the "
+        "configs point at",
+    )
     p.add_argument(
         "--days",
         type=int,
@@ -482,21 +564,22 @@ def add_arguments(p: argparse.ArgumentParser):
         action="append",
         default=[],
         metavar="ADDR",
-        help="extra IP subject alternative name on every certificate (repeatable)",
+        help="extra IP subject alternative name of the router's certificate (repeatable)",
     )
     p.add_argument(
         "--dns",
         action="append",
         default=[],
         metavar="NAME",
-        help="extra DNS subject alternative name (repeatable)",
+        help="extra DNS subject alternative name of the router's certificate (repeatable)",
     )
     p.add_argument(
         "--ca",
         type=Path,
         default=None,
         metavar="DIR",
-        help="sign with the CA in DIR (ca.pem, ca.key) instead of making a new one (rotation)",
+        help="sign with the CA in DIR (ca.pem, ca.key: a --ca-dir of an earlier run) instead "
+        "of making a new one (rotation)",
     )
     p.add_argument(
         "--names",
@@ -518,6 +601,13 @@ def add_arguments(p: argparse.ArgumentParser):
         metavar="HOST:PORT",
         help=f"router address for --zenoh-configs (repeatable; default 127.0.0.1:{ROUTER_PORT})",
     )
+    p.add_argument(
+        "--session",
+        default=None,
+        metavar="NAME",
+        help="tie every identity to this session (operating room) in the router's access "
+        "control (default: any session)",
+    )
     return run
 
 
@@ -529,11 +619,23 @@ def run(args: argparse.Namespace) -> int:
         missing = [str(p) for p in ca if not p.is_file()]
         if missing:
             raise CertError(f"--ca {args.ca}: {', '.join(missing)} not found")
-    check_output_dir(args.out, "--out")  # both checked before anything is created or issued
+    session = "*"
+    if args.session is not None:
+        try:
+            session = wire.validate_session(args.session)
+        except wire.WireError as exc:
+            raise CertError(f"--session: {exc}") from None
+    check_output_dir(args.out, "--out")  # all checked before anything is created or issued
+    pointed = {"--out": args.out}
     if args.zenoh_configs is not None:
         check_output_dir(args.zenoh_configs, "--zenoh-configs")
+        pointed["--zenoh-configs"] = args.zenoh_configs
+    ca_dir = default_ca_dir(args.out) if args.ca_dir is None else args.ca_dir
+    if ca is None:
+        check_ca_dir(ca_dir, pointed)
+        check_output_dir(ca_dir, "--ca-dir")
     output_dir(args.out, "--out")
-    paths = issue(args.out, args.days, names, args.ip, args.dns, args.force, ca)
+    paths = issue(args.out, args.days, names, args.ip, args.dns, args.force, ca, ca_dir)
     made = "reused" if ca else "new"
     key_file = args.out / "session.key"
     kept = key_file.exists() and not args.force
@@ -543,7 +645,10 @@ def run(args: argparse.Namespace) -> int:
         f"bht certs: {'kept' if kept else 'new'} session key {key_file} (0600; give it to both "
         "stations as --key-file)"
     )
-    print(f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep it offline)")
+    print(
+        f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep that folder offline, "
+        "off every deployed host)"
+    )
     for n in paths.certs:
         d = describe(paths.certs[n])
         print(
@@ -552,6 +657,6 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.zenoh_configs is not None:
         router = args.router or [f"127.0.0.1:{ROUTER_PORT}"]
-        files = write_zenoh_configs(args.zenoh_configs, args.out, router, args.force)
+        files = write_zenoh_configs(args.zenoh_configs, args.out, router, args.force, session)
         print(f"bht certs: Zenoh configs {', '.join(str(p) for p in files.values())}")
     return 0

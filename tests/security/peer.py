@@ -6,8 +6,8 @@ delivery inside one session skips the router's access control).
     python tests/security/peer.py CONFIG.json5 sub KEY SECONDS
         subscribe to KEY; print {"ready": true} once declared, then after SECONDS one line
         {"received": n, "per_marker": {marker: n}} (marker: x[2] of a MasterSample in µm)
-    python tests/security/peer.py CONFIG.json5 watch KEY SECONDS
-        subscribe to KEY and print one JSON line per sample as it arrives:
+    python tests/security/peer.py CONFIG.json5 watch KEY[,KEY...] SECONDS
+        subscribe to each KEY and print one JSON line per sample as it arrives:
         {"t": time.monotonic(), "key": ..., "state": header byte 8 or null}
     python tests/security/peer.py CONFIG.json5 alive KEY SECONDS
         liveliness subscriber (with history) on KEY; after SECONDS print {"tokens": [keys seen]}
@@ -134,17 +134,18 @@ def _sub(session, key: str, seconds: float) -> None:
     print(json.dumps({"received": len(got), "per_marker": dict(per)}), flush=True)
 
 
-def _watch(session, key: str, seconds: float) -> None:
+def _watch(session, keys: str, seconds: float) -> None:
     def cb(s) -> None:
         b = s.payload.to_bytes()
         state = b[8] if len(b) >= 9 else None
         line = json.dumps({"t": time.monotonic(), "key": str(s.key_expr), "state": state})
         print(line, flush=True)
 
-    sub = session.declare_subscriber(key, cb)
+    subs = [session.declare_subscriber(key, cb) for key in keys.split(",")]
     print(json.dumps({"ready": True}), flush=True)
     time.sleep(seconds)
-    sub.undeclare()
+    for sub in subs:
+        sub.undeclare()
 
 
 def _kind(sample) -> str:

@@ -7,6 +7,7 @@ one Zenoh session skips the access control, so an in-process check would prove n
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -172,3 +173,68 @@ def test_ca_rotation_with_a_bundle_accepts_old_and_new_certificates(tmp_path, pr
     assert run_peer(files["console"], "pub", key, "40", "200", "master", "0")["sent"] == 40
     assert finish(sub)["received"] == 40
     assert run_peer(files["viewer"], "open")["opened"] is False  # the third CA's viewer
+
+
+def _start_router(procs, config: Path, port: int):
+    p = procs.start([PY, "-m", "bht.cli", "router", "--zenoh-config", str(config)])
+    wait_listening(port)
+    return p
+
+
+def test_the_acl_of_one_session_lets_through_its_exact_keys_only(pki, procs, tmp_path):
+    """A router whose access control is for session or3 (`bht certs --session or3`): the
+    console's samples on bht/or3/console/measured_cp reach the slave identity; its puts on a
+    sub-key and on another session's measured_cp reach nobody, not even a subscriber on that
+    exact key, and wildcard subscriptions (the slave on console/**, the viewer on bht/or3/**)
+    are sent nothing. Under a `console/**`, any-session ACL all of these were delivered."""
+    port = free_port()
+    router = [f"127.0.0.1:{port}"]
+    files = certs.write_zenoh_configs(tmp_path / "z", pki["dir"], router, session="or3")
+    _start_router(procs, files["router"], port)
+    exact, sub_key = "bht/or3/console/measured_cp", "bht/or3/console/measured_cp/x/y"
+    other = "bht/or4/console/measured_cp"
+    listeners = {
+        "exact": start_peer(procs, files["slave"], "sub", exact, "8"),
+        "sub_key": start_peer(procs, files["slave"], "sub", sub_key, "8"),
+        "other": start_peer(procs, files["slave"], "sub", other, "8"),
+        "wildcard": start_peer(procs, files["slave"], "sub", "bht/or3/console/**", "8"),
+        "viewer": start_peer(procs, files["viewer"], "sub", "bht/or3/**", "8"),
+    }
+    n = 40
+    for key in (exact, sub_key, other):
+        assert run_peer(files["console"], "pub", key, str(n), "200", "master", "0")["sent"] == n
+    got = {k: finish(p)["received"] for k, p in listeners.items()}
+    assert got == {"exact": n, "sub_key": 0, "other": 0, "wildcard": 0, "viewer": 0}, got
+
+
+@pytest.mark.parametrize("cert", ["slave", "viewer", "console"])
+def test_no_station_connects_to_a_router_started_with_another_identitys_certificate(
+    pki, procs, tmp_path, cert
+):
+    """A rogue `bht router` listening with a station's or the viewer's certificate (signed by the
+    real CA, so it passes mutual TLS itself): the console, slave and viewer client configs, the
+    ones the stations load, refuse it (the certificate is not for serverAuth and names no
+    address), so no session opens. A slave client opens one with a router that has the router's
+    own certificate (control)."""
+    port = free_port()
+    router = [f"127.0.0.1:{port}"]
+    rogue = certs.zenoh_config("router", pki["dir"], router)
+    tls = rogue["transport"]["link"]["tls"]
+    for k in ("listen", "connect"):
+        tls[f"{k}_private_key"] = str(pki["dir"] / f"{cert}.key")
+        tls[f"{k}_certificate"] = str(pki["dir"] / f"{cert}.pem")
+    r = _start_router(procs, write_config(tmp_path / "rogue.json5", rogue), port)
+    clients = {
+        role: write_config(tmp_path / f"{role}.json5", certs.zenoh_config(role, pki["dir"], router))
+        for role in ("console", "slave", "viewer")
+    }
+    for role, cfg in clients.items():
+        out = run_peer(cfg, "open")
+        assert out["opened"] is False, (role, out)
+    r.terminate()
+    r.wait(10)
+    port = free_port()
+    router = [f"127.0.0.1:{port}"]
+    genuine = certs.write_zenoh_configs(tmp_path / "genuine", pki["dir"], router)
+    _start_router(procs, genuine["router"], port)
+    assert run_peer(genuine["slave"], "open")["opened"] is True

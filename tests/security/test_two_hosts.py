@@ -91,7 +91,9 @@ class Deployment:
         assert "listening" in line, line + r.stderr.read()[-1000:]
         mon = self.net.popen(
             "console", [PY, PEER, str(self.cfg["viewer"]), "watch",
-                        f"bht/{self.session}/*/operating_state", str(duration + 60)],
+                        ",".join(f"bht/{self.session}/{r}/operating_state"
+                                 for r in ("console", "slave")),  # the ACL's exact keys
+                        str(duration + 60)],
             cwd=REPO, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert '"ready": true' in mon.stdout.readline()
