@@ -432,7 +432,7 @@ def format_summary(s: dict) -> str:
             lines.append(
                 f"note: the {role} paused after a link gap beyond its watchdog (longest sample "
                 f"age {_fmt(None if age is None else age / 1e3)} ms) and waited {100 * paused:.0f} % "
-                "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S console clutch` "
+                "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S --key-file FILE console clutch` "
                 "then `... engage`; on a busy machine widen the watchdog with "
                 "--set slave.safety.link_timeout_s=0.2 --set master.safety.link_timeout_s=0.2."
             )
