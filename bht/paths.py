@@ -32,11 +32,18 @@ def check_output_dir(path: str | Path, option: str) -> Path:
     return p
 
 
+OUTPUT_DIR_MODE = 0o700  # a new output folder: telemetry is its owner's, as the Rerun rings are
+
+
 def output_dir(path: str | Path, option: str) -> Path:
-    """Create the folder `option` names (with its parents) and check that it is writable."""
+    """Create the folder `option` names (with its parents) and check that it is writable.
+
+    A folder created here is OUTPUT_DIR_MODE whatever the umask (a run's telemetry and
+    recordings are not for other local users); a folder that exists keeps its mode.
+    """
     p = check_output_dir(path, option)
     try:
-        p.mkdir(parents=True, exist_ok=True)
+        p.mkdir(parents=True, exist_ok=True, mode=OUTPUT_DIR_MODE)  # the umask only clears bits
     except OSError as exc:
         raise OutputPathError(f"{option} {p}: cannot create the folder ({exc.strerror})") from None
     return p  # writable: check_output_dir checked it, or the folder it was created in
