@@ -1,10 +1,14 @@
 """LinkFilter: sequence, age and clock offset of a peer stream; no single message poisons it."""
 
+import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from common.linkfilter import LinkBounds, LinkFilter
+from common import wire
+from common.auth import SenderKey, sender_key
+from common.linkfilter import LinkBounds, LinkFilter, OperatorFilter
+from common.messages import MasterSample, OperatingState
 from common.safety import SafetyConfig
 from common.wire import WireError
 
@@ -295,3 +299,165 @@ def test_forged_messages_before_the_real_stream_cost_at_most_confirm_samples(run
         reason(f, seq, t_send, offset + k * 1e-4, epoch)
     got = genuine(f, range(1, 60), offset=offset)
     assert set(got[B.confirm - 1 :]) == {None}, got
+
+
+# ------------------------------------- the keyed receive path: decoder, then filter (property)
+
+SESSION_KEY = bytes(range(32))
+KEY = SenderKey(sender_key(SESSION_KEY, "or1", "console"))
+# keys a forger might hold or guess: the other role's, another session's, the console's operator
+# key (another label of the same session), an all-zero key
+WRONG_KEYS = [
+    SenderKey(sender_key(SESSION_KEY, "or1", "slave")),
+    SenderKey(sender_key(SESSION_KEY, "or2", "console")),
+    SenderKey(sender_key(SESSION_KEY, "or1", "console-operator")),
+    SenderKey(bytes(32)),
+]
+GENUINE_EPOCH, N_GENUINE, T0 = 0x0123_4567_89AB_CDEF, 30, 5.0
+
+
+def genuine_stream() -> list[tuple[bytes, float]]:
+    """(bytes, t_recv) of the console's samples seq 1..N, 1 ms apart, 0.5 ms latency."""
+    z = np.zeros(3)
+    out = []
+    for k in range(1, N_GENUINE + 1):
+        x = np.array([k * 1e-4, 0.0, 0.0])
+        m = MasterSample(k, T0 + k * DT, OperatingState.ENGAGED, x, z, z)
+        out.append((wire.encode_master(m, 1, GENUINE_EPOCH, KEY), T0 + k * DT + 5e-4))
+    return out
+
+
+GENUINE = genuine_stream()
+
+
+@st.composite
+def keyless_message(draw) -> bytes:
+    """A master sample made without the console's key: any bytes, a well-formed one with any
+    header and payload and a guessed tag or one under a wrong key, or a genuine one altered."""
+    kind = draw(st.sampled_from(["bytes", "fields", "altered"]))
+    if kind == "bytes":
+        return draw(st.binary(max_size=160))
+    if kind == "altered":
+        buf = bytearray(draw(st.sampled_from(GENUINE))[0])
+        pos = draw(st.integers(0, len(buf) - 1))
+        buf[pos] ^= draw(st.integers(1, 255))
+        return bytes(buf)
+    seq = draw(st.one_of(st.integers(1, N_GENUINE + 5), st.integers(0, 2**64 - 1)))
+    t_send = draw(st.one_of(st.floats(T0, T0 + 0.05), st.floats(allow_nan=True)))
+    epoch = draw(st.one_of(st.just(GENUINE_EPOCH), st.integers(0, 2**64 - 1)))
+    x = draw(st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9))
+    state = draw(st.integers(0, 4))
+    body = wire.MASTER.pack(b"BHTW", 2, 1, 1, state, seq, t_send, epoch, *x, bytes(16))[:-16]
+    key = draw(st.one_of(st.none(), st.sampled_from(WRONG_KEYS)))
+    tag = key.tag(body) if key is not None else draw(st.binary(min_size=16, max_size=16))
+    return body + tag
+
+
+def accepted(messages: list[tuple[bytes, float]]) -> list[tuple[int, float]]:
+    """What a keyed receiver takes, in order: (seq, x) of each sample that passes the decoder
+    (tag under the console's key) and then the link filter."""
+    f, out = LinkFilter(B), []
+    for buf, t_recv in messages:
+        try:
+            m = wire.decode_master(buf, 1, key=KEY)
+            f.check(wire.epoch_of(buf), m.seq, m.t_send, t_recv)
+        except WireError:
+            continue
+        out.append((m.seq, float(m.x[0])))
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, N_GENUINE), keyless_message()), max_size=40))
+def test_no_message_made_without_the_key_changes_the_accepted_stream(forgeries):
+    """Forged messages (arrival slot, bytes) interleaved with the genuine stream: the receiver
+    takes exactly the genuine samples, in order, as it does with no forgery at all."""
+    want = [(k, k * 1e-4) for k in range(1, N_GENUINE + 1)]  # every genuine sample, by hand
+    assert accepted(GENUINE) == want
+    mixed = list(GENUINE)
+    for slot, buf in sorted(forgeries, key=lambda f: -f[0]):  # later slots first: indices hold
+        t = GENUINE[slot][1] if slot < N_GENUINE else GENUINE[-1][1] + DT
+        mixed.insert(slot, (buf, t))
+    assert accepted(mixed) == want
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, N_GENUINE), st.integers(0, N_GENUINE)), max_size=30))
+def test_replays_of_genuine_samples_once_established_change_nothing(replays):
+    """Copies of genuine samples already delivered (seq <= last, valid tags), replayed at any
+    later point once `confirm` samples are taken: all rejected, the stream unchanged."""
+    want = [(k, k * 1e-4) for k in range(1, N_GENUINE + 1)]
+    mixed = list(GENUINE)
+    for after, which in sorted(replays, key=lambda r: -r[0]):
+        if after < B.confirm:
+            continue
+        copy = GENUINE[min(which, after - 1)][0]  # a sample delivered before slot `after`
+        mixed.insert(after, (copy, GENUINE[after - 1][1] + 1e-4))
+    assert accepted(mixed) == want
+
+
+# ----------------------------------------------------------- operator commands (property)
+
+OP_KEY = SenderKey(sender_key(SESSION_KEY, "or1", "console-operator"))
+STATION_EPOCH, OP_EPOCH = 0x0C0C_0000_0000_0001, 0x0B0B_0000_0000_0001
+PRESSES = ["clutch", "engage", "clutch", "engage", "reset", "clutch"]
+
+
+def genuine_presses() -> list[tuple[bytes, float]]:
+    return [
+        (wire.encode_operator(w, "console", k, T0 + k, 1, OP_EPOCH, STATION_EPOCH, OP_KEY),
+         T0 + k + 0.01)
+        for k, w in enumerate(PRESSES, 1)
+    ]  # fmt: skip
+
+
+PRESS_BYTES = genuine_presses()
+
+
+def applied(messages: list[tuple[bytes, float]]) -> list[str]:
+    f, out = OperatorFilter(STATION_EPOCH), []
+    for buf, t_recv in messages:
+        try:
+            c = wire.decode_operator(buf, "console", 1, OP_KEY)
+            f.check(c.epoch, c.seq, c.target_epoch, c.t_send, t_recv)
+        except WireError:
+            continue
+        out.append(c.command)
+    return out
+
+
+@st.composite
+def forged_or_replayed_press(draw) -> bytes:
+    """A command without the operator key (guessed tag, a wrong key, altered bytes, the old ASCII
+    form) or a replay of a genuine press."""
+    kind = draw(st.sampled_from(["replay", "fields", "altered", "ascii"]))
+    if kind == "replay":
+        return draw(st.sampled_from(PRESS_BYTES))[0]
+    if kind == "ascii":
+        return draw(st.sampled_from([b"engage", b"clutch", b"reset", b"engage\n"]))
+    if kind == "altered":
+        buf = bytearray(draw(st.sampled_from(PRESS_BYTES))[0])
+        buf[draw(st.integers(0, len(buf) - 1))] ^= draw(st.integers(1, 255))
+        return bytes(buf)
+    seq = draw(st.integers(1, 2**64 - 1))
+    epoch = draw(st.one_of(st.just(OP_EPOCH), st.integers(1, 2**64 - 1)))
+    target = draw(st.one_of(st.just(STATION_EPOCH), st.integers(1, 2**64 - 1)))
+    code = draw(st.integers(0, 255))
+    body = wire.OPERATOR.pack(b"BHTW", 2, 4, 1, 0, seq, T0 + 1, epoch, target, code, bytes(16))
+    key = draw(st.one_of(st.none(), st.sampled_from([*WRONG_KEYS[:2], KEY])))
+    tag = key.tag(body[:-16]) if key is not None else draw(st.binary(min_size=16, max_size=16))
+    return body[:-16] + tag
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, len(PRESSES)), forged_or_replayed_press()), max_size=30))
+def test_no_forged_or_replayed_command_is_applied(extra):
+    """Forged commands and replays of genuine ones at any point: the station applies exactly
+    the genuine presses, in order (a replay is refused even when it arrives right after)."""
+    assert applied(PRESS_BYTES) == PRESSES
+    mixed = list(PRESS_BYTES)
+    for slot, buf in sorted(extra, key=lambda e: -e[0]):
+        t = PRESS_BYTES[min(slot, len(PRESSES) - 1)][1]
+        mixed.insert(slot, (buf, t))
+    got = applied(mixed)
+    assert got == PRESSES, got
