@@ -2,8 +2,12 @@
 alone: `struct`, `hmac` and `zenoh`, nothing imported from this project.
 
     python tests/security/forger.py SESSION CONSOLE_PORT SLAVE_PORT REPEAT WAIT_S [KEY_FILE]
+    python tests/security/forger.py SESSION PUT.json5 WATCH.json5 REPEAT WAIT_S [KEY_FILE]
 
-Joins the stations' peer session on loopback (the documented transport settings), watches
+Joins the stations' peer session on loopback (the documented transport settings), or, given two
+Zenoh config files, the secure deployment: it puts through a session with the first config (the
+console's certificate: the router's access control lets it put on the console's keys) and
+watches through one with the second (the viewer's certificate, which may read them). It watches
 `slave/operating_state` until the slave announces ENGAGED, waits a second, then puts on
 `console/measured_cp`, REPEAT times each, 20 ms apart and each right after a real console sample
 arrived (so it sits alone between two real samples and is the newest when the slave next ticks), well-formed ENGAGED master samples of the console's station id and
@@ -19,6 +23,10 @@ With KEY_FILE (the session key) the first three carry a valid tag under the cons
 glitching console, or one whose key was stolen); without it they carry a zero tag. Then, without
 the key, a stream: 10 * REPEAT consecutive ENGAGED samples at 1 kHz from seq 2^62 with the
 console's epoch and a tag of zeros (counted as "stream" in the output; the slave's reason: mac).
+Then operator commands on `console/operator`, REPEAT times each: a kind-4 `clutch` for the
+console's current run (its epoch copied from `console/operating_state`) with a tag of zeros
+("op_mac"), and the ASCII word `clutch` of the old form ("op_version"). Either, if taken, would
+pause the console and so the slave.
 
 Prints one JSON line {"engaged_seen": bool, "sent": {reason: n}, "last_real_seq": n}.
 """
@@ -39,6 +47,8 @@ HEADER = "<4sBBHB7xQdQ"  # magic, version, kind, station id, state, reserved, se
 MASTER = HEADER + "9d"  # + x(3) v(3) a(3), then the 16-byte tag
 TAG = 16
 ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 2
+OPERATOR = HEADER + "QB7x"  # + target epoch, command code (1 engage, 2 clutch, 3 reset), then tag
+KIND_OPERATOR, CLUTCH = 4, 2
 FORGED_X = (0.05, 0.05, 0.0)  # [m]
 
 
@@ -63,24 +73,44 @@ def forged(seq: int, t_send: float, epoch: int, key: bytes | None) -> bytes:
     return body + (hmac.digest(key, body, "sha256")[:TAG] if key else bytes(TAG))
 
 
-def main(
-    session: str, console_port: int, slave_port: int, repeat: int, wait_s: float, key_file=None
-) -> int:
-    key = console_key(key_file, session) if key_file else None
+def forged_command(t_send: float, target_epoch: int) -> bytes:
+    """A kind-4 clutch for the console's run `target_epoch`, without the key (a zero tag)."""
+    fields = (b"BHTW", VERSION, KIND_OPERATOR, CONSOLE_ID, 0, 1, t_send, 0x0F0F, target_epoch)
+    return struct.pack(OPERATOR, *fields, CLUTCH) + bytes(TAG)
+
+
+def sessions(first: str, second: str) -> tuple:
+    """(put session, watch session): one peer session on loopback to both ports, or two
+    sessions from config files."""
+    if first.endswith(".json5"):
+        put = zenoh.open(zenoh.Config.from_file(first))
+        return put, zenoh.open(zenoh.Config.from_file(second))
     conf = {
         "mode": "peer",
-        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in (console_port, slave_port)]},
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in (first, second)]},
         "listen": {"endpoints": []},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
     }
-    seen = {"slave_state": None, "seq": 0, "epoch": 1}
+    z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    return z, z
+
+
+def main(session: str, first: str, second: str, repeat: int, wait_s: float, key_file=None) -> int:
+    key = console_key(key_file, session) if key_file else None
+    seen = {"slave_state": None, "seq": 0, "epoch": 1, "console_epoch": 0, "console_t": 0.0}
     real = threading.Event()  # set on every real console sample
 
     def on_state(sample) -> None:
         b = sample.payload.to_bytes()
         if len(b) == struct.calcsize(HEADER) + TAG:
             seen["slave_state"] = b[8]
+
+    def on_console_state(sample) -> None:
+        b = sample.payload.to_bytes()
+        if len(b) == struct.calcsize(HEADER) + TAG:
+            h = struct.unpack_from(HEADER, b)
+            seen["console_epoch"], seen["console_t"] = h[7], h[6] - time.monotonic()
 
     def on_master(sample) -> None:
         b = sample.payload.to_bytes()
@@ -89,14 +119,16 @@ def main(
             seen["seq"], seen["epoch"] = max(seen["seq"], h[5]), h[7]
             real.set()
 
-    session_z = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    put_z, watch_z = sessions(first, second)
     sent: Counter = Counter()
     try:
         subs = [
-            session_z.declare_subscriber(f"bht/{session}/slave/operating_state", on_state),
-            session_z.declare_subscriber(f"bht/{session}/console/measured_cp", on_master),
+            watch_z.declare_subscriber(f"bht/{session}/slave/operating_state", on_state),
+            watch_z.declare_subscriber(f"bht/{session}/console/measured_cp", on_master),
+            watch_z.declare_subscriber(f"bht/{session}/console/operating_state", on_console_state),
         ]
-        pub = session_z.declare_publisher(f"bht/{session}/console/measured_cp", express=True)
+        pub = put_z.declare_publisher(f"bht/{session}/console/measured_cp", express=True)
+        op_pub = put_z.declare_publisher(f"bht/{session}/console/operator", express=True)
         end = time.monotonic() + wait_s
         while seen["slave_state"] != ENGAGED and time.monotonic() < end:
             time.sleep(0.01)
@@ -120,15 +152,24 @@ def main(
                 pub.put(forged(2**62 + k, time.monotonic(), seen["epoch"], None))
                 sent["stream"] += 1
                 time.sleep(0.001)
+            for _ in range(repeat):  # the pedal: a forged clutch would pause the pair
+                t_console = time.monotonic() + seen["console_t"]  # the console's clock, roughly
+                op_pub.put(forged_command(t_console, seen["console_epoch"] or 1))
+                sent["op_mac"] += 1
+                op_pub.put(b"clutch")
+                sent["op_version"] += 1
+                time.sleep(0.02)
         for s in subs:
             s.undeclare()
         out = {"engaged_seen": engaged, "sent": dict(sent), "last_real_seq": seen["seq"]}
         print(json.dumps(out), flush=True)
     finally:
-        session_z.close()
+        put_z.close()
+        if watch_z is not put_z:
+            watch_z.close()
     return 0
 
 
 if __name__ == "__main__":
     a = sys.argv[1:]
-    sys.exit(main(a[0], int(a[1]), int(a[2]), int(a[3]), float(a[4]), *a[5:6]))
+    sys.exit(main(a[0], a[1], a[2], int(a[3]), float(a[4]), *a[5:6]))

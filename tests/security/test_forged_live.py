@@ -1,13 +1,14 @@
-"""Single forged messages against live stations in the default peer configuration (issue 13, part
-3): a third party (tests/security/forger.py: struct, hmac and zenoh only, written from
-docs/protocol.md) holding the session key, as a glitching console would, puts well-formed,
-validly authenticated master samples with seq = 2^63, with t_send = 1e9 s and with
-seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied from its stream), plus
-schema-1 samples and samples without a valid tag, between the real console's samples, then a
-stream of consecutive key-less samples from seq 2^62 (which, unauthenticated, once made the slave
-follow it). Before,
-one of the first three locked the slave out of the real console for the rest of the run
-(PAUSED 31-46 %).
+"""Single forged messages against live stations, in the default peer configuration and through
+the secure router (issue 13, parts 3, 4 and 7): a third party (tests/security/forger.py: struct,
+hmac and zenoh only, written from docs/protocol.md) holding the session key, as a glitching
+console would, puts well-formed, validly authenticated master samples with seq = 2^63, with
+t_send = 1e9 s and with seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied
+from its stream), plus schema-1 samples and samples without a valid tag, between the real
+console's samples, then a stream of consecutive key-less samples from seq 2^62 (which,
+unauthenticated, once made the slave follow it), and forged operator commands (a kind-4 clutch
+without the key, the old ASCII word) on the console's operator key. Before, one of the first
+three locked the slave out of the real console for the rest of the run (PAUSED 31-46 %), and a
+command on the operator key was applied.
 
 The bound comes from the configuration, not from this machine's speed: a rejected message
 changes no filter state, so the real stream is never rejected because of one, and the slave
@@ -24,11 +25,12 @@ import json
 import numpy as np
 import pytest
 
+from bht import certs
 from bht.keys import write_key_file
 from common.safety import SafetyConfig
 from slave_station.station import LAYOUT as SL
 
-from .conftest import PY, free_port
+from .conftest import PY, free_port, wait_listening
 
 pytestmark = pytest.mark.slow
 FORGER = "tests/security/forger.py"
@@ -39,8 +41,30 @@ PAUSED_MAX = 0.01
 
 
 def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(procs, tmp_path):
+    """Default configuration: peer to peer on loopback, the forger a peer of both stations."""
     session = "forge1"
     pc, ps = free_port(), free_port()
+    console_net = ["--zenoh-listen", f"tcp/127.0.0.1:{pc}"]
+    slave_net = ["--zenoh-listen", f"tcp/127.0.0.1:{ps}", "--zenoh-connect", f"tcp/127.0.0.1:{pc}"]
+    _attack(procs, tmp_path, session, console_net, slave_net, (str(pc), str(ps)))
+
+
+def test_the_same_forgeries_through_the_secure_router(procs, tmp_path, pki):
+    """Secure configuration: router with mutual TLS and the access control of this one session;
+    the forger holds the console's certificate (so the router lets it put on the console's keys)
+    and the viewer's (to read the stream), and the session key for the glitches as above."""
+    session = "forge2"
+    port = free_port()
+    files = certs.write_zenoh_configs(
+        tmp_path / "zenoh", pki["dir"], [f"127.0.0.1:{port}"], session=session
+    )
+    procs.start([PY, "-m", "bht.cli", "router", "--zenoh-config", str(files["router"])])
+    wait_listening(port)
+    _attack(procs, tmp_path, session, ["--zenoh-config", str(files["console"])],
+            ["--zenoh-config", str(files["slave"])], (str(files["console"]), str(files["viewer"])))  # fmt: skip
+
+
+def _attack(procs, tmp_path, session, console_net, slave_net, forger_net) -> None:
     key = write_key_file(tmp_path / "session.key")
     common = ["--session", session, "--out", str(tmp_path), "--wait-peer", "60", "--quiet",
               "--key-file", str(key),
@@ -48,11 +72,10 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
               "--set", f"master.safety.link_timeout_s={TIMEOUT_S}"]  # fmt: skip
     # the console outlives the slave, whose whole run is then with its real peer
     console = procs.start([PY, "-m", "bht.cli", "console", *common, "--duration",
-                           str(DURATION + 3), "--zenoh-listen", f"tcp/127.0.0.1:{pc}"])  # fmt: skip
+                           str(DURATION + 3), *console_net])  # fmt: skip
     slave = procs.start([PY, "-m", "bht.cli", "slave", *common, "--duration", str(DURATION),
-                         "--zenoh-listen", f"tcp/127.0.0.1:{ps}",
-                         "--zenoh-connect", f"tcp/127.0.0.1:{pc}"])  # fmt: skip
-    forger = procs.start([PY, FORGER, session, str(pc), str(ps), str(REPEAT), "60", str(key)])
+                         *slave_net])  # fmt: skip
+    forger = procs.start([PY, FORGER, session, *forger_net, str(REPEAT), "60", str(key)])
     f_out, f_err = forger.communicate(timeout=DURATION + 90)
     _, c_err = console.communicate(timeout=DURATION + 90)
     _, s_err = slave.communicate(timeout=DURATION + 90)
@@ -62,7 +85,14 @@ def test_single_forged_samples_are_counted_and_never_lock_out_the_real_console(p
     assert lines, f_err[-2000:]
     attack = json.loads(lines[-1])
     want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT, "mac": REPEAT}
-    assert attack["engaged_seen"] and attack["sent"] == {**want, "stream": 10 * REPEAT}
+    ops = {"op_mac": REPEAT, "op_version": REPEAT}
+    assert attack["engaged_seen"] and attack["sent"] == {**want, "stream": 10 * REPEAT, **ops}
+    # the console queues operator commands (none is overwritten): each forged one is counted,
+    # by its reason, and none was applied
+    c_link = json.loads((tmp_path / "console.json").read_text())["link"]
+    assert c_link["operator_commands"] == []
+    assert c_link["rejected"].get("mac") == REPEAT, c_link["rejected"]
+    assert c_link["rejected"].get("version") == REPEAT, c_link["rejected"]
 
     info = json.loads((tmp_path / "slave.json").read_text())
     link, station = info["link"], info["station"]
