@@ -89,10 +89,7 @@ class CommandQueue:
 
     def take(self) -> tuple[bytes, float] | None:
         """The oldest waiting payload and its receive time, or None."""
-        try:
-            return self._q.popleft()
-        except IndexError:
-            return None
+        return self._q.popleft() if self._q else None
 
     def __len__(self) -> int:
         return len(self._q)
