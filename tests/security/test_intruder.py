@@ -7,11 +7,13 @@ one Zenoh session skips the access control, so an in-process check would prove n
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
 
 from bht import certs
+from bht.keys import write_key_file
 
 from .conftest import (
     PY,
@@ -238,3 +240,40 @@ def test_no_station_connects_to_a_router_started_with_another_identitys_certific
     genuine = certs.write_zenoh_configs(tmp_path / "genuine", pki["dir"], router)
     _start_router(procs, genuine["router"], port)
     assert run_peer(genuine["slave"], "open")["opened"] is True
+
+
+@pytest.mark.slow
+def test_the_pedal_works_through_the_router_with_the_consoles_identity_only(pki, procs, tmp_path):
+    """The real console and slave behind a router with this session's ACL: `bht operator` with
+    the console's certificate reaches the console (it may read the console's state and put on
+    its operator key); with the slave's certificate it sees no console to address and sends
+    nothing."""
+    session, port = "pedal", free_port()
+    files = certs.write_zenoh_configs(tmp_path / "z", pki["dir"], [f"127.0.0.1:{port}"],
+                                      session=session)  # fmt: skip
+    _start_router(procs, files["router"], port)
+    key = tmp_path / "session.key"
+    write_key_file(key)
+    common = ["--session", session, "--duration", "12", "--wait-peer", "60", "--quiet",
+              "--key-file", str(key), "--out", str(tmp_path)]  # fmt: skip
+    stations = [
+        procs.start([PY, "-m", "bht.cli", role, "--zenoh-config", str(files[role]), *common])
+        for role in ("console", "slave")
+    ]
+
+    def operator(identity: str, wait_s: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [PY, "-m", "bht.cli", "operator", "console", "clutch", "--session", session,
+             "--zenoh-config", str(files[identity]), "--key-file", str(key), "--wait", wait_s],
+            capture_output=True, text=True, timeout=90, stdin=subprocess.DEVNULL,
+        )  # fmt: skip
+
+    pedal = operator("console", "40")
+    rogue = operator("slave", "2")
+    for p in stations:
+        _, err = p.communicate(timeout=90)
+        assert p.returncode == 0, err[-2000:]
+    assert pedal.returncode == 0, pedal.stderr
+    assert rogue.returncode == 2 and "nothing was sent" in rogue.stderr, rogue.stderr
+    link = json.loads((tmp_path / "console.json").read_text())["link"]
+    assert link["operator_commands"] == ["clutch"]
