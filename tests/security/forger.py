@@ -17,7 +17,10 @@ of the console's own epoch (copied from its stream) carrying a forged position o
     clock      seq = last real seq + 5, t_send = 1e9 s   (once poisoned the staleness minimum)
     seq_jump   seq = 2^64 - 1, t_send = 1.0 s            (the secure-mode glitch of issue 13)
     version    a schema-1 sample (32-byte header without the epoch, 104 bytes), seq = last + 5
-    mac        seq = last + 5, t_send = now, an all-zero tag (a forger without the key)
+    mac        seq = last + 5, t_send = now, an all-zero tag (a forger without the key), and
+               the same tagged with a valid key of another identity: the slave's, and the
+               console's of another session (both derived from KEY_FILE if given)
+    replay     a real console sample seen about 0.2 s before, byte for byte (this run)
 
 With KEY_FILE (the session key) the first three carry a valid tag under the console's key (a
 glitching console, or one whose key was stolen); without it they carry a zero tag. Then, without
@@ -39,7 +42,7 @@ import struct
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import zenoh
 
@@ -57,11 +60,11 @@ def schema_1(seq: int) -> bytes:
     return struct.pack("<4sBBHB7xQd9d", *fields, *FORGED_X, *(0.0,) * 6)
 
 
-def console_key(key_file: str, session: str) -> bytes:
-    """HKDF-SHA-256 of the session key, zero salt, info "bht wire v2|<session>|console"."""
+def sender_key(key_file: str, session: str, role: str) -> bytes:
+    """HKDF-SHA-256 of the session key, zero salt, info "bht wire v2|<session>|<role>"."""
     ikm = bytes.fromhex(open(key_file).read().strip())
     prk = hmac.digest(bytes(32), ikm, "sha256")
-    return hmac.digest(prk, f"bht wire v2|{session}|console".encode() + b"\x01", "sha256")
+    return hmac.digest(prk, f"bht wire v2|{session}|{role}".encode() + b"\x01", "sha256")
 
 
 def forged(seq: int, t_send: float, epoch: int, key: bytes | None) -> bytes:
@@ -97,7 +100,11 @@ def sessions(first: str, second: str) -> tuple:
 
 
 def main(session: str, first: str, second: str, repeat: int, wait_s: float, key_file=None) -> int:
-    key = console_key(key_file, session) if key_file else None
+    key = sender_key(key_file, session, "console") if key_file else None
+    # valid keys of other identities: the slave's (another sender), another session's console
+    other_role = sender_key(key_file, session, "slave") if key_file else bytes(range(32))
+    other_room = sender_key(key_file, session + "x", "console") if key_file else bytes(32)
+    recent: deque[bytes] = deque(maxlen=200)  # the last real samples, for the replay
     seen = {"slave_state": None, "seq": 0, "epoch": 1, "console_epoch": 0, "console_t": 0.0}
     real = threading.Event()  # set on every real console sample
 
@@ -117,6 +124,7 @@ def main(session: str, first: str, second: str, repeat: int, wait_s: float, key_
         if len(b) == struct.calcsize(MASTER) + TAG and struct.unpack_from("<3d", b, 40) != FORGED_X:
             h = struct.unpack_from(HEADER, b)  # a real sample
             seen["seq"], seen["epoch"] = max(seen["seq"], h[5]), h[7]
+            recent.append(b)
             real.set()
 
     put_z, watch_z = sessions(first, second)
@@ -142,7 +150,12 @@ def main(session: str, first: str, second: str, repeat: int, wait_s: float, key_
                     ("seq_jump", lambda: forged(2**64 - 1, 1.0, seen["epoch"], key)),
                     ("version", lambda: schema_1(seen["seq"] + 5)),
                     ("mac", lambda: forged(seen["seq"] + 5, time.monotonic(), seen["epoch"], None)),
-                ):
+                    ("mac", lambda: forged(seen["seq"] + 5, time.monotonic(), seen["epoch"],
+                                           other_role)),
+                    ("mac", lambda: forged(seen["seq"] + 5, time.monotonic(), seen["epoch"],
+                                           other_room)),
+                    ("replay", lambda: recent[0]),  # a real sample of ~0.2 s ago, as it was
+                ):  # fmt: skip
                     time.sleep(0.02)
                     real.clear()
                     real.wait(0.1)

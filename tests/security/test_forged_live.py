@@ -5,7 +5,9 @@ console would, puts well-formed, validly authenticated master samples with seq =
 t_send = 1e9 s and with seq = 2^64 - 1 / t_send = 1.0 s (all with the console's epoch, copied
 from its stream), plus schema-1 samples and samples without a valid tag, between the real
 console's samples, then a stream of consecutive key-less samples from seq 2^62 (which,
-unauthenticated, once made the slave follow it), and forged operator commands (a kind-4 clutch
+unauthenticated, once made the slave follow it), samples tagged with valid keys of other
+identities (the slave's, another session's console), replays of the console's own samples of
+this run, and forged operator commands (a kind-4 clutch
 without the key, the old ASCII word) on the console's operator key. Before, one of the first
 three locked the slave out of the real console for the rest of the run (PAUSED 31-46 %), and a
 command on the operator key was applied.
@@ -34,7 +36,7 @@ from .conftest import PY, free_port, wait_listening
 
 pytestmark = pytest.mark.slow
 FORGER = "tests/security/forger.py"
-DURATION = 8.0
+DURATION = 10.0  # the forger needs ~5 s after the slave engages
 TIMEOUT_S = 0.25  # link watchdog widened as in tests/distributed/test_live.py (shared 2-core host)
 REPEAT = 20
 PAUSED_MAX = 0.01
@@ -84,9 +86,9 @@ def _attack(procs, tmp_path, session, console_net, slave_net, forger_net) -> Non
     lines = [ln for ln in f_out.splitlines() if ln.startswith("{")]
     assert lines, f_err[-2000:]
     attack = json.loads(lines[-1])
-    want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT, "mac": REPEAT}
-    ops = {"op_mac": REPEAT, "op_version": REPEAT}
-    assert attack["engaged_seen"] and attack["sent"] == {**want, "stream": 10 * REPEAT, **ops}
+    want = {"seq_jump": 2 * REPEAT, "clock": REPEAT, "version": REPEAT, "mac": 3 * REPEAT}
+    more = {"replay": REPEAT, "stream": 10 * REPEAT, "op_mac": REPEAT, "op_version": REPEAT}
+    assert attack["engaged_seen"] and attack["sent"] == {**want, **more}
     # the console queues operator commands (none is overwritten): each forged one is counted,
     # by its reason, and none was applied
     c_link = json.loads((tmp_path / "console.json").read_text())["link"]
@@ -103,6 +105,7 @@ def _attack(procs, tmp_path, session, console_net, slave_net, forger_net) -> Non
     # more than that, the seq check rejects it first (out_of_order or duplicate).
     got = dict(link["rejected"])
     late = sum(got.pop(r, 0) for r in ("out_of_order", "duplicate"))
+    assert late <= 2 * REPEAT  # the replays of this run, and late t_send = 1e9 samples
     # (a forged sample put between two real ones is often overwritten before a tick takes it, the
     # more so on a loaded machine: a reason may go uncounted here; tests/runtime/test_loop.py
     # counts every reason deterministically)
