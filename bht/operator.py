@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--wait must be a number of seconds in (0, 600]; got {args.wait}")
     word = args.cmd.strip().lower()
     try:
-        wire.encode_operator(word, args.station, 1, 1.0, 1, 1, 1)  # a valid command for it?
+        wire.operator_code(word, args.station)
         key = wire.key_operator(args.session, args.station)
     except wire.WireError as exc:
         raise ConfigError(str(exc)) from None

@@ -162,16 +162,22 @@ def encode_operator(
 ) -> bytes:
     """An operator command for station `station_id` of `role` -> 72 bytes (kind 4); `key` is the
     key of operator_role(role) (None: an all-zero tag)."""
-    if command not in OPERATOR_COMMANDS[_role(role)]:
-        raise WireError("operator", _unknown_command(command, role))
+    code = operator_code(command, role)
     _check_out(seq, t_send, station_id, epoch)
     if not 1 <= target_epoch <= _EPOCH_MAX:
         raise WireError("epoch", f"target epoch {target_epoch} must be in [1, 2^64-1]")
     buf = OPERATOR.pack(
         MAGIC, SCHEMA_VERSION, Kind.OPERATOR, station_id, 0, seq, t_send, epoch, target_epoch,
-        OPERATOR_CODES[command], _NO_TAG,
+        code, _NO_TAG,
     )  # fmt: skip
     return _signed(buf, key)
+
+
+def operator_code(command: str, role: str) -> int:
+    """The wire code of one of `role`'s operator commands; WireError("operator") otherwise."""
+    if command not in OPERATOR_COMMANDS[_role(role)]:
+        raise WireError("operator", _unknown_command(command, role))
+    return OPERATOR_CODES[command]
 
 
 def decode_operator(
