@@ -38,7 +38,7 @@ from runtime.transport import Transport
 
 STATE_PERIOD_TICKS = 100  # operating_state is announced every 100 ticks (100 ms at 1 kHz)
 SCENE_PERIOD_TICKS = 40  # 3-D scene to the sink every 40 ticks (25 Hz at 1 kHz)
-OPERATOR_PER_TICK = 16  # operator commands taken per tick at most (the rest wait for the next)
+OPERATOR_PER_TICK = 4  # operator commands taken per tick at most (a flood costs a tick ~4 decodes)
 
 # Link and loop telemetry appended to the station's own row (the station rows carry `latency`,
 # the age of the latest peer sample at the tick; `link/latency_ms` is the one-way transport latency
