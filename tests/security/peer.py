@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import struct
 import sys
+import threading
 import time
 from collections import Counter
 
@@ -135,11 +136,14 @@ def _sub(session, key: str, seconds: float) -> None:
 
 
 def _watch(session, keys: str, seconds: float) -> None:
+    lock = threading.Lock()  # callbacks of two subscribers may run at once: one line each
+
     def cb(s) -> None:
         b = s.payload.to_bytes()
         state = b[8] if len(b) >= 9 else None
         line = json.dumps({"t": time.monotonic(), "key": str(s.key_expr), "state": state})
-        print(line, flush=True)
+        with lock:
+            print(line, flush=True)
 
     subs = [session.declare_subscriber(key, cb) for key in keys.split(",")]
     print(json.dumps({"ready": True}), flush=True)
