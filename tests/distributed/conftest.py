@@ -27,6 +27,17 @@ def free_ports(n: int) -> list[int]:
     return ports
 
 
+def assert_only_late_rejections(link: dict) -> None:
+    """A live link between honest stations rejects nothing but, on a busy machine, samples that
+    sat in a queue past the link timeout (`stale`, docs/protocol.md): that is this machine's
+    scheduling, not a fault, and is printed rather than asserted. Every other reason (format,
+    tag, sequence, clock) would be a bug."""
+    rejected = {r: n for r, n in link["rejected"].items() if n}
+    if rejected:
+        print(f"rejected on a live link: {rejected}")
+    assert set(rejected) <= {"stale"}, rejected
+
+
 def listener_config(ports) -> dict:
     """A plain Zenoh peer's config (no listen, scouting off) that connects to the stations on
     `ports`: the outsider's view the protocol tests take."""

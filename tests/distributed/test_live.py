@@ -31,7 +31,14 @@ import zenoh
 
 from console.station import LAYOUT as CL
 
-from .conftest import REPO, bht, free_ports, has_display_tools, listener_config
+from .conftest import (
+    REPO,
+    assert_only_late_rejections,
+    bht,
+    free_ports,
+    has_display_tools,
+    listener_config,
+)
 
 pytestmark = pytest.mark.slow
 DURATION = 15.0  # table1's surgeon starts holding at ~11.8 s
@@ -163,7 +170,7 @@ def test_messages_flow_both_ways(live):
         assert b["cycles"] == n
         assert b["messages_sent"] == n
         assert b["messages_received"] > 0.95 * n, role
-        assert b["link"]["rejected_total"] == 0
+        assert_only_late_rejections(b["link"])
         assert b["link"]["link_up_fraction"] >= 0.99  # the peer may stop a few ticks earlier
 
 

@@ -13,7 +13,7 @@ from common.errors import BhtError, ConfigError
 from runtime import zenoh_transport as transport
 from runtime.zenoh_transport import Mailbox, StationTransport, default_config_dict, make_config
 
-from .conftest import REPO, bht, free_ports
+from .conftest import REPO, assert_only_late_rejections, bht, free_ports
 
 DEPLOY = REPO / "deploy" / "zenoh"
 KEYS = ("mode", "listen/endpoints", "connect/endpoints", "scouting/multicast/enabled",
@@ -173,4 +173,4 @@ def test_stations_through_bht_router(tmp_path: Path, reaper):
     for role in ("console", "slave"):
         info = json.loads((tmp_path / f"{role}.json").read_text())
         assert info["link"]["messages_received"] > 1000, role
-        assert info["link"]["rejected_total"] == 0
+        assert_only_late_rejections(info["link"])

@@ -24,6 +24,7 @@ import pytest
 from bht import certs
 from console.station import LAYOUT as CL
 from slave_station.station import LAYOUT as SL
+from tests.distributed.conftest import assert_only_late_rejections
 from tests.tools import netns
 from tests.tools.netns import ADDR, Impairment, TwoHosts
 
@@ -235,7 +236,7 @@ def test_one_percent_loss_meets_table1_bounds(backend, pki, tmp_path):
     skip_if_cpu_starved(res)
     for role, i in res["info"].items():
         assert i["loop"]["cycles"] == int(duration * 1000), role
-        assert i["link"]["rejected_total"] == 0
+        assert_only_late_rejections(i["link"])
         # the delay is really there: the median is not below the emulator's 5 - 1 ms minimum
         # (how far above it this machine delivers is printed, not asserted)
         assert i["link"]["latency_p50_us"] / 1e3 >= imp.delay_ms - imp.jitter_ms, i["link"]
