@@ -48,6 +48,9 @@ from bht.paths import check_output_dir, output_dir
 from common import wire
 from common.errors import BhtError, ConfigError
 
+# cryptography is imported by the functions that make or read certificates: bht/cli.py imports
+# this module to build every command's parser, and `bht --help` should not load it.
+
 IDENTITIES = ("console", "slave", "router", "viewer")
 ROUTER = "router"  # the one identity that serves TLS (serverAuth, network names)
 # Router addresses of the two-host harness (tests/tools/netns.py): console link 10.77.1.0/24,

@@ -33,6 +33,9 @@ from bht.keys import read_key_file
 from common import auth, wire
 from common.errors import BhtError, ConfigError
 
+# Zenoh is imported when a command is really sent: bht/cli.py imports this module to build every
+# command's parser, and `bht --help` should not start loading Zenoh.
+
 DEFAULT_CONNECT = {"console": "tcp/127.0.0.1:7450", "slave": "tcp/127.0.0.1:7451"}
 
 

@@ -52,6 +52,7 @@ from console.role import CONSOLE
 from runtime.devices import resolve as resolve_device
 from runtime.loop import LINK_FIELDS, LINK_LAYOUT, StationLoop
 from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
+from runtime.rerun_sink import TelemetrySink
 from sim.scene import SceneSampler
 from slave_station.role import SLAVE
 
@@ -399,8 +400,6 @@ class _Run:
 
 
 def _open_sink(role: str, args, station, device):
-    from runtime.rerun_sink import TelemetrySink  # imports rerun: only when a sink is asked for
-
     spec = ROLES[role]
     sink = TelemetrySink(
         args.session, role, [*spec.layout.fields, *LINK_FIELDS],
