@@ -154,6 +154,29 @@ def test_nothing_listens_beyond_loopback(live):
     assert {ip for _, ip, _ in seen} <= {"127.0.0.1", "::1"}, sorted(seen)
 
 
+def test_stations_on_their_default_config_listen_on_loopback_only(tmp_path):
+    """`bht console` and `bht slave` with no Zenoh flags (the built-in peer configs, the same as
+    deploy/zenoh/peer-*.json5) listen on 127.0.0.1 / ::1 only, as seen on their own sockets."""
+    common = ["--duration", "2", "--session", "deflisten", "--quiet", "--insecure",
+              "--out", str(tmp_path)]  # fmt: skip
+    console = bht("console", *common)
+    slave = bht("slave", *common)
+    polls = [ListeningSockets(p.pid) for p in (console, slave)]
+    try:
+        for p in (console, slave):
+            assert p.wait(60) == 0, p.stderr.read()[-2000:]
+    finally:
+        for p in (console, slave):
+            if p.poll() is None:
+                p.kill()
+        for w in polls:
+            w.stop()
+    seen = polls[0].seen | polls[1].seen
+    print(f"listening: {sorted(seen)}")
+    assert {name for name, _, _ in seen}, "no listening socket seen: the poll did not run"
+    assert {ip for _, ip, _ in seen} <= {"127.0.0.1", "::1"}, sorted(seen)
+
+
 def test_stations_are_separate_processes(live):
     s = live["summary"]
     pids = {s["console"]["pid"], s["slave"]["pid"], live["demo_pid"], os.getpid()}
