@@ -130,11 +130,21 @@ class Braic:
             )
             self._H_eff = self._H * scale**2
             half = ad.beta_rel * np.maximum(np.abs(beta0), scale)
+            fric = slice(10 * self.dyn.n_bodies, None)  # the 2 n friction coefficients
+            half[fric] = np.maximum(half[fric], ad.friction_box)
             self._lo, self._hi = beta0 - half, beta0 + half
         else:
             self._H_eff = self._H
         self._dt_H = self.dt * self._H_eff
         return BraicState(x_int=np.zeros(self.dyn.k), beta_hat=beta0, mu_hat=float(ad.mu0))
+
+    @property
+    def projection_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) (p,) of the box projection of beta_hat, set by initial_state; None with
+        law = 'pure' or before initial_state."""
+        if self._lo is None or self._hi is None:
+            return None
+        return self._lo.copy(), self._hi.copy()
 
     def step(
         self,

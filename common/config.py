@@ -171,7 +171,10 @@ class Adaptation(Frozen):
     - projection: beta_hat kept in the box beta_hat(0) +/- beta_rel * max(|beta_hat(0)|, s), and
       mu_hat in [0, mu_max]. A box projection with a diagonal H keeps V of Eq. (19)
       non-increasing whenever the true parameters lie in the box (beta_rel = 0.5 covers a +/-30 %
-      initial error: truth in [0.77, 1.43] beta_hat(0)).
+      initial error: truth in [0.77, 1.43] beta_hat(0)). The friction coefficients start at 0
+      (the controllers have no friction guess), so their half-width is at least friction_box:
+      beta_rel * friction_scale alone (0.01) excluded the slave plant's viscous 0.03 and Coulomb
+      0.02 (tests/sim/test_truth_in_box.py checks every scenario's plant on both profiles).
     """
 
     law: Literal["pure", "robust"] = "robust"
@@ -188,6 +191,11 @@ class Adaptation(Frozen):
     beta_rel: NonNegFloat = Field(default=0.5, description="projection box, relative half-width")
     length_scale: PositiveFloat = Field(default=0.05, description="body length scale [m]")
     friction_scale: PositiveFloat = Field(default=0.02, description="friction scale [N m (s/rad)]")
+    friction_box: NonNegFloat = Field(
+        default=0.05,
+        description="least half-width of the projection box on the friction coefficients "
+        "[N m (s/rad)]: holds the plants' viscous and Coulomb/break-away levels up to 0.04",
+    )
     mu_max: PositiveFloat = Field(default=5.0, description="upper bound of mu_hat [N]")
     leakage: NonNegFloat = Field(
         default=0.0,
