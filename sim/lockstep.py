@@ -49,6 +49,7 @@ class RunResult:
     hold_window: tuple[float, float] | None
     wall_s: float
     interrupted: bool = False  # Ctrl-C: the tables hold the ticks completed before it
+    f_sur_true: np.ndarray | None = None  # (T, 3) the master plant's f_sur before its sensor
 
     @property
     def ticks(self) -> int:
@@ -82,6 +83,8 @@ class RunResult:
             self.hold_window,
             rtf,
             cfg.dt,
+            contact_fx_true=self.truth[:, TRUTH_FIELDS.index("contact_fx")],
+            f_sur_x_true=None if self.f_sur_true is None else self.f_sur_true[:, 0],
         )
 
 
@@ -102,7 +105,8 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S,
                      key=keys["slave"], peer_key=keys["console"])  # fmt: skip
     truth = np.empty((n, len(TRUTH_FIELDS)))
-    s_truth, dt = sdev.truth, cfg.dt
+    f_sur_true = np.empty((n, 3))
+    s_truth, m_truth, dt = sdev.truth, mdev.true_force, cfg.dt
     t0 = time.perf_counter()
     done, interrupted = 0, False  # done: ticks whose three rows are written
     try:
@@ -114,6 +118,7 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
             tau_m = cl.sense(i, t)
             tau_s = sl.sense(i, t)
             truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
+            f_sur_true[i] = m_truth()  # the plant's f_sur at the reading's instant
             done = i + 1
             cl.actuate(tau_m)
             sl.actuate(tau_s)
@@ -123,4 +128,6 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
         interrupted = True
     wall = time.perf_counter() - t0
     c_tab, s_tab = cl.table[:done], sl.table[:done]
-    return RunResult(cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted)
+    return RunResult(
+        cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted, f_sur_true[:done]
+    )

@@ -160,24 +160,29 @@ def run_parallel(
     child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d, keys), daemon=True)
     console, mdev = build_console(cfg)
     c_tab = np.empty((n, CONSOLE.layout.width))
+    f_true = np.empty((n, 3))  # the master plant's f_sur before its sensor, as sim.lockstep
     child.start()
     try:
         t0 = time.perf_counter()
         try:
-            _console_side(cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress, keys)
+            _console_side(
+                cfg, sh, n, d, console, mdev, c_tab, child.is_alive, progress, keys, f_true
+            )
             _wait(sh.ctrl, 1, n, child.is_alive)  # the slave side's last tick
         except KeyboardInterrupt:  # the child ignores SIGINT; `finally` stops it
             wall = time.perf_counter() - t0
             k = int(min(sh.ctrl[0], sh.ctrl[1]))  # ticks both sides finished: their rows are whole
             return RunResult(
                 cfg, c_tab[:k].copy(), sh.slave[:k].copy(), sh.truth[:k].copy(),
-                mdev.hold_window, wall, True,
+                mdev.hold_window, wall, True, f_true[:k].copy(),
             )  # fmt: skip
         wall = time.perf_counter() - t0
         child.join(timeout=30)
         if child.exitcode != 0:
             raise RuntimeError(f"the slave-side process exited with code {child.exitcode}")
-        return RunResult(cfg, c_tab, sh.slave.copy(), sh.truth.copy(), mdev.hold_window, wall)
+        return RunResult(
+            cfg, c_tab, sh.slave.copy(), sh.truth.copy(), mdev.hold_window, wall, False, f_true
+        )
     finally:
         if child.is_alive():
             child.terminate()
@@ -188,7 +193,7 @@ def run_parallel(
         sh.close()
 
 
-def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress, keys) -> None:  # type: ignore[no-untyped-def]
+def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress, keys, f_true) -> None:  # type: ignore[no-untyped-def]
     tp = _RingTransport("slave", sh.to_slave, sh.to_slave_len, sh.to_console, sh.to_console_len,
                         sh.ctrl, 1, d, alive)  # fmt: skip
     loop = StationLoop(CONSOLE, console, mdev, tp, n, wire_offset_s=WIRE_OFFSET_S,
@@ -199,6 +204,7 @@ def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress, keys) ->
         t = i * dt
         tp.receive(i, t + WIRE_OFFSET_S)
         tau = loop.sense(i, t)
+        f_true[i] = mdev.true_force()
         ctrl[0] = i + 1  # after the row: a run stopped by Ctrl-C keeps ctrl[0] whole rows
         loop.actuate(tau)
         if progress is not None and (i + 1) % 500 == 0:
