@@ -180,7 +180,7 @@ def compute_metrics(
 
 
 def eps_rms_window(table: np.ndarray, layout, name: str, t0: float, t1: float) -> float:
-    """RMS of |eps| over [t0, t1) (for convergence checks against the first second)."""
+    """RMS of |eps| over [t0, t1) (for checks that eps has settled at its floor)."""
     t = layout.get(table, "t")[:, 0]
     sel = (t >= t0) & (t < t1)
     return rms(np.linalg.norm(layout.get(table, name)[sel], axis=1))
