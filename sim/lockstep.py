@@ -16,6 +16,7 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +51,7 @@ class RunResult:
     wall_s: float
     interrupted: bool = False  # Ctrl-C: the tables hold the ticks completed before it
     f_sur_true: np.ndarray | None = None  # (T, 3) the master plant's f_sur before its sensor
+    hold_windows: tuple[tuple[float, float], ...] = ()  # every hold of the surgeon (a session)
 
     @property
     def ticks(self) -> int:
@@ -88,8 +90,14 @@ class RunResult:
         )
 
 
-def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
-    """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks.
+def run(
+    cfg: ExperimentConfig,
+    progress: Callable[[int, int], None] | None = None,
+    observe: Callable[[int, Any, Any], None] | None = None,
+) -> RunResult:
+    """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks, and
+    `observe(done_ticks, console_station, slave_station)` too (for tests that follow controller
+    state the telemetry does not carry, such as beta_hat).
 
     Ctrl-C (KeyboardInterrupt) ends the run early: the result then holds the ticks completed
     before it, with ``interrupted`` set, so that a long run is not lost.
@@ -107,6 +115,8 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
     truth = np.empty((n, len(TRUTH_FIELDS)))
     f_sur_true = np.empty((n, 3))
     s_truth, m_truth, dt = sdev.truth, mdev.true_force, cfg.dt
+    pedal_of = getattr(mdev, "surgeon", None)  # the simulated surgeon's clutch pedal
+    pedal = False
     t0 = time.perf_counter()
     done, interrupted = 0, False  # done: ticks whose three rows are written
     try:
@@ -115,6 +125,9 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
             t_wire = t + WIRE_OFFSET_S
             to_c.deliver(i, t_wire)
             to_s.deliver(i, t_wire)
+            if pedal_of is not None and pedal_of.pedal != pedal:  # pressed: clutch, up: engage
+                pedal = pedal_of.pedal
+                to_c.operator_in.put(b"clutch" if pedal else b"engage", t_wire)
             tau_m = cl.sense(i, t)
             tau_s = sl.sense(i, t)
             truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
@@ -122,12 +135,16 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
             done = i + 1
             cl.actuate(tau_m)
             sl.actuate(tau_s)
-            if progress is not None and done % 500 == 0:
-                progress(done, n)
+            if done % 500 == 0:
+                if progress is not None:
+                    progress(done, n)
+                if observe is not None:
+                    observe(done, console, slave)
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - t0
     c_tab, s_tab = cl.table[:done], sl.table[:done]
     return RunResult(
-        cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted, f_sur_true[:done]
-    )
+        cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted, f_sur_true[:done],
+        tuple(getattr(mdev, "hold_windows", ())),
+    )  # fmt: skip

@@ -173,6 +173,10 @@ class SimMaster(_Plant):
     def hold_window(self) -> tuple[float, float] | None:
         return self.surgeon.hold_window
 
+    @property
+    def hold_windows(self) -> list[tuple[float, float]]:
+        return self.surgeon.hold_windows
+
     def handle(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and velocity of the handle site (3,), (3,)."""
         d = self.data

@@ -133,11 +133,18 @@ SCENARIOS: dict[str, dict] = {
     "master-soft": _from_preset(
         "master-soft", 70.0, description="Sec. 6.2: soft master (k_m = 1 N/m), 70 bpm"
     ),
-    "dfr": _from_preset(
-        "table1",
-        70.0,
-        "dfr",
-        description="Sec. 6.3: direct force reflection, table1's heart and surgeon",
+    "dfr": deep_merge(
+        _from_preset(
+            "table1",
+            70.0,
+            "dfr",
+            description="Sec. 6.3: direct force reflection, table1's heart; the surgeon also "
+            "tries to move the hand with the tissue (manual compensation, gain 1/k_p)",
+        ),
+        # Sec. 6.3: "the operator/surgeon should compensate the oscillatory motion of the
+        # beating-heart manually by trying to have the same motion in his hand": 1/k_p would
+        # hold the tool still on the tissue (set it anew with a --set scaling.k_p)
+        {"surgeon": {"manual_compensation": 1.0 / PRESETS["table1"].scaling.k_p}},
     ),
     "table2": _from_preset(
         "table2",
@@ -146,6 +153,21 @@ SCENARIOS: dict[str, dict] = {
         "Table 2 prints 0.467)",
     ),
 }
+# A 10-minute session (issue 12 part 3): table1's tuning and heart, the task repeated until the run
+# ends: approach, contact and hold (30 s), retract, idle (10 s), the hand moved back to its start
+# with the clutch pressed (the slave holds), 1 s still, again.
+SCENARIOS["session"] = deep_merge(
+    _from_preset(
+        "table1",
+        70.0,
+        description="A 10-minute session: repeated approach, hold, retract, idle, clutched "
+        "reposition (table1 tuning, 70 bpm)",
+    ),
+    {
+        "duration_s": 600.0,
+        "surgeon": {"cycles": 1000, "hold_s": 30.0, "idle_s": 10.0, "reposition_s": 3.0},
+    },
+)
 # Table 2 prints c_s = 0.467 N s/m, i.e. zeta_s = 0.22, while Sec. 6.4 says the models follow the
 # procedure of Sec. 3.2 (zeta = 0.7), which gives c_s = 2 * 0.7 * sqrt(0.011 * 100) = 1.468: a
 # dropped digit. The scenario uses 1.468; `--set slave.impedance.c=0.467` runs the printed value
@@ -285,7 +307,11 @@ def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
         noise_n=p.force_noise,
         hand_mass=cfg.surgeon.hand_mass_kg,
     )
-    surgeon = lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home)  # noqa: E731
+    sight = None
+    if cfg.surgeon.manual_compensation > 0.0:  # the surgeon watches the same heart (stream 5)
+        heart = HeartMotion(cfg.heart, _rng(cfg, 5))
+        sight = lambda t: heart.state(t)[0]  # noqa: E731
+    surgeon = lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home, sight)  # noqa: E731
     if cfg.plant.profile == "lab":
         lab = cfg.plant.master
         edit = _lab_edit(lab, _rng(cfg, 9), MASTER_LINKS, MASTER_BODIES, MASTER.joints)

@@ -40,7 +40,12 @@ Task script (phases, exposed as :attr:`Surgeon.phase`)
               its start: ``(t_hold, t_hold + hold_s)``.
 ``retract``   minimum-jerk move of ``retract_distance_m`` back along ``-approach_axis`` over
               ``retract_s``.
-``done``      intent held still.
+``idle``      (sessions, ``cycles`` > 1) intent held still for ``idle_s`` after a retract.
+``reposition`` (sessions) the clutch pedal pressed (:attr:`Surgeon.pedal`): a minimum-jerk move
+              of the intent back to its start position over ``reposition_s`` (the master moves,
+              the slave holds), then the pedal is released and the next cycle's ``approach``
+              begins; its times (start delay, move, creep, contact timeout) count from there.
+``done``      intent held still (after the last cycle).
 
 Force regulation (contact and hold)
 -----------------------------------
@@ -75,6 +80,17 @@ through an idealised Table 1 teleoperator (master model (9) with m_m = 16 kg, sl
 Target: the surgeon aims to *feel* k_f × 1 N (``target_felt_force_n`` = 2 N for k_f = 2 in
 Tables 1-2), i.e. ~1 N on the tissue, the useful force of FACTS (perforation starts at 2.9 N).
 
+Manual motion compensation (Sec. 6.3)
+-------------------------------------
+With ``manual_compensation`` = g > 0 and a ``sight`` (the tissue's displacement along the axis,
+a function of time), the surgeon also tries to move the hand with the beating tissue, as the
+paper's operator does under DFR ("trying to have the same motion in his hand"): in contact and
+hold the intent gains g (s_seen - s_seen(contact)) along the axis, where s_seen is the tissue
+motion seen with the reaction delay and through the same 1 Hz perception low-pass (FACTS: the
+voluntary tracking bandwidth is ~1 Hz; a human cannot follow the heartbeat). g = 1/k_p would
+hold the tool still on the tissue if the hand could follow. After the hold the compensation is
+frozen where it is.
+
 Tremor
 ------
 Physiological tremor, ``tremor_rms_m`` RMS per axis (50 µm), band ``[tremor_low_hz,
@@ -88,6 +104,7 @@ phase. Exactly in band, deterministic for a seed, and with an exact analytic vel
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from operator import mul
 
 import numpy as np
@@ -102,9 +119,11 @@ __all__ = [
     "ButterworthLowPass",
     "min_jerk",
     "PHASES",
+    "SESSION_PHASES",
 ]
 
-PHASES: tuple[str, ...] = ("approach", "contact", "hold", "retract", "done")
+PHASES: tuple[str, ...] = ("approach", "contact", "hold", "retract", "done")  # one task
+SESSION_PHASES: tuple[str, ...] = ("idle", "reposition")  # between the cycles of a session
 CREEP_ARM_S = 1.0  # [s] after the approach move, before contact sensing is armed
 
 Vec3 = tuple[float, float, float]
@@ -180,6 +199,22 @@ class SurgeonConfig(BaseModel):
     retract_s: float = Field(3.0, gt=0.0, le=60.0, description="Min-jerk retract time [s].")
     retract_distance_m: float = Field(
         0.03, ge=0.0, le=0.5, description="Retract distance back along the axis [m]."
+    )
+    # Sessions: the task repeated, with idle periods and a clutched reposition between cycles.
+    cycles: int = Field(
+        1, ge=1, le=10000, description="Task cycles (approach ... retract) in a run [-]."
+    )
+    idle_s: float = Field(5.0, ge=0.0, le=600.0, description="Still time after a retract [s].")
+    reposition_s: float = Field(
+        3.0, gt=0.0, le=60.0, description="Clutched min-jerk move back to the start [s]."
+    )
+    # Sec. 6.3: under direct force reflection the surgeon must move the hand with the heart.
+    manual_compensation: float = Field(
+        0.0,
+        ge=0.0,
+        le=10.0,
+        description="Gain of the hand's motion on the tissue motion it sees, in contact and "
+        "hold (1/k_p holds the tool still on the tissue under DFR); 0 = none [-].",
     )
 
     @field_validator("approach_axis")
@@ -314,7 +349,10 @@ class Surgeon:
         rng: np.random.Generator,
         dt: float,
         start_position: np.ndarray,
+        sight: Callable[[float], float] | None = None,
     ) -> None:
+        """sight: the tissue displacement [m] along the approach axis at time t, for
+        ``manual_compensation`` (None: the surgeon does not compensate)."""
         if not (0.0 < dt <= 0.01):
             raise ConfigError(f"dt must be in (0, 0.01] s, got {dt!r}")
         if config.tremor_high_hz >= 0.5 / dt:
@@ -347,21 +385,39 @@ class Surgeon:
         self._base: list[float] = start.tolist()  # intent without tremor (3,)
         self._base_vel: list[float] = [0.0, 0.0, 0.0]
         self._intent: list[float] = start.tolist()
+        self._start: list[float] = start.tolist()  # where each cycle's approach begins (3,)
+        self._cycle = 0  # task cycles completed (retracts finished)
         self._hold_window: tuple[float, float] | None = None
+        self._hold_windows: list[tuple[float, float]] = []
         self._baseline: float | None = None  # perceived force when contact sensing is armed [N]
+        self._sight = sight if config.manual_compensation > 0.0 else None
+        self._sight_lpf = ButterworthLowPass(config.bandwidth_hz, dt)
+        self._comp = 0.0  # manual compensation along the axis [m]
+        self._comp_vel = 0.0
+        self._seen0: float | None = None  # seen tissue position when contact began [m]
         self.felt_n = 0.0  # f_felt at the last step [N]
         self.perceived_n = 0.0  # f_p at the last step [N]
 
     # -- telemetry -----------------------------------------------------------------------
     @property
     def phase(self) -> str:
-        """Current task phase, one of PHASES."""
+        """Current task phase, one of PHASES or SESSION_PHASES."""
         return self._phase
 
     @property
     def hold_window(self) -> tuple[float, float] | None:
-        """(t_start, t_end) [s] of the hold phase, known from its start; else None."""
+        """(t_start, t_end) [s] of the first hold phase, known from its start; else None."""
         return self._hold_window
+
+    @property
+    def hold_windows(self) -> list[tuple[float, float]]:
+        """(t_start, t_end) [s] of every hold phase begun so far (a session has several)."""
+        return list(self._hold_windows)
+
+    @property
+    def pedal(self) -> bool:
+        """True while the surgeon holds the clutch pedal (the reposition phase)."""
+        return self._phase == "reposition"
 
     @property
     def intent(self) -> np.ndarray:
@@ -403,26 +459,51 @@ class Surgeon:
             back = [-cfg.retract_distance_m * a for a in self._axis]
             self._base = [a + s * b for a, b in zip(self._anchor, back, strict=True)]
             self._base_vel = [(ds / cfg.retract_s) * b for b in back]
+        elif ph == "reposition":
+            s, ds = min_jerk((t - self._t_phase) / cfg.reposition_s)
+            back = [b - a for a, b in zip(self._anchor, self._start, strict=True)]
+            self._base = [a + s * b for a, b in zip(self._anchor, back, strict=True)]
+            self._base_vel = [(ds / cfg.reposition_s) * b for b in back]
         else:
             self._base_vel = [0.0, 0.0, 0.0]
 
+        if self._sight is not None:
+            self._compensate(t, ph)
         tremor_pos, tremor_vel = self._tremor.offset_floats(t)
         k_h, c_h = cfg.hand_stiffness_n_per_m, cfg.hand_damping_ns_per_m
         intent, force = [], []  # intent = base + tremor; k_h (intent - x) + c_h (v_intent - v)
-        for b, tp, x, bv, tv, v in zip(
+        comp, comp_v = self._comp, self._comp_vel
+        for b, tp, x, bv, tv, v, a in zip(
             self._base,
             tremor_pos,
             np.asarray(handle_pos, dtype=float).tolist(),
             self._base_vel,
             tremor_vel,
             np.asarray(handle_vel, dtype=float).tolist(),
+            self._axis,
             strict=True,
         ):
-            i = b + tp
+            i = b + tp + comp * a
             intent.append(i)
-            force.append(k_h * (i - x) + c_h * (bv + tv - v))
+            force.append(k_h * (i - x) + c_h * (bv + tv + comp_v * a - v))
         self._intent = intent
         return np.array(force)
+
+    def _compensate(self, t: float, phase: str) -> None:
+        """Manual motion compensation (module doc): the seen tissue motion, delayed and low-passed,
+        times the gain, relative to where it was seen when contact began."""
+        cfg = self.config
+        seen = self._sight_lpf.update(self._sight(t - cfg.reaction_delay_s))  # type: ignore[misc]
+        if phase in ("contact", "hold"):
+            if self._seen0 is None:
+                self._seen0 = seen
+            comp = cfg.manual_compensation * (seen - self._seen0)
+            self._comp_vel = (comp - self._comp) / self.dt
+            self._comp = comp
+        else:
+            self._comp_vel = 0.0
+            if phase == "approach":
+                self._seen0 = None  # a new cycle's contact sets its own reference
 
     def _delay_push(self, f: float) -> float:
         """Push f into the delay line; return the value from reaction_delay steps ago."""
@@ -448,20 +529,30 @@ class Surgeon:
             # inertia of a heavy rendered master) and does not mistake it for tissue.
             # The threshold is on the rise over the free-motion feel at arming (the rendered
             # spring and damper of the master are felt while creeping too).
-            creeping = t >= cfg.start_delay_s + cfg.approach_s + CREEP_ARM_S
+            t_cycle = t - self._t_phase  # the first cycle's approach starts at t = 0
+            creeping = t_cycle >= cfg.start_delay_s + cfg.approach_s + CREEP_ARM_S
             if creeping and self._baseline is None:
                 self._baseline = self.perceived_n
             if creeping and self.perceived_n - self._baseline > cfg.contact_threshold_n:
                 self._enter("contact", t)
-            elif t >= cfg.contact_timeout_s:
+            elif t_cycle >= cfg.contact_timeout_s:
                 self._enter("retract", t)
         elif ph == "contact" and self._settled(t):
             self._enter("hold", t)
-            self._hold_window = (t, t + cfg.hold_s)
-        elif ph == "hold" and self._hold_window is not None and t >= self._hold_window[1]:
+            window = (t, t + cfg.hold_s)
+            self._hold_windows.append(window)
+            if self._hold_window is None:
+                self._hold_window = window
+        elif ph == "hold" and t >= self._hold_windows[-1][1]:
             self._enter("retract", t)
         elif ph == "retract" and t >= self._t_phase + cfg.retract_s:
-            self._enter("done", t)
+            self._cycle += 1
+            self._enter("done" if self._cycle >= cfg.cycles else "idle", t)
+        elif ph == "idle" and t >= self._t_phase + cfg.idle_s:
+            self._enter("reposition", t)
+        elif ph == "reposition" and t >= self._t_phase + cfg.reposition_s:
+            self._enter("approach", t)
+            self._baseline = None  # contact sensing re-arms from this cycle's free-motion feel
 
     def _settled(self, t: float) -> bool:
         """Contact -> hold gate: steady perceived force, within [settle_s, settle_max_s]."""
@@ -478,7 +569,7 @@ class Surgeon:
 
     def _approach(self, t: float) -> None:
         cfg = self.config
-        t_move = t - cfg.start_delay_s
+        t_move = t - self._t_phase - cfg.start_delay_s
         s, ds = min_jerk(t_move / cfg.approach_s)
         self._base = [a + s * m for a, m in zip(self._anchor, self._move, strict=True)]
         self._base_vel = [(ds / cfg.approach_s) * m for m in self._move]

@@ -71,10 +71,15 @@ def test_soft_master_lets_the_heartbeat_reach_the_hand(runs):
 
 
 def test_dfr_fails_manual_compensation(runs):
-    """Fig. 11: with direct force reflection the hand feels the heartbeat and the force peaks rise."""
+    """Fig. 11 and Sec. 6.3: with direct force reflection the hand feels the heartbeat, and the
+    surgeon's manual compensation (moving the hand with the tissue seen, 200 ms late and through a
+    ~1 Hz bandwidth) cannot hold the tool on it: the tool detaches (contact loss in the hold above
+    the 0.02 that BRAIC keeps, and above table1's) and presses harder at moments (higher peak)."""
     dfr, t1 = runs["dfr"][1], runs["table1"][1]
     assert dfr["hf_attenuation_db"] <= t1["hf_attenuation_db"] - 10.0
+    assert dfr["hf_attenuation_true_db"] <= t1["hf_attenuation_true_db"] - 10.0
     assert dfr["f_env_peak_n"] > t1["f_env_peak_n"]
+    assert dfr["contact_loss_fraction"] > max(0.02, t1["contact_loss_fraction"])
     assert dfr["tracking_error_master_max_mm"] is None  # DFR has no master reference model
 
 

@@ -16,6 +16,7 @@ from sim.heart import HeartConfig, HeartMotion
 from sim.surgeon import (
     CREEP_ARM_S,
     PHASES,
+    SESSION_PHASES,
     ButterworthLowPass,
     Surgeon,
     SurgeonConfig,
@@ -436,3 +437,24 @@ def test_bad_constructor_arguments() -> None:
         Surgeon(cfg, np.random.default_rng(0), DT, np.zeros(2))
     with pytest.raises(ConfigError, match="tremor_high_hz"):
         Surgeon(SurgeonConfig(tremor_high_hz=60.0), np.random.default_rng(0), 0.01, np.zeros(3))
+
+
+def test_a_session_repeats_the_task_with_idle_and_a_clutched_reposition() -> None:
+    """cycles = 2: approach ... retract, idle for idle_s, reposition (pedal pressed) back to the
+    start, then the same task again with its times counted from the new approach; two holds."""
+    cfg = SurgeonConfig(cycles=2, hold_s=5.0, idle_s=2.0, reposition_s=3.0, retract_distance_m=0.06)
+    run = toy_run(cfg, 75.0)
+    seq = [p for i, p in enumerate(run.phase) if i == 0 or p != run.phase[i - 1]]
+    assert tuple(seq) == PHASES[:4] + SESSION_PHASES + PHASES
+    windows = run.surgeon.hold_windows
+    assert len(windows) == 2 and run.surgeon.hold_window == windows[0]
+    i_idle, i_rep = run.phase.index("idle"), run.phase.index("reposition")
+    assert run.t[i_rep] - run.t[i_idle] == pytest.approx(cfg.idle_s, abs=2 * DT)
+    i_app = i_rep + run.phase[i_rep:].index("approach")
+    assert run.t[i_app] - run.t[i_rep] == pytest.approx(cfg.reposition_s, abs=2 * DT)
+    # the reposition brings the intent back to where the first approach started (tremor aside)
+    np.testing.assert_allclose(run.intent[i_app], run.intent[0], atol=5 * cfg.tremor_rms_m)
+    # the second contact comes as long after its approach began as the first after t = 0
+    i_c1 = run.phase.index("contact")
+    i_c2 = i_app + run.phase[i_app:].index("contact")
+    assert run.t[i_c2] - run.t[i_app] == pytest.approx(run.t[i_c1], abs=0.05)

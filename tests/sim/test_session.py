@@ -1,0 +1,135 @@
+"""The 10-minute `session` scenario (issue 12 part 3): the task repeated, with idle periods and a
+clutched reposition between cycles, on the ideal plant with the presets' gains.
+
+One run (module-scoped, 600 s simulated) feeds every test. beta_hat is not in the telemetry; the
+runner's `observe` hook samples both stations' BRAIC state every 0.5 s.
+
+Stated rates for "settled": at its final rate an estimate must not reach its bound within an hour
+of operation: mu_hat drifts less than mu_max / 3600 s (1.4 mN/s for mu_max = 5 N), and each beta_hat_j
+less than its box half-width beta_rel s_j per hour (s_j its physical scale), measured over the
+last minute.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.braic import parameter_scale
+from common.messages import OperatingState as S
+from console.station import LAYOUT as CL
+from sim.lockstep import run
+from sim.metrics import CONTACT_N, attenuation_db
+from sim.scenario import load_config
+from slave_station.station import LAYOUT as SL
+
+pytestmark = pytest.mark.slow
+HOUR_S = 3600.0
+
+
+@pytest.fixture(scope="module")
+def session():
+    cfg = load_config("session")
+    samples = []
+
+    def observe(done, console, slave):
+        samples.append(
+            (done * cfg.dt, console.ctrl_state.beta_hat.copy(), slave.ctrl_state.beta_hat.copy(),
+             console.ctrl_state.mu_hat, slave.ctrl_state.mu_hat)
+        )  # fmt: skip
+
+    r = run(cfg, observe=observe)
+    return r, samples
+
+
+def test_the_session_runs_ten_minutes_of_repeated_tasks_without_a_fault(session):
+    r, _ = session
+    assert r.simulated_s == pytest.approx(600.0)
+    assert not np.any(CL.get(r.console, "state")[:, 0] == S.FAULT)
+    assert not np.any(SL.get(r.slave, "state")[:, 0] == S.FAULT)
+    holds = [w for w in r.hold_windows if w[1] <= r.simulated_s]
+    assert len(holds) >= 8, r.hold_windows  # ~60 s a cycle
+
+
+def test_every_hold_keeps_the_papers_bounds(session):
+    """Tracking < 2 mm (both robots), hf attenuation >= 10 dB, contact loss <= 0.02 and
+    f_env <= 3 N, in each complete hold (the Must-show bounds of issue 12, per hold)."""
+    r, _ = session
+    cfg = r.config
+    tc, ts = CL.get(r.console, "t")[:, 0], SL.get(r.slave, "t")[:, 0]
+    em = np.linalg.norm(CL.get(r.console, "x_m") - CL.get(r.console, "x_imp_m"), axis=1)
+    es = np.linalg.norm(SL.get(r.slave, "x_s") - SL.get(r.slave, "x_imp_s"), axis=1)
+    f_env, f_sur = SL.get(r.slave, "f_env"), CL.get(r.console, "f_sur")
+    f_cut = 0.5 * cfg.heart.rate_bpm / 60.0
+    for a, b in (w for w in r.hold_windows if w[1] <= r.simulated_s):
+        hc, hs = (tc >= a) & (tc < b), (ts >= a) & (ts < b)
+        att = attenuation_db(cfg.scaling.k_f, f_env[hs, 0], f_sur[hc, 0], cfg.dt, f_cut)
+        summary = (a, em[hc].max(), es[hs].max(), att, np.linalg.norm(f_env[hs], axis=1).max())
+        assert em[hc].max() < 2e-3 and es[hs].max() < 2e-3, summary
+        assert att >= 10.0, summary
+        assert np.mean(f_env[hs, 0] < CONTACT_N) <= 0.02, summary
+        assert np.linalg.norm(f_env[hs], axis=1).max() <= 3.0, summary
+
+
+def test_the_clutch_moves_the_master_and_holds_the_slave(session):
+    """While the surgeon repositions with the pedal pressed, the console is PAUSED, the master
+    moves back to where the session started (within 3 mm: the hand's intent returns exactly, the
+    handle lags it through the grip and the soft k_m) and the slave stays where it was (1 mm)."""
+    r, _ = session
+    paused = CL.get(r.console, "state")[:, 0] == S.PAUSED
+    starts = np.flatnonzero(np.diff(paused.astype(int)) == 1) + 1
+    ends = np.flatnonzero(np.diff(paused.astype(int)) == -1) + 1
+    assert len(starts) >= 8 and len(ends) >= 8
+    x_m, x_s = CL.get(r.console, "x_m"), SL.get(r.slave, "x_s")
+    s_state = SL.get(r.slave, "state")[:, 0]
+    for i0, i1 in zip(starts, ends, strict=False):
+        assert np.linalg.norm(x_m[i1] - x_m[i0]) > 0.01  # it went back more than a centimetre
+        assert np.linalg.norm(x_m[i1] - x_m[0]) < 3e-3  # ... to the start
+        assert np.max(np.linalg.norm(x_s[i0 + 5 : i1] - x_s[i0 + 5], axis=1)) < 1e-3
+        assert np.all(s_state[i0 + 5 : i1] == S.PAUSED)
+
+
+def _last_minute(samples):
+    t = np.array([s[0] for s in samples])
+    i0 = int(np.searchsorted(t, t[-1] - 60.0))
+    return samples[i0], samples[-1], t[-1] - t[i0]
+
+
+def test_the_estimates_stay_bounded(session):
+    """mu_hat in (0, mu_max] and beta_hat inside its projection box, all run long."""
+    r, samples = session
+    for role, k in (("master", 1), ("slave", 2)):
+        gains = getattr(r.config, role).gains
+        mu = np.array([s[2 + k] for s in samples])
+        assert np.all(np.isfinite(mu)) and mu.min() > 0 and mu.max() <= gains.adaptation.mu_max
+        beta = np.array([s[k] for s in samples])
+        assert np.all(np.isfinite(beta))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="with the presets' adaptation (no leakage) mu_hat grows for ever: measured on the "
+    "ideal plant, master 3.67 N at 600 s still rising 6.0 mN/s, slave held at its 5 N cap (it "
+    "rose ~10 mN/s before), beta_hat drifting up to 1.8e-4 of its scale per s (stated 1.4e-4); "
+    "the lab gains (leakage, dead-zones) are issue 12 part 2's other half",
+)
+def test_the_estimates_settle_their_last_minute_drift_is_below_the_stated_rates(session):
+    r, samples = session
+    first, last, span = _last_minute(samples)
+    rates = {}
+    for role, k in (("master", 1), ("slave", 2)):
+        ad = getattr(r.config, role).gains.adaptation
+        b0 = samples[0][k]
+        n = b0.size // 12  # joints (one body each): p = 10 n + 2 n
+        s = parameter_scale(b0, n, n, ad.length_scale, ad.friction_scale)
+        rates[role] = (
+            last[2 + k],
+            abs(last[2 + k] - first[2 + k]) / span,
+            float(np.max(np.abs(last[k] - first[k]) / (span * s))),
+        )
+    print(f"last minute: mu_hat final, drift [N, N/s], max beta_hat drift [scale/s]: {rates}")
+    for role, (mu, mu_rate, beta_rate) in rates.items():
+        ad = getattr(r.config, role).gains.adaptation
+        assert mu < ad.mu_max, (role, mu)  # not held there by the projection
+        assert mu_rate <= ad.mu_max / HOUR_S, (role, mu_rate)
+        assert beta_rate <= ad.beta_rel / HOUR_S, (role, beta_rate)
