@@ -35,14 +35,49 @@ of ref. [7] are reached at higher rates (velocity scales with the rate, accelera
 square). The truncated series wiggles slightly in diastasis (several direction changes per
 beat), which is in the spirit of the "three direction changes in ~100 ms" of the literature.
 
-Beat-to-beat variability (HRV)
-------------------------------
+Beat-to-beat variability, uniform (``hrv_fraction``)
+---------------------------------------------------
 Beat k lasts ``T_k = T0 (1 + hrv_fraction * u_k)`` with ``u_k ~ U[-1, 1]`` i.i.d., drawn from a
 generator seeded once from the ``rng`` given to the constructor. The phase is continuous and
 advances at the constant rate ``1/T_k`` within beat k, so within a beat position, velocity and
 acceleration are exact analytic derivatives. Beats start at the zero-velocity minimum, so
 position and velocity are continuous across beats; acceleration jumps there by a fraction of
 about ``2 * hrv_fraction`` of its (small) value. Before t = 0 the nominal period is used.
+
+Rhythms like patients' (issue 16; docs/heart.md)
+-------------------------------------------------
+Any of the fields below turns on the general beat sequence (the uniform ``hrv_fraction`` alone
+keeps the path above, draw for draw). Beat k starts at ``s_k`` and lasts ``RR_k``; within it the
+phase advances at ``1/RR_k`` as above, so every beat is one full template cycle from minimum to
+minimum and position and velocity stay continuous across irregular beats.
+
+- Rate schedule (``rate_schedule``): knots ``(t_s, bpm)``, piecewise linear in time, held at the
+  end values outside them (a step is two knots close together). The sinus interval of a beat is
+  ``60 / rate(s_k)``, the rate at its start; with no knots it is ``60 / rate_bpm``.
+- Heart-rate variability (``sdnn_ms``, ``rmssd_ms``): ``RR_k = RR_sinus + SDNN * e_k`` with
+  ``e_k`` a unit-variance Gaussian AR(1) process, ``e_k = phi e_(k-1) + sqrt(1 - phi^2) w_k``.
+  Its standard deviation is SDNN and ``E[(RR_(k+1) - RR_k)^2] = 2 SDNN^2 (1 - phi)``, so
+  ``phi = 1 - RMSSD^2 / (2 SDNN^2)`` gives the requested RMSSD (hence ``RMSSD <= 2 SDNN``).
+  Published resting values: 24-h norms SDNN 141 +/- 39 ms, RMSSD 27 +/- 12 ms (Task Force of the
+  ESC and NASPE, Eur Heart J 17:354, 1996); short-term (5 min) resting norms SDNN 50 +/- 16 ms,
+  RMSSD 42 +/- 15 ms (Nunan, Sandercock, Brodie, Pacing Clin Electrophysiol 33:1407, 2010; from
+  memory, unverified). The `hrv` scenario uses the short-term values (a procedure is minutes).
+- Premature ventricular contractions (``pvc_fraction``, ``pvc_coupling``): each sinus beat is,
+  with probability ``pvc_fraction``, replaced by a PVC of ``RR = pvc_coupling * RR_sinus``
+  (coupling about 50-60 % of the cycle), followed by a full compensatory pause of
+  ``(2 - pvc_coupling) * RR_sinus``, so that the PVC's RR plus the next RR is twice the sinus RR
+  (the sinus node is not reset). The PVC beat has the normal template, compressed in time (a
+  modelling choice: its reduced stroke is not modelled).
+- Atrial fibrillation (``af_cv``): RR intervals drawn independently (no autocorrelation, no
+  compensatory pause: "irregularly irregular") from a log-normal distribution with mean
+  ``RR_sinus`` and coefficient of variation ``af_cv``. A log-normal is positive and right-skewed,
+  as AF RR histograms are; AF RR coefficients of variation of about 0.15-0.3 against under about
+  0.05 in sinus rhythm at rest are what RR-irregularity AF detectors separate (e.g. Tateno and
+  Glass, Physiol Meas 22:1, 2001; from memory, unverified). The missing atrial kick is not
+  modelled (the template keeps its a' pulse).
+
+Every RR is clipped below at 0.3 RR_sinus. ``rate_bpm_at(t)`` is the instantaneous heart rate
+``60 / RR_k`` of the beat in progress (what a beat-to-beat monitor shows).
 
 Respiration
 -----------
@@ -56,7 +91,7 @@ import bisect
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.special import ive
 
 __all__ = ["HeartConfig", "HeartMotion", "mitral_annulus_coefficients", "MITRAL_PULSES"]
@@ -70,6 +105,8 @@ MITRAL_PULSES: tuple[tuple[float, float, float], ...] = (
     (-0.3, 0.88, 40.0),  # atrial kick a'
 )
 
+SINUS, PVC, PAUSE = 0, 1, 2  # beat kinds (beat_table)
+RR_FLOOR = 0.3  # lowest RR as a fraction of the sinus RR
 _BEAT_CHUNK = 512  # beats drawn at a time (fixed, so draws do not depend on the query pattern)
 
 
@@ -90,6 +127,51 @@ class HeartConfig(BaseModel):
         0.0, ge=0.0, le=40.0, description="Peak-to-peak respiratory drift along x [mm]."
     )
     respiration_hz: float = Field(0.25, ge=0.1, le=0.5, description="Respiratory frequency [Hz].")
+    sdnn_ms: float = Field(
+        0.0, ge=0.0, le=300.0, description="HRV: standard deviation of the RR intervals [ms]."
+    )
+    rmssd_ms: float = Field(
+        0.0, ge=0.0, le=300.0, description="HRV: RMS of successive RR differences [ms]."
+    )
+    pvc_fraction: float = Field(
+        0.0, ge=0.0, le=0.5, description="Share of sinus beats replaced by a PVC [-]."
+    )
+    pvc_coupling: float = Field(
+        0.55, ge=0.3, le=0.8, description="PVC coupling interval / sinus RR [-]."
+    )
+    af_cv: float = Field(
+        0.0, ge=0.0, le=0.5, description="Atrial fibrillation: RR coefficient of variation [-]."
+    )
+    rate_schedule: tuple[tuple[float, float], ...] = Field(
+        (), description="Rate knots (t [s], rate [beats/min]), piecewise linear; () = rate_bpm."
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> HeartConfig:
+        if self.rmssd_ms > 0.0 and self.sdnn_ms == 0.0:
+            raise ValueError("rmssd_ms needs sdnn_ms > 0")
+        if self.rmssd_ms > 2.0 * self.sdnn_ms:
+            raise ValueError(f"rmssd_ms ({self.rmssd_ms}) must not exceed 2 * sdnn_ms")
+        if self.af_cv > 0.0 and (self.pvc_fraction > 0.0 or self.sdnn_ms > 0.0):
+            raise ValueError("af_cv excludes pvc_fraction and sdnn_ms (AF has no sinus rhythm)")
+        times = [k[0] for k in self.rate_schedule]
+        if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+            raise ValueError("rate_schedule times must increase strictly")
+        if any(not 20.0 < k[1] <= 250.0 for k in self.rate_schedule):
+            raise ValueError("rate_schedule rates must be in (20, 250] beats/min")
+        return self
+
+    @property
+    def irregular(self) -> bool:
+        """True when the general beat sequence is needed (any rhythm field set)."""
+        return bool(self.sdnn_ms or self.pvc_fraction or self.af_cv or self.rate_schedule)
+
+    def sinus_rate_bpm(self, t: float) -> float:
+        """The scheduled (sinus) rate [beats/min] at time t [s]."""
+        ks = self.rate_schedule
+        if not ks:
+            return self.rate_bpm
+        return float(np.interp(t, [k[0] for k in ks], [k[1] for k in ks]))
 
 
 def mitral_annulus_coefficients(harmonics: int) -> tuple[np.ndarray, np.ndarray]:
@@ -170,6 +252,11 @@ class HeartMotion:
         self._beat_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
         self._starts: list[float] = [0.0]  # beat k starts at _starts[k]
         self._periods: list[float] = []
+        self._kinds: list[int] = []  # SINUS, PVC or PAUSE (general sequence only)
+        self._sinus: list[float] = []  # the sinus RR each beat stands in for [s]
+        self._ar = float("nan")  # HRV AR(1) state e_(k-1) (nan before the first beat)
+        self._pvc_sinus = 0.0  # sinus RR of the PVC whose compensatory pause is due (0: none)
+        self._irregular = config.hrv_fraction > 0.0 or config.irregular
         self._last = 0  # cached beat index for sequential queries
 
     @staticmethod
@@ -202,6 +289,9 @@ class HeartMotion:
 
     # -- beat sequence -------------------------------------------------------------------
     def _extend(self, t: float) -> None:
+        if self.config.irregular:
+            self._extend_rhythm(t)
+            return
         h = self.config.hrv_fraction
         while self._starts[-1] <= t:
             u = self._beat_rng.uniform(-1.0, 1.0, _BEAT_CHUNK)
@@ -209,9 +299,72 @@ class HeartMotion:
                 self._periods.append(p)
                 self._starts.append(self._starts[-1] + p)
 
+    def _extend_rhythm(self, t: float) -> None:
+        """The general beat sequence (schedule, HRV, PVC, AF; module docstring), chunk by chunk.
+
+        Each chunk draws the same four arrays whatever is switched on, so the sequence depends
+        only on the seed and the config, never on the query pattern.
+        """
+        c = self.config
+        h = c.hrv_fraction
+        sd = 1e-3 * c.sdnn_ms
+        phi = 1.0 - (c.rmssd_ms / c.sdnn_ms) ** 2 / 2.0 if c.sdnn_ms > 0.0 else 0.0
+        innov = math.sqrt(max(0.0, 1.0 - phi * phi))
+        s_ln = math.sqrt(math.log1p(c.af_cv**2))
+        while self._starts[-1] <= t:
+            rng = self._beat_rng
+            u = rng.uniform(-1.0, 1.0, _BEAT_CHUNK).tolist()
+            z = rng.standard_normal(_BEAT_CHUNK).tolist()
+            p = rng.random(_BEAT_CHUNK).tolist()
+            g = rng.standard_normal(_BEAT_CHUNK).tolist()
+            for i in range(_BEAT_CHUNK):
+                base = 60.0 / c.sinus_rate_bpm(self._starts[-1])
+                e = z[i] if math.isnan(self._ar) else phi * self._ar + innov * z[i]
+                self._ar = e
+                sinus = base * (1.0 + h * u[i]) + sd * e
+                if c.af_cv > 0.0:
+                    rr, kind = base * math.exp(s_ln * g[i] - 0.5 * s_ln * s_ln), SINUS
+                elif self._pvc_sinus > 0.0:
+                    sinus = self._pvc_sinus
+                    rr, kind = (2.0 - c.pvc_coupling) * sinus, PAUSE
+                    self._pvc_sinus = 0.0
+                elif p[i] < c.pvc_fraction:
+                    rr, kind = c.pvc_coupling * sinus, PVC
+                    self._pvc_sinus = sinus
+                else:
+                    rr, kind = sinus, SINUS
+                rr = max(rr, RR_FLOOR * base)
+                self._periods.append(rr)
+                self._kinds.append(kind)
+                self._sinus.append(sinus)
+                self._starts.append(self._starts[-1] + rr)
+
+    def beat_table(self, t_end: float) -> dict[str, np.ndarray]:
+        """Beats that start in [0, t_end]: ``start`` [s], ``rr`` [s], ``kind`` (SINUS, PVC,
+        PAUSE) and ``sinus_rr`` (the sinus interval each beat stands in for) [s]."""
+        starts = self.beat_starts(t_end)
+        n = starts.size
+        if not self._irregular:
+            rr = np.full(n, self._period0)
+            return {"start": starts, "rr": rr, "kind": np.zeros(n, int), "sinus_rr": rr}
+        kinds = np.asarray(self._kinds[:n]) if self._kinds else np.zeros(n, int)
+        sinus = np.asarray(self._sinus[:n]) if self._sinus else np.asarray(self._periods[:n])
+        return {
+            "start": starts,
+            "rr": np.asarray(self._periods[:n]),
+            "kind": kinds,
+            "sinus_rr": sinus,
+        }
+
+    def rate_bpm_at(self, t: float) -> float:
+        """Instantaneous heart rate [beats/min] at time t: 60 / RR of the beat in progress."""
+        if not self._irregular or t < 0.0:
+            return self.config.rate_bpm
+        return 60.0 * self._phase(t)[1]
+
     def beat_starts(self, t_end: float) -> np.ndarray:
         """Start times [s] of all beats that start in [0, t_end]."""
-        if self.config.hrv_fraction == 0.0:
+        if not self._irregular:
             return np.arange(0.0, t_end + 1e-12, self._period0)
         self._extend(t_end)
         s = np.asarray(self._starts)
@@ -219,7 +372,7 @@ class HeartMotion:
 
     def _phase(self, t: float) -> tuple[float, float]:
         """Beat phase fraction in [0, 1) and phase rate [1/s] at time t."""
-        if self.config.hrv_fraction == 0.0 or t < 0.0:
+        if not self._irregular or t < 0.0:
             th = t / self._period0
             return th - math.floor(th), 1.0 / self._period0
         k = self._last
@@ -274,7 +427,7 @@ class HeartMotion:
         """Vectorised state: (x, v, a) arrays shaped like ``t`` [m, m/s, m/s^2]."""
         t = np.asarray(t, dtype=float)
         flat = t.ravel()
-        if self.config.hrv_fraction == 0.0:
+        if not self._irregular:
             th = flat / self._period0
             u = th - np.floor(th)
             rate = np.full_like(flat, 1.0 / self._period0)

@@ -28,7 +28,7 @@ from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
-TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
+TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x", "heart_rate_bpm")
 WIRE_OFFSET_S = 1.0  # [s] simulated time 0 is 1 s on the wire (send times must be > 0)
 SESSION = "lockstep"  # the session name the in-process stations' keys are derived for
 
@@ -112,7 +112,7 @@ def run(cfg: ExperimentConfig, progress: Callable[[int, int], None] | None = Non
             to_s.deliver(i, t_wire)
             tau_m = cl.sense(i, t)
             tau_s = sl.sense(i, t)
-            truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
+            truth[i] = s_truth()  # TRUTH_FIELDS
             done = i + 1
             cl.actuate(tau_m)
             sl.actuate(tau_s)

@@ -329,10 +329,17 @@ class SimSlave(_Plant):
         """Force (3,) world the tool applies to the tissue, as the plant computed it."""
         return self._contact.copy()
 
-    def truth(self) -> tuple[float, float, float, float]:
-        """(stage_position, contact_force x, contact_force y, tissue_surface_x), as floats."""
+    def truth(self) -> tuple[float, float, float, float, float]:
+        """(stage_position, contact_force x, contact_force y, tissue_surface_x, heart rate
+        [beats/min] of the beat in progress), as floats."""
         f = self._contact
-        return self.stage_position(), float(f[0]), float(f[1]), self.tissue_surface_x()
+        return (
+            self.stage_position(),
+            float(f[0]),
+            float(f[1]),
+            self.tissue_surface_x(),
+            self.heart.rate_bpm_at(self.t),
+        )
 
     def stage_position(self) -> float:
         return float(self.data.qpos[self.stage_q])

@@ -1,7 +1,8 @@
 """Experiment configuration, the paper's scenarios, and builders for both stations with their devices.
 
 Scenarios (Sec. 6): `table1` (6.1, 70 bpm), `slave-sluggish` and `master-soft` (6.2), `dfr` (6.3,
-direct force reflection with table1's heart and surgeon), `table2` (6.4, 150 bpm). Each is an
+direct force reflection with table1's heart and surgeon), `table2` (6.4, 150 bpm); and patients'
+rhythms on table1's tuning (issue 16, docs/heart.md): `hrv`, `pvc`, `af`, `ramp`. Each is an
 ExperimentConfig; any key can be overridden with `--set dotted.key=value`.
 """
 
@@ -151,6 +152,39 @@ SCENARIOS: dict[str, dict] = {
 # dropped digit. The scenario uses 1.468; `--set slave.impedance.c=0.467` runs the printed value
 # (measured: slave tracking error 2.7 mm at contact onset, 0.16 mm during the hold).
 SCENARIOS["table2"]["slave"]["impedance"]["c"] = 2 * 0.7 * (0.011 * 100.0) ** 0.5
+
+
+def _rhythm(description: str, heart: dict, **extra: object) -> dict:
+    """table1's tuning and surgeon with a patient's rhythm (sim.heart; docs/heart.md)."""
+    d = _from_preset("table1", float(heart.get("rate_bpm", 70.0)), description=description)
+    d["heart"] = {"rate_bpm": 70.0, **heart}
+    return deep_merge(d, extra)
+
+
+# Issue 16: patients' rhythms, all on table1's tuning (band 60-100 bpm); parameters and sources in
+# docs/heart.md. `ramp` leaves table1's band on purpose (the band monitor's case), and holds longer.
+SCENARIOS.update(
+    {
+        "hrv": _rhythm(
+            "table1 with resting short-term HRV (SDNN 50 ms, RMSSD 42 ms) and 3 mm respiration",
+            {"sdnn_ms": 50.0, "rmssd_ms": 42.0, "respiration_mm": 3.0, "respiration_hz": 0.25},
+        ),
+        "pvc": _rhythm(
+            "table1 with premature ventricular contractions (10 % of beats, coupling 0.55)",
+            {"pvc_fraction": 0.1, "pvc_coupling": 0.55},
+        ),
+        "af": _rhythm(
+            "table1 with atrial fibrillation (independent log-normal RR, mean 80 bpm, CV 0.2)",
+            {"rate_bpm": 80.0, "af_cv": 0.2},
+        ),
+        "ramp": _rhythm(
+            "table1 tuning, heart rate 60 bpm ramped to 150 bpm over 30 s (15-45 s), as under a drug",
+            {"rate_bpm": 60.0, "rate_schedule": [[0.0, 60.0], [15.0, 60.0], [45.0, 150.0]]},
+            duration_s=60.0,
+            surgeon={"hold_s": 45.0},
+        ),
+    }
+)
 
 
 def _valid_keys(

@@ -189,3 +189,152 @@ def test_bad_config_names_the_field(field: str, value: float) -> None:
 def test_config_is_frozen() -> None:
     with pytest.raises(ValidationError):
         HeartConfig().rate_bpm = 80.0  # type: ignore[misc]
+
+
+# ---- rhythms like patients' (issue 16 part 1) -----------------------------------------------
+# Each statistic is measured on a long generated RR series with plain NumPy, independently of
+# the generator's own formulas (AR(1) coefficient, log-normal parameters, pause rule).
+def _rr_ms(cfg: HeartConfig, seed: int, t_end: float = 20_000.0) -> np.ndarray:
+    return 1e3 * HeartMotion(cfg, seed).beat_table(t_end)["rr"]
+
+
+@pytest.mark.parametrize(("sdnn", "rmssd"), [(50.0, 42.0), (141.0, 27.0), (30.0, 55.0)])
+def test_hrv_sdnn_and_rmssd_as_requested(sdnn: float, rmssd: float) -> None:
+    """Short-term (Nunan 2010) and 24-h (Task Force 1996) norms, and RMSSD > SDNN (phi < 0)."""
+    rr = _rr_ms(HeartConfig(sdnn_ms=sdnn, rmssd_ms=rmssd), 3)
+    assert rr.size > 20_000
+    assert np.std(rr) == pytest.approx(sdnn, rel=0.06)
+    assert np.sqrt(np.mean(np.diff(rr) ** 2)) == pytest.approx(rmssd, rel=0.05)
+    assert np.mean(rr) == pytest.approx(60e3 / 70.0, rel=0.01)
+
+
+def test_hrv_is_not_white_when_rmssd_is_small() -> None:
+    """RMSSD << SDNN means neighbouring beats are alike: lag-1 autocorrelation near 1 - R^2/2S^2."""
+    rr = _rr_ms(HeartConfig(sdnn_ms=50.0, rmssd_ms=20.0), 4)
+    d = rr - rr.mean()
+    r1 = float(np.dot(d[:-1], d[1:]) / np.dot(d, d))
+    assert r1 > 0.8
+
+
+def test_pvc_coupling_and_compensatory_pause() -> None:
+    cfg = HeartConfig(pvc_fraction=0.1, pvc_coupling=0.55)
+    b = HeartMotion(cfg, 5).beat_table(5_000.0)
+    t0 = 60.0 / 70.0
+    pvc = np.flatnonzero(b["kind"] == 1)
+    pvc = pvc[pvc + 1 < b["rr"].size]
+    assert 0.07 < pvc.size / b["rr"].size < 0.11  # ~10 % of the sinus beats
+    np.testing.assert_allclose(b["rr"][pvc] / t0, 0.55, rtol=1e-12)  # coupling fraction
+    np.testing.assert_allclose(b["rr"][pvc] + b["rr"][pvc + 1], 2.0 * t0, rtol=1e-12)
+    assert np.all(b["kind"][pvc + 1] == 2)
+    # every other beat is a plain sinus beat
+    rest = np.setdiff1d(np.arange(b["rr"].size), np.concatenate([pvc, pvc + 1]))
+    np.testing.assert_allclose(b["rr"][rest], t0, rtol=1e-12)
+
+
+def test_pvc_pause_identity_with_hrv() -> None:
+    """With HRV the pause completes twice the sinus interval the PVC interrupted."""
+    b = HeartMotion(HeartConfig(pvc_fraction=0.05, sdnn_ms=40.0, rmssd_ms=30.0), 6).beat_table(
+        3_000.0
+    )
+    pvc = np.flatnonzero(b["kind"] == 1)
+    pvc = pvc[pvc + 1 < b["rr"].size]
+    ratio = (b["rr"][pvc] + b["rr"][pvc + 1]) / (2.0 * b["sinus_rr"][pvc])
+    np.testing.assert_allclose(ratio, 1.0, rtol=1e-12)
+    assert np.all(np.abs(b["rr"][pvc] / b["sinus_rr"][pvc] - 0.55) < 1e-12)
+
+
+def test_af_irregularly_irregular() -> None:
+    rr = _rr_ms(HeartConfig(rate_bpm=80.0, af_cv=0.2), 7)
+    cv = np.std(rr) / np.mean(rr)
+    assert 0.18 < cv < 0.22  # high variability
+    assert np.mean(rr) == pytest.approx(60e3 / 80.0, rel=0.01)
+    d = rr - rr.mean()
+    for lag in (1, 2, 3, 5):  # no memory: |r| within ~4 standard errors of zero
+        r = float(np.dot(d[:-lag], d[lag:]) / np.dot(d, d))
+        assert abs(r) < 4.0 / np.sqrt(rr.size)
+    # no compensatory pattern: short beats are not followed by long ones more than by chance
+    short = rr[:-1] < np.percentile(rr, 20)
+    assert abs(np.mean(rr[1:][short]) - np.mean(rr)) < 0.03 * np.mean(rr)
+    skew = float(np.mean(d**3) / np.std(rr) ** 3)
+    assert skew > 0.3  # log-normal: right-skewed (~3 cv + cv^3 = 0.61)
+
+
+def test_ramp_rate_follows_the_schedule() -> None:
+    sched = ((0.0, 60.0), (10.0, 60.0), (40.0, 150.0))
+    heart = HeartMotion(HeartConfig(rate_bpm=60.0, rate_schedule=sched), 0)
+    t = np.arange(0.0, 60.0, 0.01)
+    est = np.array([heart.rate_bpm_at(float(x)) for x in t])
+    want = np.interp(t, [k[0] for k in sched], [k[1] for k in sched])
+    # the rate of the beat in progress was set at its start, at most one beat (< 1 s) earlier
+    assert np.max(np.abs(est - want)) <= 3.0 * 1.0 + 1e-9  # 3 bpm/s slope
+    assert np.all(est[t < 10.0] == 60.0) and np.all(est[t > 41.0] == pytest.approx(150.0))
+    b = heart.beat_table(60.0)
+    knots_t, knots_bpm = [k[0] for k in sched], [k[1] for k in sched]
+    np.testing.assert_allclose(
+        60.0 / b["rr"], np.interp(b["start"], knots_t, knots_bpm), rtol=1e-12
+    )
+
+
+def test_step_change_of_rate() -> None:
+    sched = ((20.0, 70.0), (20.001, 150.0))
+    heart = HeartMotion(HeartConfig(rate_schedule=sched), 0)
+    b = heart.beat_table(40.0)
+    assert np.all(60.0 / b["rr"][b["start"] < 20.0] == pytest.approx(70.0))
+    assert np.all(60.0 / b["rr"][b["start"] > 20.001] == pytest.approx(150.0))
+
+
+RHYTHMS = {
+    "hrv": HeartConfig(sdnn_ms=50.0, rmssd_ms=42.0, respiration_mm=3.0),
+    "pvc": HeartConfig(pvc_fraction=0.1),
+    "af": HeartConfig(rate_bpm=80.0, af_cv=0.2),
+    "ramp": HeartConfig(rate_bpm=60.0, rate_schedule=((0.0, 60.0), (5.0, 60.0), (35.0, 150.0))),
+}
+
+
+@pytest.mark.parametrize("name", list(RHYTHMS))
+def test_waveform_continuous_across_irregular_beats(name: str) -> None:
+    """No jump in position or velocity at any beat boundary; sampled finely, no step either."""
+    heart = HeartMotion(RHYTHMS[name], 8)
+    starts = heart.beat_starts(60.0)[1:]
+    eps = 1e-9
+    xl, vl, _ = heart.sample(starts - eps)
+    xr, vr, _ = heart.sample(starts + eps)
+    assert np.max(np.abs(xr - xl)) < 1e-11
+    assert np.max(np.abs(vr - vl)) < 1e-7
+    t = np.arange(0.0, 60.0, 1e-4)
+    x, v, _ = heart.sample(t)
+    # a jump would show as a sample difference far above |v| dt (peak |v| ~ 0.3 m/s)
+    assert np.max(np.abs(np.diff(x))) < 1.05 * np.max(np.abs(v)) * 1e-4
+    s = np.array([heart.state(float(tt)) for tt in t[::997]])
+    assert np.max(np.abs(s - np.array(heart.sample(t[::997])).T)) < 1e-12
+
+
+@pytest.mark.parametrize("name", list(RHYTHMS))
+def test_rhythm_is_seeded_and_query_order_free(name: str) -> None:
+    cfg = RHYTHMS[name]
+    t = np.linspace(0.0, 600.0, 3001)
+    a, b = HeartMotion(cfg, 9), HeartMotion(cfg, 9)
+    fwd = np.array([a.state(float(x)) for x in t])
+    rev = np.array([b.state(float(x)) for x in t[::-1]])[::-1]
+    assert np.array_equal(fwd, rev)
+
+
+def test_regular_heart_rate_is_constant() -> None:
+    heart = HeartMotion(HeartConfig(rate_bpm=110.0), 0)
+    assert {heart.rate_bpm_at(float(t)) for t in np.linspace(0, 30, 301)} == {110.0}
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"rmssd_ms": 10.0}, "rmssd_ms"),
+        ({"sdnn_ms": 10.0, "rmssd_ms": 30.0}, "rmssd_ms"),
+        ({"af_cv": 0.2, "pvc_fraction": 0.1}, "af_cv"),
+        ({"rate_schedule": ((0.0, 60.0), (0.0, 70.0))}, "rate_schedule"),
+        ({"rate_schedule": ((0.0, 300.0),)}, "rate_schedule"),
+        ({"pvc_coupling": 0.9}, "pvc_coupling"),
+    ],
+)
+def test_bad_rhythm_config(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValidationError, match=match):
+        HeartConfig(**kwargs)
