@@ -81,6 +81,7 @@ class RunResult:
             self.hold_window,
             rtf,
             cfg.dt,
+            self.truth[:, TRUTH_FIELDS.index("heart_rate_bpm")],
         )
 
 

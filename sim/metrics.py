@@ -11,6 +11,8 @@ Definitions (README, "Metrics"):
   20 log10(hf RMS of k_f f_env_x / hf RMS of f_sur_x); slave_deviation_hf_rms_mm: of
   (x_s - (registration + k_p x_m))_x.
 - eps_*_rms_final: RMS of |eps| over the last 2 s; mu_*_final: mu_hat at the end.
+- heart_rate_est_error_bpm, heart_rate_est_converge_s (heart_rate_metrics; null without the
+  simulator's rate, e.g. live runs, or without contact).
 """
 
 from __future__ import annotations
@@ -42,9 +44,14 @@ KEYS = (
     "mu_master_final",
     "mu_slave_final",
     "realtime_factor",
+    "heart_rate_est_error_bpm",
+    "heart_rate_est_converge_s",
 )
 CONTACT_N = 0.05  # [N]
 FINAL_S = 2.0  # [s]
+HR_SETTLE_S = 10.0  # the estimator's error counts from this long after first contact [s]
+HR_TOL_BPM = 3.0  # converged: within this of the simulator's rate ...
+HR_STAY_S = 2.0  # ... for this long without a break [s]
 
 
 def hf_part(x: np.ndarray, dt: float, f_cut: float) -> np.ndarray:
@@ -77,8 +84,11 @@ def compute_metrics(
     hold_window: tuple[float, float] | None,
     realtime_factor: float,
     dt: float = 1e-3,
+    truth_rate_bpm: np.ndarray | None = None,
 ) -> dict[str, object]:
-    """The metrics.json dictionary (keys in KEYS; non-finite values become null)."""
+    """The metrics.json dictionary (keys in KEYS; non-finite values become null).
+
+    truth_rate_bpm: the simulator's instantaneous heart rate per slave row (T,), if known."""
     tc, ts = CL.get(console, "t")[:, 0], SL.get(slave, "t")[:, 0]
     duration = float(max(tc[-1], ts[-1]) + dt) if tc.size else 0.0
     em = np.linalg.norm(CL.get(console, "x_m") - CL.get(console, "x_imp_m"), axis=1)[tc >= 1.0]
@@ -129,6 +139,7 @@ def compute_metrics(
         mu_slave_final=float(SL.get(slave, "mu_s")[-1, 0]),
         realtime_factor=realtime_factor,
     )
+    out.update(heart_rate_metrics(slave, truth_rate_bpm, dt))
     return {k: (_finite(out[k]) if isinstance(out[k], float) else out[k]) for k in KEYS}
 
 
@@ -137,3 +148,33 @@ def eps_rms_window(table: np.ndarray, layout, name: str, t0: float, t1: float) -
     t = layout.get(table, "t")[:, 0]
     sel = (t >= t0) & (t < t1)
     return rms(np.linalg.norm(layout.get(table, name)[sel], axis=1))
+
+
+def heart_rate_metrics(slave: np.ndarray, truth_rate_bpm: np.ndarray | None, dt: float) -> dict:
+    """The slave's heart-rate estimate (hr_est, hr_valid) against the simulator's rate.
+
+    First contact: the first row with f_env_x >= CONTACT_N. heart_rate_est_error_bpm: RMS of
+    (hr_est - truth) over the rows from HR_SETTLE_S after first contact that have an estimate.
+    heart_rate_est_converge_s: time from first contact to the first row from which the estimate
+    is valid and within HR_TOL_BPM of the truth for HR_STAY_S without a break (NaN: never).
+    """
+    nan = float("nan")
+    out = {"heart_rate_est_error_bpm": nan, "heart_rate_est_converge_s": nan}
+    if truth_rate_bpm is None or not slave.size:
+        return out
+    t = SL.get(slave, "t")[:, 0]
+    contact = np.flatnonzero(SL.get(slave, "f_env")[:, 0] >= CONTACT_N)
+    if not contact.size:
+        return out
+    t_c = float(t[contact[0]])
+    est = np.where(SL.get(slave, "hr_valid")[:, 0] > 0.5, SL.get(slave, "hr_est")[:, 0], nan)
+    err = est - np.asarray(truth_rate_bpm)[: est.size]
+    late = (t >= t_c + HR_SETTLE_S) & np.isfinite(err)
+    out["heart_rate_est_error_bpm"] = rms(err[late])
+    good = (np.abs(np.nan_to_num(err, nan=np.inf)) <= HR_TOL_BPM) & (t >= t_c)
+    need = int(round(HR_STAY_S / dt))
+    run = np.convolve(good.astype(int), np.ones(need, int), "valid")  # run[i]: rows i..i+need-1
+    ok = np.flatnonzero(run == need)
+    if ok.size:
+        out["heart_rate_est_converge_s"] = float(t[ok[0]]) - t_c
+    return out

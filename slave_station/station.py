@@ -2,7 +2,8 @@
 
 One `step` per control period: read the slave (q, q', f_env), take the latest master sample (x_m),
 advance Eq. (8) around the registered, scaled master position, compute the BRAIC torque, and
-return the torque, the sample to publish and a telemetry row. In DFR mode the reference is the
+return the torque, the sample to publish and a telemetry row. The heart rate is estimated from
+f_env along the approach axis (common.heart_rate), for telemetry (hr_est, hr_valid). In DFR mode the reference is the
 rigid k_p x_m (Sec. 6.3). No I/O, no clock: `t` is the caller's time.
 
 Safety (common.safety): the slave follows only while ENGAGED with fresh master samples. Without a
@@ -23,6 +24,7 @@ from common.braic import Braic, BraicState
 from common.config import Bilateral
 from common.devices import Reading
 from common.dynamics import RobotDynamics
+from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
@@ -46,6 +48,8 @@ LAYOUT = Layout(
         ("state", 1),  # OperatingState
         ("link_ok", 1),  # 1 while master samples are fresh
         ("alarm", 1),  # 1 while |f_env| exceeds the alarm threshold
+        ("hr_est", 1),  # heart rate estimated from f_env (common.heart_rate) [beats/min], NaN: none
+        ("hr_valid", 1),  # 1 while there is an estimate (in steady contact with a periodic force)
     ]
 )
 
@@ -91,7 +95,10 @@ class SlaveStation:
         self._t_paused = 0.0
         self._link_lost = False
         axis = np.asarray(self.safety.approach_axis, dtype=float)[:k]
-        self._retract_dir = -axis / max(float(np.linalg.norm(axis)), 1e-12)
+        self._approach = axis / max(float(np.linalg.norm(axis)), 1e-12)
+        self._retract_dir = -self._approach
+        self.heart_rate = HeartRateEstimator(HeartRateParams(dt=dt))
+        self.hr_state: HeartRateState = self.heart_rate.initial_state()
         self.alarm = False
         self.alarm_events = 0
         self.link_losses = 0
@@ -123,6 +130,8 @@ class SlaveStation:
         f_env = reading.force
         if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
             return self._fault(t, reading)
+        f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
+        self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         self._supervise(t, fresh)
         target, v_t, a_t = self._reference(t)
         if self.mode == "braic":
@@ -237,5 +246,7 @@ class SlaveStation:
             int(self.state),
             float(fresh),
             float(self.alarm),
+            self.hr_state.bpm,
+            float(self.hr_state.valid),
         ]
         return row

@@ -121,5 +121,7 @@ def test_slave_row_fields_hold_what_they_name(engaged):
             "state": int(s.state),
             "link_ok": 1.0,
             "alarm": float(np.linalg.norm(f_env) > s.safety.f_env_alarm_n),
+            "hr_est": float("nan"),  # one tick of contact: no estimate yet
+            "hr_valid": 0.0,
         },
     )
