@@ -19,8 +19,13 @@ Pipeline, one `step` per control tick (pure: state in, new state out, no clock):
 4. Every ``update_every`` decimated samples, YIN on the buffer (frame W = ``frame_s``, lags
    tau from 60 fs / max_bpm to 60 fs / min_bpm):
    d(tau) = sum_(j<W) (y_(n-j) - y_(n-j-tau))^2 (YIN Eq. 6), d'(tau) = d(tau) tau / sum_(1..tau) d
-   (Eq. 8), the first local minimum of d' below ``threshold`` (else the global minimum; Sec. II.D),
-   refined by a parabola (Sec. II.E). A best d' above ``max_aperiodicity`` is "not periodic": no
+   (Eq. 8), the first local minimum of d' below ``threshold`` (else the first one within
+   ``tolerance`` of the global minimum, so that an irregular rhythm does not fall to 2T; YIN
+   Sec. II.D takes the global minimum). A PVC with its full compensatory pause repeats exactly
+   after two sinus intervals, so around a PVC the first dip can be at 2T (an estimate at half the
+   rate): the band monitor's median (common.band_monitor) is what ignores those. A check for a
+   dip at half the lag was tried and dropped: it reads a weak fundamental an octave up. The lag
+   is refined by a parabola (Sec. II.E). A best d' above ``max_aperiodicity`` is "not periodic": no
    estimate (free motion, noise only).
 5. The reported rate is the median of the last three YIN rates, carried to the present along the
    least-squares trend of the last ``trend_updates`` (a YIN rate describes the heart about half a
@@ -52,6 +57,7 @@ class HeartRateParams:
     contact_n: float = 0.05  # decimated force below this is contact loss [N]
     threshold: float = 0.1  # YIN absolute threshold (the paper's value) on d' [-]
     max_aperiodicity: float = 0.5  # best d' above this: no estimate [-]
+    tolerance: float = 0.1  # without a dip below threshold: first minimum this near the best [-]
     trend_updates: int = 8  # YIN rates the trend is fitted to [-]
     max_slope_bpm_s: float = 6.0  # largest trend used for the extrapolation [beats/min/s]
 
@@ -195,8 +201,12 @@ def yin_rate(x: np.ndarray, p: HeartRateParams) -> tuple[float, float]:
         tau = lo + int(below[0])
         while tau + 1 <= hi and dn[tau + 1] < dn[tau]:
             tau += 1
-    else:
-        tau = lo + int(np.argmin(dn_arr[lo : hi + 1]))
+    else:  # none: the first local minimum within `tolerance` of the global one (not 2T, 3T)
+        window = dn_arr[lo : hi + 1]
+        near = np.flatnonzero(window <= float(window.min()) + p.tolerance)
+        tau = lo + int(near[0])
+        while tau + 1 <= hi and dn[tau + 1] < dn[tau]:
+            tau += 1
     best = dn[tau]
     at_edge = (tau <= lo and dn[tau - 1] < best) or (tau >= hi and dn[tau + 1] < best)
     if best > p.max_aperiodicity or at_edge:
