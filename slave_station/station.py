@@ -3,7 +3,9 @@
 One `step` per control period: read the slave (q, q', f_env), take the latest master sample (x_m),
 advance Eq. (8) around the registered, scaled master position, compute the BRAIC torque, and
 return the torque, the sample to publish and a telemetry row. The heart rate is estimated from
-f_env along the approach axis (common.heart_rate), for telemetry (hr_est, hr_valid). In DFR mode the reference is the
+f_env along the approach axis (common.heart_rate), for telemetry (hr_est, hr_valid), and its mean
+compared with the band the impedances were designed for (common.band_monitor: hr_band_warning,
+advised_design()). In DFR mode the reference is the
 rigid k_p x_m (Sec. 6.3). No I/O, no clock: `t` is the caller's time.
 
 Safety (common.safety): the slave follows only while ENGAGED with fresh master samples. Without a
@@ -20,6 +22,7 @@ import math
 
 import numpy as np
 
+from common.band_monitor import BandMonitor, BandMonitorParams, BandState, advised_design
 from common.braic import Braic, BraicState
 from common.config import Bilateral
 from common.devices import Reading
@@ -50,6 +53,7 @@ LAYOUT = Layout(
         ("alarm", 1),  # 1 while |f_env| exceeds the alarm threshold
         ("hr_est", 1),  # heart rate estimated from f_env (common.heart_rate) [beats/min], NaN: none
         ("hr_valid", 1),  # 1 while there is an estimate (in steady contact with a periodic force)
+        ("hr_band_warning", 1),  # 1 while the mean rate is out of the designed band (band_monitor)
     ]
 )
 
@@ -99,9 +103,17 @@ class SlaveStation:
         self._retract_dir = -self._approach
         self.heart_rate = HeartRateEstimator(HeartRateParams(dt=dt))
         self.hr_state: HeartRateState = self.heart_rate.initial_state()
+        self.band_monitor = BandMonitor(BandMonitorParams(cfg.heart_band, dt))
+        self.band_state: BandState = self.band_monitor.initial_state()
         self.alarm = False
         self.alarm_events = 0
         self.link_losses = 0
+
+    def advised_design(self) -> Bilateral | None:
+        """While the band warning is up: the design `bht tune --design` gives for a band that
+        takes in the worst mean rate seen (common.band_monitor); else None."""
+        b = self.band_state
+        return advised_design(self.cfg, b.worst_bpm) if b.warning else None
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
@@ -132,6 +144,8 @@ class SlaveStation:
             return self._fault(t, reading)
         f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
+        hr = self.hr_state
+        self.band_state = self.band_monitor.step(self.band_state, hr.bpm, hr.valid)
         self._supervise(t, fresh)
         target, v_t, a_t = self._reference(t)
         if self.mode == "braic":
@@ -248,5 +262,6 @@ class SlaveStation:
             float(self.alarm),
             self.hr_state.bpm,
             float(self.hr_state.valid),
+            float(self.band_state.warning),
         ]
         return row

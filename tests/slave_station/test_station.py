@@ -123,5 +123,6 @@ def test_slave_row_fields_hold_what_they_name(engaged):
             "alarm": float(np.linalg.norm(f_env) > s.safety.f_env_alarm_n),
             "hr_est": float("nan"),  # one tick of contact: no estimate yet
             "hr_valid": 0.0,
+            "hr_band_warning": 0.0,
         },
     )
