@@ -29,7 +29,7 @@ from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
-TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x")
+TRUTH_FIELDS = ("heart_x", "contact_fx", "contact_fy", "surface_x", "heart_rate_bpm")
 WIRE_OFFSET_S = 1.0  # [s] simulated time 0 is 1 s on the wire (send times must be > 0)
 SESSION = "lockstep"  # the session name the in-process stations' keys are derived for
 
@@ -86,6 +86,7 @@ class RunResult:
             cfg.dt,
             contact_fx_true=self.truth[:, TRUTH_FIELDS.index("contact_fx")],
             f_sur_x_true=None if self.f_sur_true is None else self.f_sur_true[:, 0],
+            truth_rate_bpm=self.truth[:, TRUTH_FIELDS.index("heart_rate_bpm")],
         )
 
 
@@ -107,15 +108,17 @@ def run(
     delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
     to_c, to_s = InProcessTransport.pair("console", "slave", delay)
     keys = ephemeral_keys()
+    op_key = keys[wire.operator_role("console")]
     cl = StationLoop(CONSOLE, console, mdev, to_c, n, wire_offset_s=WIRE_OFFSET_S,
-                     key=keys["console"], peer_key=keys["slave"])  # fmt: skip
+                     key=keys["console"], peer_key=keys["slave"],
+                     operator_key=op_key)  # fmt: skip
     sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S,
                      key=keys["slave"], peer_key=keys["console"])  # fmt: skip
     truth = np.empty((n, len(TRUTH_FIELDS)))
     f_sur_true = np.empty((n, 3))
     s_truth, m_truth, dt = sdev.truth, mdev.true_force, cfg.dt
     pedal_of = getattr(mdev, "surgeon", None)  # the simulated surgeon's clutch pedal
-    pedal = False
+    pedal, pedal_seq, pedal_epoch = False, 0, secrets.randbits(64) or 1
     t0 = time.perf_counter()
     done, interrupted = 0, False  # done: ticks whose three rows are written
     try:
@@ -125,11 +128,14 @@ def run(
             to_c.deliver(i, t_wire)
             to_s.deliver(i, t_wire)
             if pedal_of is not None and pedal_of.pedal != pedal:  # pressed: clutch, up: engage
-                pedal = pedal_of.pedal
-                to_c.operator_in.put(b"clutch" if pedal else b"engage", t_wire)
+                pedal, pedal_seq = pedal_of.pedal, pedal_seq + 1
+                cmd = wire.encode_operator("clutch" if pedal else "engage", "console", pedal_seq,
+                                           t_wire, cl.station_id, pedal_epoch, cl.wire_epoch,
+                                           op_key)  # fmt: skip
+                to_c.operator_in.put(cmd, t_wire)
             tau_m = cl.sense(i, t)
             tau_s = sl.sense(i, t)
-            truth[i] = s_truth()  # heart_x, contact_fx, contact_fy, surface_x
+            truth[i] = s_truth()  # TRUTH_FIELDS
             f_sur_true[i] = m_truth()  # the plant's f_sur at the reading's instant
             done = i + 1
             cl.actuate(tau_m)

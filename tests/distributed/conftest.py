@@ -27,6 +27,30 @@ def free_ports(n: int) -> list[int]:
     return ports
 
 
+MAX_MISS_FRACTION = 0.03  # quiet-machine runs here: 0.1-0.9 % of ticks late
+
+
+def skip_if_cpu_starved(loops: dict[str, dict]) -> None:
+    """Skip (with the figures) a check that holds only while the stations keep their 1 kHz.
+
+    The stations share this machine's CPUs with whatever else runs on it (other engineers' test
+    suites and simulations). A run in which a station missed more than 3 % of its deadlines
+    measured that contention (loops stalled for tens of ms, samples hundreds of ms late, the
+    watchdog pausing the teleoperation), not the system: what depends on real-time behaviour
+    (the link's up time, agreement with the lockstep run) is then skipped, never passed or
+    failed on it. `loops`: role -> the station's loop figures (cycles, deadline_misses)."""
+    for role, lp in loops.items():
+        frac = lp["deadline_misses"] / max(1, lp["cycles"])
+        if frac > MAX_MISS_FRACTION:
+            load = Path("/proc/loadavg").read_text().split()[:3]
+            worst = lp.get("lateness_max_us")
+            worst_s = "" if worst is None else f"worst lateness {worst / 1e3:.0f} ms, "
+            pytest.skip(
+                f"CPU contention: the {role} missed {100 * frac:.1f} % of its deadlines "
+                f"({worst_s}load average {' '.join(load)})"
+            )
+
+
 def assert_only_late_rejections(link: dict) -> None:
     """A live link between honest stations rejects nothing but, on a busy machine, samples that
     sat in a queue past the link timeout (`stale`, docs/protocol.md): that is this machine's

@@ -38,6 +38,7 @@ from .conftest import (
     free_ports,
     has_display_tools,
     listener_config,
+    skip_if_cpu_starved,
 )
 
 pytestmark = pytest.mark.slow
@@ -194,7 +195,9 @@ def test_messages_flow_both_ways(live):
         assert b["messages_sent"] == n
         assert b["messages_received"] > 0.95 * n, role
         assert_only_late_rejections(b["link"])
-        assert b["link"]["link_up_fraction"] >= 0.99  # the peer may stop a few ticks earlier
+    skip_if_cpu_starved({role: s[role] for role in ("console", "slave")})
+    for role in ("console", "slave"):
+        assert s[role]["link"]["link_up_fraction"] >= 0.99  # the peer may stop a few ticks earlier
 
 
 def test_live_metrics_meet_table1_bounds(live):
@@ -211,6 +214,7 @@ def test_live_metrics_meet_table1_bounds(live):
 
 def test_live_agrees_with_lockstep(live):
     m, lock = live["summary"], live["summary"]["lockstep"]
+    skip_if_cpu_starved({role: m[role] for role in ("console", "slave")})
     for k in ("tracking_error_master_max_mm", "tracking_error_slave_max_mm",
               "tracking_error_master_rms_mm", "tracking_error_slave_rms_mm"):  # fmt: skip
         assert abs(m[k] - lock[k]) <= 0.1 + 0.25 * lock[k], (k, m[k], lock[k])

@@ -24,7 +24,7 @@ import pytest
 from bht import certs
 from console.station import LAYOUT as CL
 from slave_station.station import LAYOUT as SL
-from tests.distributed.conftest import assert_only_late_rejections
+from tests.distributed.conftest import assert_only_late_rejections, skip_if_cpu_starved
 from tests.tools import netns
 from tests.tools.netns import ADDR, Impairment, TwoHosts
 
@@ -155,9 +155,6 @@ class Deployment:
         return {"info": info, "wire": stats, "backend": self.net.active_backend}
 
 
-MAX_MISS_FRACTION = 0.03  # quiet-machine runs here: 0.1-0.9 % of ticks late
-
-
 def _second_retry_after(cut_s: float) -> float:
     """Seconds from a cut to TCP's second retransmission after `cut_s` (exponential backoff
     from rto_min, doubling each time: retries at rto_min * (2^k - 1))."""
@@ -165,22 +162,6 @@ def _second_retry_after(cut_s: float) -> float:
     while RTO_MIN_MS * 1e-3 * (2**k - 1) <= cut_s:
         k += 1
     return RTO_MIN_MS * 1e-3 * (2 ** (k + 1) - 1)
-
-
-def skip_if_cpu_starved(res: dict) -> None:
-    """The three hosts share this machine's CPUs with whatever else runs on it (other engineers'
-    test suites and benchmarks). A run in which a station missed more than 3 % of its deadlines
-    measured that contention (loops stalled for tens of ms, samples hundreds of ms late), not the
-    network: it is skipped with the figures, never passed or failed on them."""
-    for role, i in res["info"].items():
-        lp = i["loop"]
-        frac = lp["deadline_misses"] / max(1, lp["cycles"])
-        if frac > MAX_MISS_FRACTION:
-            load = Path("/proc/loadavg").read_text().split()[:3]
-            pytest.skip(
-                f"CPU contention: the {role} missed {100 * frac:.1f} % of its deadlines (worst "
-                f"lateness {lp['lateness_max_us'] / 1e3:.0f} ms, load average {' '.join(load)})"
-            )
 
 
 def metrics(out: Path, info: dict) -> dict:
@@ -233,7 +214,7 @@ def test_one_percent_loss_meets_table1_bounds(backend, pki, tmp_path):
         res = dep.finish(duration + 60)
     m = metrics(tmp_path, res["info"])
     print(f"\n1 % loss: {_link_report(res)}\n  metrics {json.dumps(m)}")
-    skip_if_cpu_starved(res)
+    skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
     for role, i in res["info"].items():
         assert i["loop"]["cycles"] == int(duration * 1000), role
         assert_only_late_rejections(i["link"])
@@ -256,7 +237,7 @@ def test_five_percent_loss_keeps_running_and_reports_the_loss(backend, pki, tmp_
         dep.start(duration)
         res = dep.finish(duration + 60)
     print(f"\n5 % loss: {_link_report(res)}")
-    skip_if_cpu_starved(res)
+    skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
     for i in res["info"].values():
         assert i["stopped_by"] == "duration" and i["loop"]["cycles"] == int(duration * 1000)
         assert i["station"]["final_state"] != "FAULT"
@@ -294,7 +275,7 @@ def test_cutting_the_slave_link_pauses_retracts_and_restoring_allows_a_clean_ree
         op = dep.operator("engage") if have_operator else None
         res = dep.finish(duration + 60)
     print(f"\ncut: {_link_report(res)}")
-    skip_if_cpu_starved(res)
+    skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
     s, c = np.load(tmp_path / "slave.npy"), np.load(tmp_path / "console.npy")
     link = np.load(tmp_path / "slave_link.npy")
     t, st, ok = SL.get(s, "t")[:, 0], SL.get(s, "state")[:, 0], SL.get(s, "link_ok")[:, 0]
