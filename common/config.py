@@ -235,18 +235,26 @@ class Bilateral(Frozen):
 # ---------------------------------------------------------------------------------------------
 # Presets. Impedances are the paper's; gains are ours (docs/gains.md).
 # ---------------------------------------------------------------------------------------------
-# robust_gain_max keeps the boundary layer of tanh discrete-time stable on the light arm alone
-# (a damper c on mass m sampled at dt needs c dt < 2 m): the master handle weighs ~13 g along x
-# without the hand (no motor armature modelled; limit 26 N s/m), the slave tip 0.123 kg in its
-# light direction (limit 246 N s/m). The slave's gamma lets mu_hat reach its cap within a run, and
-# its dead-zone sits above the force-noise floor of eps (0.28 mm/s). See docs/gains.md.
-MASTER_GAINS = Gains(eta1=30.0, eta2=225.0, eta3=30.0, robust_gain_max=15.0)
+# The lab plant's driver (velocity filter, one period of actuation delay) sets the gains
+# (docs/gains.md, "Margins"): robust_gain_max keeps the whole BRAIC loop near eps = 0 at a
+# phase margin of about 47 deg on the nominal lab plant and above 20 deg with both velocity
+# cut-offs halved and two periods of delay (common.loop_limits.braic_margins; master 5 N s/m
+# on its 13 g (model) / 22 g (lab) handle, slave 20 N s/m on its 0.12 / 0.16 kg tip). The
+# dead-zones sit 3-4x above the per-axis encoder noise of eps (master 7.7 mm/s, slave 2 mm/s
+# RMS), and the leakage bounds mu_hat where noise or a limit cycle keeps eps above them.
+MASTER_GAINS = Gains(
+    eta1=30.0,
+    eta2=225.0,
+    eta3=30.0,
+    robust_gain_max=5.0,
+    adaptation=Adaptation(dead_zone=0.025, leakage=0.1),
+)
 SLAVE_GAINS = Gains(
     eta1=60.0,
     eta2=900.0,
     eta3=60.0,
-    robust_gain_max=120.0,
-    adaptation=Adaptation(gamma=10.0, dead_zone=5e-4),
+    robust_gain_max=20.0,
+    adaptation=Adaptation(gamma=10.0, dead_zone=0.008, leakage=0.1),
 )
 
 _TABLE1_MASTER = Impedance.scalar(16.0, 11.2, 4.0)

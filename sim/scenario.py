@@ -35,7 +35,7 @@ from sim.lab_plant import LabDriver, LabMaster, LabSlave
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER, SLAVE
 from sim.surgeon import Surgeon, SurgeonConfig
-from slave_station.station import SlaveStation
+from slave_station.station import SLAVE_SAFETY, SlaveStation
 
 
 class Tissue(Frozen):
@@ -69,7 +69,7 @@ class MasterSide(Side):
 
 class SlaveSide(Side):
     plant: Plant = Plant(friction_viscous=0.03, friction_coulomb=0.02, disturbance=0.02)
-    safety: SafetyConfig = SafetyConfig()
+    safety: SafetyConfig = SLAVE_SAFETY
 
 
 class Teleop(Frozen):

@@ -30,6 +30,14 @@ from common.telemetry import Layout
 
 S = OperatingState
 
+# The slave's limits: the generic ones, but a Cartesian command force of 20 N instead of 10. The
+# 11 g reference mass of Table 2 makes Eq. (15) command about (M_x / m_s) f_env, 45x the
+# tissue force along x, while the tool re-touches the 150 bpm tissue: 10 N clipped that command
+# and left the slave 2.2-2.8 mm behind x_imp_s on the lab plant (docs/plant.md). 20 N stays
+# inside what the 5 N m joint limit gives along x at home (28 N; 14 N along y, where tau_max
+# clips first). The tissue's own safety is the 3 N alarm on f_env, which this does not change.
+SLAVE_SAFETY = SafetyConfig(f_max=20.0)
+
 LAYOUT = Layout(
     [
         ("t", 1),
@@ -69,7 +77,7 @@ class SlaveStation:
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
-        self.safety = safety or SafetyConfig()
+        self.safety = safety or SLAVE_SAFETY
         self.k = k = dyn.k
         self.home = np.asarray(registration, dtype=float).reshape(k).copy()
         self.registration = self.home.copy()

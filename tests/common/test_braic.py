@@ -112,8 +112,14 @@ def test_lyapunov_function_does_not_increase(arm, beta_err):
 @pytest.mark.slow
 @pytest.mark.parametrize("arm", ARMS)
 def test_robust_adaptive_tracking_with_30_percent_error_and_disturbance(arm):
-    """30 % parameter error + friction + bounded disturbance: eps shrinks, |x - x_imp| < 0.1 mm
-    after 5 s, and beta_hat, mu_hat stay bounded over 10 simulated minutes (projection on)."""
+    """30 % parameter error + friction + bounded disturbance: eps does not grow and stays inside
+    the adaptation's dead-zone, |x - x_imp| < 0.1 mm after 5 s, and beta_hat, mu_hat stay
+    bounded over 10 simulated minutes (projection on).
+
+    With the presets' dead-zones sized to the lab plant's encoder noise and the leakage on (24)
+    (docs/gains.md), mu_hat does not climb inside the dead-zone, so eps stays on its floor
+    d / K with K near its start value instead of falling as K grows (it fell 1.5x and more with
+    the earlier dead-zones of 0.2 / 0.5 mm/s and no leakage; 3.7 -> 3.1 mm/s on the slave now)."""
     spec = ARMS[arm]
     n = len(spec.joints)
     phases = np.linspace(0, 2, n)
@@ -125,8 +131,8 @@ def test_robust_adaptive_tracking_with_30_percent_error_and_disturbance(arm):
     eps, err, t = r["eps"], r["err"], np.arange(r["eps"].size) * 1e-3
     first = np.sqrt(np.mean(eps[t < 1.0] ** 2))
     late = np.sqrt(np.mean(eps[t > t[-1] - 60.0] ** 2))
-    # eps converges to the tanh boundary layer around the bounded disturbance, not to 0
-    assert late < first / 1.5, (first, late)
+    # eps stays in the tanh boundary layer around the bounded disturbance, not at 0
+    assert late <= first and late < gains.adaptation.dead_zone, (first, late)
     assert np.max(err[t > 5.0]) < 1e-4
     assert np.all(np.isfinite(r["bmax"])) and np.all(np.isfinite(r["mu"]))
     assert np.max(r["bmax"]) <= 1.5 * np.max(np.abs(r["beta0"])) + 0.05  # the projection box
