@@ -1,5 +1,5 @@
 """Write tests/sim/golden/metrics.json: the five scenarios' metrics.json as the lockstep runner gives
-them (realtime_factor left out, as it is the wall clock's). tests/sim/test_experiments.py pins the
+them on the default plant profile (lab; realtime_factor left out, as it is the wall clock's). tests/sim/test_experiments.py pins the
 runner to these values; regenerate them only when a change is meant to alter the results, and
 say so in the commit.
 

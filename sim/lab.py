@@ -1,8 +1,8 @@
 """The lab plant profile: what a real PHANToM / slave arm and their drivers add to the ideal plant.
 
 ``plant.profile = "ideal"`` is the plant of sim.plant as it was (exact joint velocities, torque
-acting at once, physics at the control rate, welded hand). ``plant.profile = "lab"`` adds, each
-element configurable and documented with its source in docs/plant.md:
+acting at once, physics at the control rate, welded hand). ``plant.profile = "lab"``, the
+default, adds, each element configurable and documented with its source in docs/plant.md:
 
 - encoders: joint angles quantised to a resolution (``Quantiser``);
 - velocity estimated in the driver from the quantised angles: backward difference through a
@@ -137,12 +137,13 @@ class GripConfig(Frozen):
 
 
 class PlantProfile(Frozen):
-    """Which plant the simulation runs: ``ideal`` (sim.plant as before) or ``lab`` (this module).
+    """Which plant the simulation runs: ``lab`` (this module, the default) or ``ideal`` (sim.plant
+    as before, kept for comparison and the closed-form tests).
 
     The lab fields are ignored on the ideal profile.
     """
 
-    profile: Literal["ideal", "lab"] = "ideal"
+    profile: Literal["ideal", "lab"] = "lab"
     substeps: int = Field(default=4, ge=1, le=100, description="physics steps per control period")
     actuation_delay_ticks: int = Field(
         default=1, ge=0, le=100, description="torque of tick i acts over tick i + this"

@@ -1,6 +1,7 @@
 """The paper's experiments (Sec. 6.1-6.4, DFR) in lockstep simulation: the claims, measured.
 
-Each scenario runs once (module-scoped, 40 s of simulated time each) and several tests read it.
+Each scenario runs once (module-scoped, 40 s of simulated time each) on the default plant profile
+(`lab`, docs/plant.md) and several tests read it.
 """
 
 import json
@@ -38,8 +39,8 @@ def runs():
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_metrics_are_the_pinned_ones(runs, name):
-    """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) as the runner
-    gave them before the station loop (runtime.loop) and the wire codec were put into it; the
+    """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) on the default
+    (lab) profile with the gains of docs/gains.md, regenerated when lab became the default; the
     runner must keep giving them (scripts/golden_metrics.py regenerates the file when a change is
     meant to alter the results)."""
     m = dict(runs[name][1])
@@ -82,16 +83,18 @@ def test_dfr_fails_manual_compensation(runs):
 def test_sliding_surfaces_converge_and_gains_stay_bounded(runs, name):
     r, m = runs[name]
     first_s = eps_rms_window(r.slave, SL, "eps_s", 0.0, 1.0)
-    # eps settles on the floor d / K of the tanh boundary layer (K = M_x eta3 + slope mu_hat, capped
-    # by robust_gain_max for discrete-time stability; docs/gains.md). Measured, first second ->
-    # final: slave 7.3 -> 1.5 mm/s (table1) ... 7.5 -> 0.6 (slave-sluggish), 5-13x; master
-    # 4.4 -> 2.0 mm/s, 2.1-2.3x (its cap, 15 N s/m on a 13 g handle, bounds K). Not the issue's 10x.
-    assert m["eps_slave_rms_final"] <= first_s / 4.0
+    # eps settles on its floor: the encoders' noise through the driver's velocity filter and the
+    # tanh boundary layer's d / K (docs/gains.md). With the dead-zones sized to that noise and the
+    # leakage on (24), mu_hat does not climb, so eps no longer falls several-fold from its first
+    # second (the earlier, ideal-plant criterion); it must not grow. Measured final / first
+    # second, seed 0, lab: slave 0.68-0.81, master 0.42-0.66.
+    assert m["eps_slave_rms_final"] <= first_s
     if name != "dfr":
         first_m = eps_rms_window(r.console, CL, "eps_m", 0.0, 1.0)
-        assert m["eps_master_rms_final"] <= first_m / 2.0
+        assert m["eps_master_rms_final"] <= first_m
     mu = np.concatenate([CL.get(r.console, "mu_m")[:, 0], SL.get(r.slave, "mu_s")[:, 0]])
-    assert np.all(np.isfinite(mu)) and mu.max() <= 5.0
+    # bounded (projection, leakage) and far from its 5 N cap on the nominal plant (max 0.97 N)
+    assert np.all(np.isfinite(mu)) and mu.max() <= 2.5
     # control quantities never NaN (latency/age are NaN until a first sample arrives, by design)
     skip = {"latency", "slave_age", "master_age"} | ({"x_imp_m"} if name == "dfr" else set())
     for table, layout in ((r.console, CL), (r.slave, SL)):
@@ -110,10 +113,14 @@ def test_plant_contact_force_equals_sensor_and_stage_follows_heart(runs):
     r, _ = runs["table1"]
     contact = r.truth[:, 1]
     sensor = SL.get(r.slave, "f_env")[:, 0]
-    # the sensor has 5 mN noise and the 0.5 g tip body's inertia; compare over the hold window
+    # the lab sensor (docs/plant.md) has a residual bias of at most 20 mN drawn once, 3 mN noise,
+    # a 1/320 N grid and a 200 Hz filter, and the 0.5 g tip body's inertia lies between; compare
+    # over the hold window: the offset within the bias bound, the rest within 10 mN RMS
     t = SL.get(r.slave, "t")[:, 0]
     hw = (t > r.hold_window[0]) & (t < r.hold_window[1])
-    assert np.sqrt(np.mean((sensor[hw] - contact[hw]) ** 2)) < 0.01
+    diff = sensor[hw] - contact[hw]
+    assert abs(diff.mean()) <= r.config.plant.slave.force_sensor.bias_n + 0.005
+    assert np.sqrt(np.mean((diff - diff.mean()) ** 2)) < 0.01
     from sim.heart import HeartMotion
 
     heart = HeartMotion(r.config.heart, np.random.default_rng([r.config.seed, 5]))

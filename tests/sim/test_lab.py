@@ -319,7 +319,8 @@ def test_grip_is_a_spring_damper_between_hand_and_handle():
 
 
 # ---- the whole lab plant -----------------------------------------------------------------------
-def test_a_short_lab_run_is_finite_and_the_ideal_profile_stays_the_default():
-    assert load_config("table1").plant.profile == "ideal"
+def test_a_short_lab_run_is_finite_and_the_lab_profile_is_the_default():
+    assert load_config("table1").plant.profile == "lab"
+    assert load_config("table1", ["plant.profile=ideal"]).plant.profile == "ideal"
     r = run(_lab("duration_s=2.0"))
     assert np.all(np.isfinite(r.console[:, 1:8])) and np.all(np.isfinite(r.slave[:, 1:8]))
