@@ -1,7 +1,8 @@
 """Run the five scenarios of Sec. 6 on both plant profiles and print the README's results table
 (markdown): each cell gives the ideal and the lab figure side by side.
 
-With ``--figures DIR`` it also writes the README's figures there (from the ideal runs):
+With ``--figures DIR`` it also writes the README's figures there (from the runs on the default
+profile, lab):
 ``SCENARIO_NAME.png`` for the FIGURES below, as `bht experiment` draws them.
 
 .venv/bin/python scripts/paper_results.py [--figures docs/figures] [--profiles ideal,lab]
@@ -19,6 +20,7 @@ from bht.figures import write_figures
 from sim.lockstep import run
 from sim.scenario import load_config
 
+DEFAULT_PROFILE = "lab"  # sim.lab.PlantProfile's default: the README's figures are of it
 SCENARIOS = ("table1", "table2", "slave-sluggish", "master-soft", "dfr")
 FIGURES = {"table1": ("positions", "forces", "sliding_surfaces"), "dfr": ("forces",)}
 
@@ -44,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     for profile in profiles:
         for name in SCENARIOS:
             r = run(load_config(name, [f"plant.profile={profile}"]))
-            if args.figures is not None and name in FIGURES and profile == "ideal":
+            if args.figures is not None and name in FIGURES and profile == DEFAULT_PROFILE:
                 _copy_figures(name, r, args.figures)
             m = r.metrics(realtime_factor=r.realtime_factor)
             rows[name][profile] = m

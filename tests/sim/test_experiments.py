@@ -1,6 +1,7 @@
 """The paper's experiments (Sec. 6.1-6.4, DFR) in lockstep simulation: the claims, measured.
 
-Each scenario runs once (module-scoped, 40 s of simulated time each) and several tests read it.
+Each scenario runs once (module-scoped, 40 s of simulated time each) on the default plant profile
+(`lab`, docs/plant.md) and several tests read it.
 """
 
 import json
@@ -38,8 +39,8 @@ def runs():
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_metrics_are_the_pinned_ones(runs, name):
-    """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) as the runner
-    gave them before the station loop (runtime.loop) and the wire codec were put into it; the
+    """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) on the default
+    (lab) profile with the gains of docs/gains.md, regenerated when lab became the default; the
     runner must keep giving them (scripts/golden_metrics.py regenerates the file when a change is
     meant to alter the results)."""
     m = dict(runs[name][1])
@@ -73,14 +74,24 @@ def test_soft_master_lets_the_heartbeat_reach_the_hand(runs):
 def test_dfr_fails_manual_compensation(runs):
     """Fig. 11 and Sec. 6.3: with direct force reflection the hand feels the heartbeat, and the
     surgeon's manual compensation (moving the hand with the tissue seen, 200 ms late and through a
-    ~1 Hz bandwidth) cannot hold the tool on it: the tool detaches (contact loss in the hold above
-    the 0.02 that BRAIC keeps, and above table1's) and presses harder at moments (higher peak)."""
+    ~1 Hz bandwidth) cannot cancel it: the tool presses harder at moments (higher peak)."""
     dfr, t1 = runs["dfr"][1], runs["table1"][1]
     assert dfr["hf_attenuation_db"] <= t1["hf_attenuation_db"] - 10.0
     assert dfr["hf_attenuation_true_db"] <= t1["hf_attenuation_true_db"] - 10.0
     assert dfr["f_env_peak_n"] > t1["f_env_peak_n"]
-    assert dfr["contact_loss_fraction"] > max(0.02, t1["contact_loss_fraction"])
     assert dfr["tracking_error_master_max_mm"] is None  # DFR has no master reference model
+
+
+@pytest.mark.slow
+def test_dfr_detaches_from_the_tissue_on_the_ideal_plant_only(runs):
+    """Sec. 6.3's other half, "detachment from the heart tissue surface": on the ideal plant the
+    DFR tool leaves the tissue for more of the hold than the 0.02 BRAIC keeps (table1: 0). On the
+    lab plant it does not (0.00 in the hold; README, Results): the claim is not reproduced there,
+    and which element of the lab plant keeps the tool on the tissue is not established."""
+    ideal = run(load_config("dfr", ["plant.profile=ideal"])).metrics(realtime_factor=0.0)
+    assert ideal["contact_loss_fraction"] > 0.02
+    assert runs["table1"][1]["contact_loss_fraction"] <= 0.02
+    assert runs["dfr"][1]["contact_loss_fraction"] <= 0.02  # the lab plant's, as the README says
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -104,9 +115,13 @@ def test_sliding_surfaces_converge_and_gains_stay_bounded(runs, name):
         assert m["eps_master_rms_final"] <= 1.5 * before_m, (m["eps_master_rms_final"], before_m)
     print()
     mu = np.concatenate([CL.get(r.console, "mu_m")[:, 0], SL.get(r.slave, "mu_s")[:, 0]])
-    assert np.all(np.isfinite(mu)) and mu.max() <= 5.0
-    # control quantities never NaN (latency/age are NaN until a first sample arrives, by design)
-    skip = {"latency", "slave_age", "master_age"} | ({"x_imp_m"} if name == "dfr" else set())
+    # bounded (projection, leakage) and far from its 5 N cap on the nominal plant (max 0.97 N)
+    assert np.all(np.isfinite(mu)) and mu.max() <= 2.5
+    # control quantities never NaN (latency/age are NaN until a first sample arrives, and the
+    # heart-rate estimate while there is none, hr_valid = 0: by design)
+    skip = {"latency", "slave_age", "master_age", "hr_est"} | (
+        {"x_imp_m"} if name == "dfr" else set()
+    )
     for table, layout in ((r.console, CL), (r.slave, SL)):
         for field in layout.names():
             if field not in skip:
@@ -123,10 +138,14 @@ def test_plant_contact_force_equals_sensor_and_stage_follows_heart(runs):
     r, _ = runs["table1"]
     contact = r.truth[:, 1]
     sensor = SL.get(r.slave, "f_env")[:, 0]
-    # the sensor has 5 mN noise and the 0.5 g tip body's inertia; compare over the hold window
+    # the lab sensor (docs/plant.md) has a residual bias of at most 20 mN drawn once, 3 mN noise,
+    # a 1/320 N grid and a 200 Hz filter, and the 0.5 g tip body's inertia lies between; compare
+    # over the hold window: the offset within the bias bound, the rest within 10 mN RMS
     t = SL.get(r.slave, "t")[:, 0]
     hw = (t > r.hold_window[0]) & (t < r.hold_window[1])
-    assert np.sqrt(np.mean((sensor[hw] - contact[hw]) ** 2)) < 0.01
+    diff = sensor[hw] - contact[hw]
+    assert abs(diff.mean()) <= r.config.plant.slave.force_sensor.bias_n + 0.005
+    assert np.sqrt(np.mean((diff - diff.mean()) ** 2)) < 0.01
     from sim.heart import HeartMotion
 
     heart = HeartMotion(r.config.heart, np.random.default_rng([r.config.seed, 5]))

@@ -106,15 +106,9 @@ def test_the_estimates_stay_bounded(session):
         assert np.all(np.isfinite(beta))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with the presets' adaptation (no leakage) mu_hat grows for ever: measured on the "
-    "ideal plant, master 3.67 N at 600 s still rising 6.0 mN/s, slave held at its 5 N cap (it "
-    "rose ~10 mN/s before), beta_hat drifting up to 1.8e-4 of its scale per s (stated 1.4e-4); "
-    "the lab gains (leakage, dead-zones) are issue 12 part 2's other half",
-)
-def test_the_estimates_settle_their_last_minute_drift_is_below_the_stated_rates(session):
-    r, samples = session
+def _drifts(r, samples):
+    """Per role: mu_hat at the end, |its change| over the last minute per s [N/s], and the
+    largest |change| of a beta_hat component over that minute per s, in its scale s_j [1/s]."""
     first, last, span = _last_minute(samples)
     rates = {}
     for role, k in (("master", 1), ("slave", 2)):
@@ -128,8 +122,31 @@ def test_the_estimates_settle_their_last_minute_drift_is_below_the_stated_rates(
             float(np.max(np.abs(last[k] - first[k]) / (span * s))),
         )
     print(f"last minute: mu_hat final, drift [N, N/s], max beta_hat drift [scale/s]: {rates}")
-    for role, (mu, mu_rate, beta_rate) in rates.items():
+    return rates
+
+
+def test_mu_hat_settles_its_last_minute_drift_is_below_the_stated_rate(session):
+    """mu_hat ends below its cap (not held there by the projection) and drifts, over the last
+    minute, by less than mu_max per hour. Measured on the lab plant with the gains of
+    docs/gains.md (leakage on (24)): master 0.13 N drifting 0.07 mN/s, slave 0.87 N, 0.57 mN/s
+    (stated: 1.4 mN/s)."""
+    r, samples = session
+    for role, (mu, mu_rate, _) in _drifts(r, samples).items():
         ad = getattr(r.config, role).gains.adaptation
-        assert mu < ad.mu_max, (role, mu)  # not held there by the projection
+        assert mu < ad.mu_max, (role, mu)
         assert mu_rate <= ad.mu_max / HOUR_S, (role, mu_rate)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="beta_hat stays in its projection box (test_the_estimates_stay_bounded) but does not "
+    "settle: over the last minute of the lab session (an approach, hold and retract) a component "
+    "moves up to 2.8e-3 (master) and 7.8e-3 (slave) of its scale per s, against the stated "
+    "beta_rel per hour (1.4e-4/s); the gradient law (22) keeps adapting in each transient, as it "
+    "does without persistent excitation",
+)
+def test_beta_hat_settles_its_last_minute_drift_is_below_the_stated_rate(session):
+    r, samples = session
+    for role, (_, _, beta_rate) in _drifts(r, samples).items():
+        ad = getattr(r.config, role).gains.adaptation
         assert beta_rate <= ad.beta_rel / HOUR_S, (role, beta_rate)
