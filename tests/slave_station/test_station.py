@@ -1,18 +1,7 @@
-"""The slave station (slave_station/station.py) on its own, one step at a time.
-
-Property tests over station inputs: whatever a device or the link delivers, a step never raises,
-never outputs a non-finite or over-limit torque, and any non-finite input ends in FAULT with zero
-torque (which only reset() leaves).
-
-Each field of a station's telemetry row holds what its name says.
-
-The stations fill their row by position, in LAYOUT's order, in one assignment (it is cheaper than
-per-field slices). A change of width fails loudly there; two swapped fields of the same width
-would not. Here every field is checked against a value obtained another way: forward kinematics
-and the Jacobian from Pinocchio for positions and velocities, the inputs for forces, the
-controller's own output (captured at the call) for eps, the station's state for the rest. The
-test also checks that fields of equal width hold different values, so a swap cannot pass.
-"""
+"""The slave station (slave_station/station.py) on its own, one step at a time: the same two
+kinds of test as tests/console/test_station.py (whose docstring says how they check), a property
+test that any input ends in a finite, bounded torque or a FAULT that only reset() leaves, and each
+telemetry field against a value obtained another way; plus the reset rule after a fault."""
 
 import numpy as np
 import pytest
