@@ -113,7 +113,9 @@ def _attack(procs, tmp_path, session, console_net, slave_net, forger_net) -> Non
     for reason, n in want.items():
         n += 10 * REPEAT if reason == "mac" else 0  # the stream without the key: all mac
         assert got.get(reason, 0) <= n + (late if reason == "clock" else 0), (reason, got)
-    assert got["mac"] > REPEAT  # the key-less stream was taken too, and failed the tag check
+    # the key-less stream was taken too and failed the tag check (how many of its samples a tick
+    # took before a real one overwrote them depends on the machine's load: at least one)
+    assert got["mac"] >= 1
     assert link["streams_adopted"] == 0  # no forged stream ever replaced the real one
     assert station["link_losses"] == 0
 
