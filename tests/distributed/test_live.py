@@ -199,8 +199,11 @@ def skip_if_the_watchdog_tripped(summary: dict) -> None:
     for a re-engage, so the link's up time and the agreement with the lockstep run no longer
     measure the system: skipped, with the figures."""
     for role in ("console", "slave"):
-        losses = (summary[role].get("station") or {}).get("link_losses", 0)
-        if losses:
+        st = summary[role].get("station") or {}
+        losses = st.get("link_losses", 0)
+        paused = (st.get("state_fraction") or {}).get("PAUSED", 0.0)
+        # a loss at the very end (one station stops a moment before the other) pauses nothing
+        if losses and paused > 0.01:
             age = summary[role]["link"].get("latency_max_us")
             pytest.skip(
                 f"the {role}'s watchdog tripped {losses} time(s) (longest sample age "
