@@ -24,6 +24,11 @@ def vec(n, elements):
     return st.lists(elements, min_size=n, max_size=n).map(np.array)
 
 
+def any_vec(n):
+    """n floats, each sane or anything a float can be (NaN, inf, huge)."""
+    return vec(n, st.one_of(sane, floats))
+
+
 def check_total(station, tau, inputs_finite):
     """A step's torque is finite and within the limit; a non-finite input ends in FAULT with
     zero torque; the adaptation memory is never corrupted, whatever came in."""

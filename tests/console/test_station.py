@@ -28,12 +28,10 @@ from tests.station_checks import (
     DT,
     MD,
     SETTINGS,
+    any_vec,
     capture,
     check_fields,
     check_total,
-    floats,
-    sane,
-    vec,
 )
 
 
@@ -43,10 +41,10 @@ def new_console():
 
 @SETTINGS
 @given(
-    q=vec(3, st.one_of(sane, floats)),
-    v=vec(3, st.one_of(sane, floats)),
-    f=vec(3, st.one_of(sane, floats)),
-    fe=vec(3, st.one_of(sane, floats)),
+    q=any_vec(3),
+    v=any_vec(3),
+    f=any_vec(3),
+    fe=any_vec(3),
     state=st.sampled_from(list(OperatingState)),
 )
 def test_console_step_is_total(q, v, f, fe, state):

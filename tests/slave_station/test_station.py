@@ -18,12 +18,10 @@ from tests.station_checks import (
     DT,
     SD,
     SETTINGS,
+    any_vec,
     capture,
     check_fields,
     check_total,
-    floats,
-    sane,
-    vec,
 )
 
 
@@ -33,10 +31,10 @@ def new_slave():
 
 @SETTINGS
 @given(
-    q=vec(2, st.one_of(sane, floats)),
-    v=vec(2, st.one_of(sane, floats)),
-    f=vec(2, st.one_of(sane, floats)),
-    mx=vec(3, st.one_of(sane, floats)),
+    q=any_vec(2),
+    v=any_vec(2),
+    f=any_vec(2),
+    mx=any_vec(3),
     state=st.sampled_from(list(OperatingState)),
     seq=st.integers(0, 2**32),
 )
