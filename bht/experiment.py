@@ -1,6 +1,7 @@
 """`bht experiment`: run one of the paper's experiments in lockstep simulation.
 
     bht experiment NAME | --config FILE [--set dotted.key=value ...] --out DIR [--no-plots] [--no-rrd]
+                   [--record-input FILE]
     bht experiment --list
 
 Writes DIR/metrics.json, DIR/recording.rrd (every trace, for the Rerun viewer) and PNG figures
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from bht.configio import add_override_argument
-from bht.paths import output_dir
+from bht.paths import output_dir, output_file
 from common.errors import ConfigError
 
 # sim (MuJoCo, Pinocchio), rerun, matplotlib and tqdm are imported where they are used: a bad
@@ -35,6 +36,14 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument(
+        "--record-input",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="save the surgeon input the console received (sim.replay; replay it with "
+        "--set surgeon.replay=FILE)",
+    )
     p.add_argument(
         "--parallel",
         action="store_true",
@@ -87,6 +96,10 @@ def run(args: argparse.Namespace) -> int:
     from sim.lockstep import run as run_lockstep
 
     output_dir(args.out, "--out")  # before the run, so that a run is never lost
+    if args.record_input is not None:
+        output_file(args.record_input, "--record-input")
+        if args.parallel:
+            raise ConfigError("--record-input runs in one process: leave out --parallel")
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -113,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--parallel needs an x86-64 machine with two cores (use the default)")
         result = parallel.run_parallel(cfg, progress)
     else:
-        result = run_lockstep(cfg, progress)
+        result = run_lockstep(cfg, progress, record_input=args.record_input)
     if bar is not None:
         bar.close()
     if result.interrupted:  # Ctrl-C: keep what was simulated

@@ -3,6 +3,7 @@
     bht console (--key-file FILE | --insecure) [--config table1] [--set k=v ...] [--duration S]
                 [--session NAME] [--zenoh-config FILE] [--connect URL] [--save FILE.rrd]
                 [--recording-id ID] [--out DIR] [--device NAME]
+                [--record-input FILE] [--device replay --input FILE]   (console only)
     bht slave   (the same options)
 
 Every wire message is authenticated (common.auth) with keys derived from the session key file;
@@ -189,6 +190,22 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "nor checked (any process that reaches the session can forge samples or press the "
         "pedal); logged as a warning",
     )
+    if role == "console":
+        p.add_argument(
+            "--record-input",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="save the surgeon force and presence the console received, once per period, "
+            "to FILE (.npz, sim.replay; replay it with --device replay --input FILE)",
+        )
+        p.add_argument(
+            "--input",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="with --device replay: the recorded surgeon input to replay",
+        )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -263,6 +280,10 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         check_output_dir(args.out, "--out")
     if args.save is not None:
         output_file(args.save, "--save")
+    record = getattr(args, "record_input", None)
+    if record is not None:
+        output_file(record, "--record-input")
+    overrides = [*args.overrides, *_replay_override(args)]
     keys = wire_keys(role, args)  # then the key, before anything is created
     if args.out is not None:
         output_dir(args.out, "--out")
@@ -274,10 +295,14 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     from sim.scenario import build_station, load_config
 
     make_device = resolve_device(args.device)
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, overrides)
     duration = cfg.duration_s if args.duration is None else args.duration
     check_duration(duration)
     device = make_device(role, cfg)
+    if record is not None:
+        from sim.replay import InputRecorder
+
+        device = InputRecorder(device, cfg.dt, cfg.scenario, cfg.seed)
     station = build_station(role, cfg, device)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     tag = f"bht {role}[{os.getpid()}]"
@@ -325,10 +350,24 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     finally:
         if sink is not None:
             result["rerun"] = sink.close()
+        if record is not None:
+            device.save(record)
         if "loop" in result:
             _log(args, f"{tag}: {_one_line(result)}")
         if args.out is not None:
             _write_out(args.out, role, result, run)
+
+
+def _replay_override(args: argparse.Namespace) -> list[str]:
+    """--device replay --input FILE is the simulated master with surgeon.replay=FILE."""
+    given = getattr(args, "input", None)
+    if args.device != "replay":
+        if given is not None:
+            raise BhtError("--input FILE is for --device replay")
+        return []
+    if given is None:
+        raise BhtError("--device replay needs --input FILE (a file from --record-input)")
+    return [f"surgeon.replay={given}"]
 
 
 def _one_line(r: dict) -> str:

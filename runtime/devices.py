@@ -18,7 +18,7 @@ from common.errors import ConfigError
 
 GROUP = "bht.devices"
 # Found even when the project runs from a source tree whose entry points are not installed.
-BUILTIN = {"sim": "sim.devices:make_device"}
+BUILTIN = {"sim": "sim.devices:make_device", "replay": "sim.devices:make_replay"}
 
 Factory = Callable[[str, Any], Any]
 

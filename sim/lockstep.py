@@ -16,6 +16,7 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,7 @@ from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
 from sim.metrics import compute_metrics
+from sim.replay import InputRecorder
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
@@ -94,15 +96,19 @@ def run(
     cfg: ExperimentConfig,
     progress: Callable[[int, int], None] | None = None,
     observe: Callable[[int, Any, Any], None] | None = None,
+    record_input: str | Path | None = None,
 ) -> RunResult:
     """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks, and
     `observe(done_ticks, console_station, slave_station)` too (for tests that follow controller
-    state the telemetry does not carry, such as beta_hat).
+    state the telemetry does not carry, such as beta_hat). `record_input`: write the surgeon input
+    the console received to this file (sim.replay), also after Ctrl-C.
 
     Ctrl-C (KeyboardInterrupt) ends the run early: the result then holds the ticks completed
     before it, with ``interrupted`` set, so that a long run is not lost.
     """
     console, mdev = build_console(cfg)
+    if record_input is not None:
+        mdev = InputRecorder(mdev, cfg.dt, cfg.scenario, cfg.seed)
     slave, sdev = build_slave(cfg)
     n = int(round(cfg.duration_s / cfg.dt))
     delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
@@ -148,6 +154,8 @@ def run(
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - t0
+    if isinstance(mdev, InputRecorder):
+        mdev.save(record_input)  # type: ignore[arg-type]
     c_tab, s_tab = cl.table[:done], sl.table[:done]
     return RunResult(
         cfg, c_tab, s_tab, truth[:done], mdev.hold_window, wall, interrupted, f_sur_true[:done],

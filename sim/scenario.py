@@ -34,6 +34,7 @@ from sim.heart import HeartConfig, HeartMotion
 from sim.lab import LabDevice, PlantProfile, perturb_spec, set_armature
 from sim.lab_plant import LabDriver, LabMaster, LabSlave
 from sim.plant import SimMaster, SimSlave
+from sim.replay import ReplaySurgeon, load_input
 from sim.robots import MASTER, SLAVE
 from sim.surgeon import Surgeon, SurgeonConfig
 from slave_station.station import SLAVE_SAFETY, SlaveStation
@@ -346,6 +347,9 @@ def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
         heart = HeartMotion(cfg.heart, _rng(cfg, 5))
         sight = lambda t: heart.state(t)[0]  # noqa: E731
     surgeon = lambda home: Surgeon(cfg.surgeon, _rng(cfg, 2), cfg.dt, home, sight)  # noqa: E731
+    if cfg.surgeon.replay is not None:  # a recorded input (sim.replay) instead of the script
+        rec = load_input(cfg.surgeon.replay, cfg.dt)
+        surgeon = lambda home: ReplaySurgeon(rec)  # noqa: E731
     if cfg.plant.profile == "lab":
         lab = cfg.plant.master
         edit = _lab_edit(lab, _rng(cfg, 9), MASTER_LINKS, MASTER_BODIES, MASTER.joints)
@@ -359,8 +363,14 @@ def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
             lab=lab,
             **kwargs,
         )
-        return LabDriver(plant, lab, 3, cfg.plant.actuation_delay_ticks, _rng(cfg, 7))
-    return SimMaster(surgeon, cfg.dt, rng, **kwargs)
+        device: SimMaster | LabDriver = LabDriver(
+            plant, lab, 3, cfg.plant.actuation_delay_ticks, _rng(cfg, 7)
+        )
+    else:
+        device = SimMaster(surgeon, cfg.dt, rng, **kwargs)
+    if isinstance(device.surgeon, ReplaySurgeon):
+        device.surgeon.bind(device)
+    return device
 
 
 def build_slave(cfg: ExperimentConfig) -> tuple[SlaveStation, SimSlave | LabDriver]:

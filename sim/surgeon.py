@@ -216,6 +216,12 @@ class SurgeonConfig(BaseModel):
         description="Gain of the hand's motion on the tissue motion it sees, in contact and "
         "hold (1/k_p holds the tool still on the tissue under DFR); 0 = none [-].",
     )
+    # A recorded input (sim.replay) played back in place of this script.
+    replay: str | None = Field(
+        None,
+        description="A recorded surgeon input file (bht console --record-input) replayed "
+        "instead of the script; the other keys are then unused.",
+    )
 
     @field_validator("approach_axis")
     @classmethod
