@@ -15,3 +15,7 @@ class DynamicsError(BhtError):
 
 class SingularJacobianError(DynamicsError):
     """The task Jacobian is singular (or too ill-conditioned) at this configuration."""
+
+
+class DeviceError(BhtError):
+    """A device cannot be opened, or stopped answering (a vendor SDK, a driver's watchdog)."""

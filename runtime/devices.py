@@ -18,7 +18,12 @@ from common.errors import ConfigError
 
 GROUP = "bht.devices"
 # Found even when the project runs from a source tree whose entry points are not installed.
-BUILTIN = {"sim": "sim.devices:make_device", "replay": "sim.devices:make_replay"}
+BUILTIN = {
+    "sim": "sim.devices:make_device",
+    "replay": "sim.devices:make_replay",
+    "geomagic": "console.drivers.geomagic:make_device",
+    "forcedimension": "console.drivers.forcedimension:make_device",
+}
 
 Factory = Callable[[str, Any], Any]
 

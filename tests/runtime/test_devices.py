@@ -29,7 +29,8 @@ def test_an_unknown_name_is_one_line_that_names_the_valid_ones():
     with pytest.raises(ConfigError) as e:
         devices.resolve("phantom")
     msg = str(e.value)
-    assert "\n" not in msg and "unknown device 'phantom'" in msg and "valid: sim" in msg
+    assert "\n" not in msg and "unknown device 'phantom'" in msg and "valid: " in msg
+    assert all(name in msg for name in devices.BUILTIN)
 
 
 @pytest.mark.parametrize(
@@ -79,7 +80,7 @@ def test_an_installed_driver_is_found_by_its_entry_point_name(example_driver):
         str(example_driver)}, cwd=REPO,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "['example', 'sim']"
+    assert r.stdout.strip() == str(sorted({"example", *devices.BUILTIN}))
 
 
 @pytest.mark.parametrize("spec", ["example", "bht_example_driver:make_device"])
