@@ -35,6 +35,7 @@ import gc
 import json
 import math
 import os
+import secrets
 import signal
 import sys
 import threading
@@ -352,6 +353,9 @@ def run_station(role: str, args: argparse.Namespace) -> int:
             result["rerun"] = sink.close()
         if record is not None:
             device.save(record)
+        close = getattr(device, "close", None)  # a device with a window or an SDK session
+        if callable(close):
+            close()
         if "loop" in result:
             _log(args, f"{tag}: {_one_line(result)}")
         if args.out is not None:
@@ -403,6 +407,9 @@ class _Run:
             sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
             warn=write_line, info=lambda m: _log(self.args, m),
         )  # fmt: skip
+        attach = getattr(self.device, "attach", None)  # a device with keys (--device viewer)
+        if callable(attach):
+            attach(loop, local_operator(self.tp, loop, self.keys[2], tk.clock))
         gc.collect()
         gc.freeze()  # setup objects leave the collector's view: collections stay short
         self.epoch = tk.start()
@@ -436,6 +443,21 @@ class _Run:
             "link_fields": LINK_LAYOUT.names(),
             **self.spec.summary_extras(self.station, self.device),
         }
+
+
+def local_operator(tp, loop: StationLoop, key: auth.SenderKey | None, clock):  # type: ignore[no-untyped-def]
+    """send(kind): an operator command from this process (a viewer's key) into the station's
+    command queue, as `bht operator` would send it (one sender epoch per press)."""
+
+    def send(kind: str) -> None:
+        t = clock()
+        epoch = secrets.randbits(64) or 1
+        cmd = wire.encode_operator(
+            kind, loop.role.name, 1, t, loop.station_id, epoch, loop.wire_epoch, key
+        )
+        tp.operator_in.put(cmd, t)
+
+    return send
 
 
 def _open_sink(role: str, args, station, device):

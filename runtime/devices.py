@@ -23,6 +23,9 @@ BUILTIN = {
     "replay": "sim.devices:make_replay",
     "geomagic": "console.drivers.geomagic:make_device",
     "forcedimension": "console.drivers.forcedimension:make_device",
+    "spacemouse": "sim.spacemouse:make_device",
+    "spacemouse-position": "sim.spacemouse:make_position_device",
+    "viewer": "sim.viewer:make_device",
 }
 
 Factory = Callable[[str, Any], Any]

@@ -330,9 +330,14 @@ def build_console(cfg: ExperimentConfig) -> tuple[ConsoleStation, SimMaster | La
     return build_station("console", cfg, device), device  # type: ignore[return-value]
 
 
-def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
+def master_device(cfg: ExperimentConfig, hand=None) -> SimMaster | LabDriver:  # type: ignore[no-untyped-def]
     """The simulated master of `cfg.plant.profile`: the ideal MuJoCo plant, or the lab plant
-    behind its driver (encoders, velocity filter, force sensor, actuation delay)."""
+    behind its driver (encoders, velocity filter, force sensor, actuation delay).
+
+    hand: what moves the hand, ``hand(home) -> surgeon`` (sim.hand_input: a person at the
+    viewer or a 3-D mouse); default the scripted surgeon, or the recorded input of
+    ``cfg.surgeon.replay``. A hand with ``bind(device)`` is given the device (its presence
+    switch)."""
     rng = _rng(cfg, 1)
     p = cfg.master.plant
     kwargs = dict(
@@ -350,6 +355,8 @@ def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
     if cfg.surgeon.replay is not None:  # a recorded input (sim.replay) instead of the script
         rec = load_input(cfg.surgeon.replay, cfg.dt)
         surgeon = lambda home: ReplaySurgeon(rec)  # noqa: E731
+    if hand is not None:
+        surgeon = hand
     if cfg.plant.profile == "lab":
         lab = cfg.plant.master
         edit = _lab_edit(lab, _rng(cfg, 9), MASTER_LINKS, MASTER_BODIES, MASTER.joints)
@@ -368,7 +375,7 @@ def master_device(cfg: ExperimentConfig) -> SimMaster | LabDriver:
         )
     else:
         device = SimMaster(surgeon, cfg.dt, rng, **kwargs)
-    if isinstance(device.surgeon, ReplaySurgeon):
+    if hasattr(device.surgeon, "bind"):
         device.surgeon.bind(device)
     return device
 
