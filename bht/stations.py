@@ -173,7 +173,8 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "--device",
         default="sim",
         help="the device this station drives: a name registered under the entry points of group "
-        "bht.devices (built in: sim, the MuJoCo robot of sim/) or module:factory "
+        "bht.devices (built in: sim, the MuJoCo robot of sim/; for the console also replay, "
+        "viewer, spacemouse, spacemouse-position, geomagic, forcedimension) or module:factory "
         "(docs/devices.md; default sim)",
     )
     p.add_argument(

@@ -27,7 +27,7 @@ from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
 from sim.metrics import compute_metrics
 from sim.replay import InputRecorder
-from sim.scenario import ExperimentConfig, build_console, build_slave
+from sim.scenario import ExperimentConfig, build_console, build_slave, build_station
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
 
@@ -97,16 +97,24 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     observe: Callable[[int, Any, Any], None] | None = None,
     record_input: str | Path | None = None,
+    console_device: Any = None,
+    tick_hook: Callable[[int, Any, Any], None] | None = None,
 ) -> RunResult:
     """Run one experiment; `progress(done_ticks, total_ticks)` is called every 500 ticks, and
     `observe(done_ticks, console_station, slave_station)` too (for tests that follow controller
     state the telemetry does not carry, such as beta_hat). `record_input`: write the surgeon input
-    the console received to this file (sim.replay), also after Ctrl-C.
+    the console received to this file (sim.replay), also after Ctrl-C. `console_device`: the
+    master to use instead of cfg's simulated one (e.g. sim.viewer's); `tick_hook(i,
+    console_loop, slave_loop)` is called before each tick (scripts that act or pace the run).
 
     Ctrl-C (KeyboardInterrupt) ends the run early: the result then holds the ticks completed
     before it, with ``interrupted`` set, so that a long run is not lost.
     """
-    console, mdev = build_console(cfg)
+    if console_device is None:
+        console, mdev = build_console(cfg)
+    else:
+        mdev = console_device
+        console = build_station("console", cfg, mdev)
     if record_input is not None:
         mdev = InputRecorder(mdev, cfg.dt, cfg.scenario, cfg.seed)
     slave, sdev = build_slave(cfg)
@@ -131,6 +139,8 @@ def run(
         for i in range(n):
             t = i * dt
             t_wire = t + WIRE_OFFSET_S
+            if tick_hook is not None:
+                tick_hook(i, cl, sl)
             to_c.deliver(i, t_wire)
             to_s.deliver(i, t_wire)
             if pedal_of is not None and pedal_of.pedal != pedal:  # pressed: clutch, up: engage

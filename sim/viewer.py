@@ -14,7 +14,7 @@ render thread, at `fps`, copies the plant's joint state into it, runs mj_forward
 overlays and calls `sync()`. The passive viewer's sync() rewrites xfrc_applied of the data it
 shows; on the copy that touches nothing the plant uses. The control thread only reads the
 perturbation's fields (`grab`, once per period) and never waits on the viewer. Overlays: the
-reflected force k_f f_env as an arrow at the handle, the slave tool's position (from its
+reflected force as an arrow at the handle (-k_f f_env: what the handle pushes the hand with), the slave tool's position (from its
 samples, scaled by 1/k_p) as a marker beside the master, and text: the operating state, the
 heart rate estimated from the received f_env (common.heart_rate), the key help. Keys (the
 viewer binds every letter): 7 clutch, 8 engage, 9 reset, sent to the station as operator
@@ -42,9 +42,9 @@ from sim.scenario import master_device
 
 KEYS = {ord("7"): "clutch", ord("8"): "engage", ord("9"): "reset"}
 ARROW_M_PER_N = 0.02  # drawn length of the reflected force [m/N]
-MIRROR_OFFSET = np.array([0.0, -0.12, 0.0])  # the slave tool's marker beside the master [m]
+MIRROR_OFFSET = np.array([0.0, 0.0, -0.08])  # the slave tool's marker, below the handle [m]
 _TRANSLATE = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
-CAMERA = ((0.12, -0.05, 0.08), 0.75, 150.0, -20.0)  # lookat [m], distance [m], azimuth, elevation
+CAMERA = ((0.14, 0.0, 0.06), 0.6, 90.0, -15.0)  # lookat [m], distance [m], azimuth, elevation
 
 
 class MasterViewer:
@@ -59,9 +59,6 @@ class MasterViewer:
             self.model, self.view, key_callback=self._key, show_left_ui=False, show_right_ui=False
         )
         self._pert = self.handle.perturb
-        with self.handle.lock():  # the arm from the operator's side, in front of its base
-            cam = self.handle.cam
-            cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = CAMERA
         self._site = self.model.site("handle").id
         self.period = 1.0 / fps
         self.send: Callable[[str], None] | None = None  # the station's operator commands
@@ -114,6 +111,10 @@ class MasterViewer:
             self.handle.sync()
             self.frame_work_s.append(time.perf_counter() - t0)
             self.frames += 1
+            if self.frames == 2:  # once the viewer has set up its own camera
+                with self.handle.lock():  # the arm from its side: the approach axis x across
+                    cam = self.handle.cam
+                    cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = CAMERA
             t_next = max(t_next + self.period, time.monotonic())
             self._stop.wait(t_next - time.monotonic())
 
@@ -151,12 +152,11 @@ class MasterViewer:
                 _geom(scn, mujoco.mjtGeom.mjGEOM_ARROW, [0.2, 0.6, 1.0, 0.9])
                 mujoco.mjv_connector(
                     scn.geoms[scn.ngeom - 1], mujoco.mjtGeom.mjGEOM_ARROW, 0.006, at,
-                    at + ARROW_M_PER_N * kf,
+                    at - ARROW_M_PER_N * kf,
                 )  # fmt: skip
             if tool is not None:
-                g = _geom(scn, mujoco.mjtGeom.mjGEOM_SPHERE, [0.2, 0.9, 0.3, 0.9])
-                g.size[:] = [0.008, 0, 0]
-                g.pos[:] = self._home + MIRROR_OFFSET + tool
+                at_tool = self._home + MIRROR_OFFSET + tool
+                _geom(scn, mujoco.mjtGeom.mjGEOM_SPHERE, [0.2, 0.9, 0.3, 0.9], 0.008, at_tool)
         self.handle.set_texts(
             [
                 (
@@ -195,9 +195,12 @@ class MasterViewer:
         }
 
 
-def _geom(scn: Any, kind: Any, rgba: list[float]) -> Any:
+def _geom(scn: Any, kind: Any, rgba: list[float], size: float = 0.01, pos=(0.0, 0.0, 0.0)) -> Any:  # type: ignore[no-untyped-def]
     g = scn.geoms[scn.ngeom]
-    mujoco.mjv_initGeom(g, kind, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.array(rgba))
+    mujoco.mjv_initGeom(
+        g, kind, np.array([size, size, size]), np.asarray(pos, dtype=float), np.eye(3).ravel(),
+        np.array(rgba, dtype=np.float32),
+    )  # fmt: skip
     scn.ngeom += 1
     return g
 

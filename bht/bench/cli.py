@@ -26,7 +26,7 @@ from common.errors import BhtError
 # each section's module is imported when the section runs: `bht bench --only SECTION` loads only
 # what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
 
-SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep")
+SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep", "viewer")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
@@ -133,6 +133,10 @@ def run(args: argparse.Namespace) -> int:
             )
         elif name == "lockstep":
             res["lockstep"] = compute.lockstep_speed(*SIZES["lockstep"][q], progress=say)
+        elif name == "viewer":
+            from bht.bench import viewer
+
+            res["viewer"] = viewer.run(args.quick, say)
         say(f"{name} done in {time.monotonic() - t0:.0f} s")
     res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     res["wall_s"] = round(time.monotonic() - t_start, 1)
@@ -313,6 +317,10 @@ def format_table(res: dict) -> str:
                     _ok(ls["two_process_target_met"]),
                 )
             )
+    if res.get("viewer"):
+        from bht.bench import viewer
+
+        rows += viewer.table_rows(res["viewer"])
     m = res["machine"]
     head = (
         f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}, "
