@@ -179,7 +179,7 @@ class MasterViewer:
         that exits while it still runs may crash on the way out)."""
         self._stop.set()
         if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=10.0)  # a frame takes up to ~0.3 s on a loaded machine
         self.handle.close()
         t_end = time.monotonic() + 2.0
         while self.handle.is_running() and time.monotonic() < t_end:
