@@ -37,6 +37,7 @@ import numpy as np
 from common.errors import ConfigError
 
 FORMAT, VERSION = "bht-surgeon-input", 1
+BLOCK = 1 << 16  # rows per block of the recorder's buffer (a 10-min session: 10 blocks, 26 MB)
 ARRAYS = ("force", "presence", "pedal")
 
 
@@ -166,7 +167,8 @@ class InputRecorder:
             "scenario": scenario,
             "seed": seed,
         }
-        self._rows: list[tuple[float, float, float, bool, bool]] = []
+        self._blocks: list[np.ndarray] = []  # (BLOCK, 5) rows: fx, fy, fz, presence, pedal
+        self._n = 0  # rows written
         self._read: tuple[np.ndarray, bool] = (np.zeros(3), True)
 
     def read(self):  # type: ignore[no-untyped-def]
@@ -183,14 +185,17 @@ class InputRecorder:
         else:
             fx, fy, fz = self._tap.last.tolist()
             pedal = bool(getattr(self._tap, "pedal", False))
-        self._rows.append((fx, fy, fz, present, pedal))
+        i = self._n % BLOCK
+        if i == 0:
+            self._blocks.append(np.empty((BLOCK, 5)))
+        self._blocks[-1][i] = (fx, fy, fz, present, pedal)
+        self._n += 1
 
     def recorded(self) -> SurgeonInput:
         """What was recorded so far."""
-        rows = self._rows
-        force = np.array([r[:3] for r in rows], dtype=np.float64).reshape(-1, 3)
-        presence = np.array([r[3] for r in rows], dtype=bool)
-        pedal = np.array([r[4] for r in rows], dtype=bool)
+        rows = np.concatenate(self._blocks)[: self._n] if self._blocks else np.empty((0, 5))
+        force = rows[:, :3].copy()
+        presence, pedal = rows[:, 3] != 0.0, rows[:, 4] != 0.0
         windows = getattr(self.device, "hold_windows", None) or []
         header = {**self._meta, "hold_windows": [[float(a), float(b)] for a, b in windows]}
         return SurgeonInput(force, presence, pedal, header)
