@@ -33,6 +33,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from common import jit
 from common.config import Gains, per_axis
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
@@ -117,6 +118,10 @@ class Braic:
         self._tanh_slope = gains.tanh_slope
         self._robust_gain_max = gains.robust_gain_max
         self._rows = dyn.k * dyn.n <= _ROWS_MAX
+        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): the kernels, or the reference
+        if self.compiled:  # load (or compile) them now, not on the first control period
+            dyn.warm_kernels()
+            _warm_kernels(dyn.k, dyn.n, dyn.n_params)
 
     def initial_state(self, beta0: np.ndarray) -> BraicState:
         """Start from the model's parameter guess beta0 (p,); sets the projection box around it."""
@@ -159,6 +164,8 @@ class Braic:
         q, v: joint position/velocity (n,). ref: the impedance response x_imp, x_imp', x_imp'' (k,).
         f_meas: f_sur (master) or f_env (slave), task axes (k,) [N].
         """
+        if self.compiled:
+            return self._step_compiled(state, q, v, ref, f_meas)
         dyn, dt = self.dyn, self.dt
         e1, e2, e3 = self._eta
         k = dyn.k
@@ -205,6 +212,43 @@ class Braic:
         out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt), J_inv=Ji)
         return new, out
 
+    def _step_compiled(
+        self,
+        state: BraicState,
+        q: np.ndarray,
+        v: np.ndarray,
+        ref: ImpedanceOutput,
+        f_meas: np.ndarray,
+    ) -> tuple[BraicState, BraicOutput]:
+        """``step`` with its arithmetic in two compiled kernels around Pinocchio's calls (the
+        reference is the float code of ``step`` and ``_adapt``; J^-1 is then an (n, k) array)."""
+        dyn, k = self.dyn, self.dyn.k
+        e1, e2, e3 = self._eta
+        x, xd, J, Jd = dyn.kinematics(q, v)
+        Ji = dyn.task_inverse_compiled(J)
+        xt, x_int, eps, psi1, psi2 = _surfaces_kernel(
+            x, xd, _as_array(ref.x, k), _as_array(ref.v, k), _as_array(ref.a, k),
+            _as_array(state.x_int, k), Ji, Jd, self.dt, e1, e2, e3,
+        )  # fmt: skip
+        Y = dyn.regressor_scratch_compiled(q, v, psi1, psi2)
+        mu = state.mu_hat
+        ad = self.gains.adaptation
+        leak = self._dt_sigma * (mu - ad.mu0) if self._dt_sigma else 0.0
+        box = self._robust and self._lo is not None
+        lo, hi = (self._lo, self._hi) if box else (self._dt_H, self._dt_H)
+        # the regressor products stay NumPy's, as in the reference (the same BLAS summation order)
+        tau, w, total, adapt = _torque_kernel(
+            Y @ state.beta_hat, J, Ji, eps, _as_array(f_meas, k), self._force_sign, mu,
+            self._slope(mu), self._robust, ad.dead_zone,
+        )  # fmt: skip
+        if adapt:
+            beta, mu_new = _adapt_kernel(state.beta_hat, np.dot(w, Y), self._dt_H, mu,
+                                         self._dt_gamma, total, leak, box, lo, hi, ad.mu_max)  # fmt: skip
+        else:
+            beta, mu_new = state.beta_hat, mu - leak
+        new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
+        return new, BraicOutput(tau=tau, eps=eps, x=x, x_dot=xd, x_tilde=xt, J_inv=Ji)
+
     def _slope(self, mu_hat: float) -> float:
         """tanh slope; with robust_gain_max set, widened so that slope * mu_hat <= robust_gain_max.
 
@@ -248,6 +292,13 @@ class Braic:
         return BraicState(x_int=x_int_a, beta_hat=beta, mu_hat=mu)
 
 
+def _as_array(a: np.ndarray | float, k: int) -> np.ndarray:
+    """A (k,) float array for the kernels (a scalar or another shape is broadcast)."""
+    if type(a) is np.ndarray and a.shape == (k,) and a.dtype == np.float64:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (k,)))
+
+
 def _matvec(A: Matrix, x: list[float]) -> list[float]:
     """A x, for A as rows of Python floats or as an array (sums left to right)."""
     if type(A) is not list:
@@ -272,3 +323,88 @@ def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
         x0, x1 = x
         return [a0 * x0 + a1 * x1 for a0, a1 in zip(*A, strict=True)]
     return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]
+
+
+# ---- compiled kernels (common.jit); the reference is Braic.step and Braic._adapt ----------------
+
+
+def _warm_kernels(k: int, n: int, p: int) -> None:
+    """Call each kernel once on zeros of the step's types (their first call loads or compiles)."""
+    vk, vp, Jkn, Jnk = np.zeros(k), np.zeros(p), np.zeros((k, n)), np.zeros((n, k))
+    _surfaces_kernel(vk, vk, vk, vk, vk, vk, Jnk, Jkn, 1e-3, 1.0, 1.0, 1.0)
+    _torque_kernel(np.zeros(n), Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, True, 0.0)
+    _adapt_kernel(vp, vp, vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0)
+
+
+@jit.kernel
+def _matvec_kernel(A, x):  # type: ignore[no-untyped-def]
+    """A x summed left to right, as ``_matvec`` on rows."""
+    rows, cols = A.shape
+    out = np.empty(rows)
+    for r in range(rows):
+        s = A[r, 0] * x[0]
+        for c in range(1, cols):
+            s += A[r, c] * x[c]
+        out[r] = s
+    return out
+
+
+@jit.kernel
+def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3):  # type: ignore[no-untyped-def]
+    """x~, int x~ dt, eps (10), psi1 and psi2 (16) of ``Braic.step``, in its operation order."""
+    k = x.shape[0]
+    xt, xi, eps = np.empty(k), np.empty(k), np.empty(k)
+    xr_dot, xr_ddot = np.empty(k), np.empty(k)
+    for j in range(k):
+        t = x[j] - rx[j]
+        td = xd[j] - rv[j]
+        i = x_int[j] + t * dt
+        xt[j], xi[j] = t, i
+        eps[j] = td + e1 * t + e2 * i  # (10)
+        xr_dot[j] = rv[j] - e1 * t - e2 * i  # (11)
+        xr_ddot[j] = ra[j] - e1 * td - e2 * t
+    psi2 = _matvec_kernel(Ji, xr_dot)  # (16)
+    b = _matvec_kernel(Jd, psi2)
+    u = np.empty(k)
+    for j in range(k):
+        u[j] = -e3 * eps[j] + xr_ddot[j] - b[j]
+    psi1 = _matvec_kernel(Ji, u)  # (16)
+    return xt, xi, eps, psi1, psi2
+
+
+@jit.kernel
+def _torque_kernel(tau0, J, Ji, eps, f_meas, sign, mu, slope, robust, dead_zone):  # type: ignore[no-untyped-def]
+    """tau = Y beta_hat + J^T h of (14)/(15) from tau0 = Y beta_hat; J^-1 eps, ||eps||_1 and
+    whether (22), (24) adapt (not in the dead-zone), as ``Braic.step`` and ``Braic._adapt``."""
+    n, k = tau0.shape[0], eps.shape[0]
+    h = np.empty(k)
+    for j in range(k):
+        h[j] = sign * f_meas[j] - mu * math.tanh(slope * eps[j])
+    tau = np.empty(n)
+    for i in range(n):
+        g = J[0, i] * h[0]
+        for j in range(1, k):
+            g += J[j, i] * h[j]
+        tau[i] = tau0[i] + g
+    peak, total = 0.0, 0.0
+    for j in range(k):
+        a = abs(eps[j])
+        peak = max(peak, a)
+        total += a
+    return tau, _matvec_kernel(Ji, eps), total, not (robust and peak < dead_zone)
+
+
+@jit.kernel
+def _adapt_kernel(beta_hat, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max):  # type: ignore[no-untyped-def]
+    """The Euler step of (22) and (24) with leakage and box projection, given grad = Y^T J^-1 eps
+    (``Braic._adapt`` outside the dead-zone); returns beta_hat, mu_hat."""
+    p = beta_hat.shape[0]
+    beta = np.empty(p)
+    for c in range(p):
+        beta[c] = beta_hat[c] - grad[c] * dt_H[c]  # (22)
+    mu_new = mu + dt_gamma * total - leak  # (24)
+    if box:
+        for c in range(p):
+            beta[c] = min(max(beta[c], lo[c]), hi[c])
+        mu_new = min(mu_new, mu_max)
+    return beta, mu_new

@@ -48,6 +48,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from common import jit
 from common.errors import ConfigError, DynamicsError, SingularJacobianError
 
 FloatArray = npt.NDArray[np.float64]
@@ -352,6 +353,15 @@ class RobotDynamics:
         out: list[list[float]] = self.task_inverse(np.array(rows, dtype=np.float64)).tolist()
         return out
 
+    def task_inverse_compiled(self, J: FloatArray) -> FloatArray:
+        """``task_inverse(J)`` with the closed-form fast path compiled (common.jit): the same
+        adjugate over determinant and bound as ``_regular_inverse_small``; the SVD otherwise."""
+        if J.shape[0] == J.shape[1] <= 3:
+            Ji = _inverse_small_kernel(J, self._sigma_min2)
+            if Ji is not None:
+                return Ji  # (n,k)
+        return self.task_inverse(J)
+
     def _regular_inverse_small(self, J: list[list[float]]) -> list[list[float]] | None:
         """Closed-form inverse of a 1x1, 2x2 or 3x3 J when ``||J^-1||_F <= 1 / sigma_min``.
 
@@ -473,6 +483,24 @@ class RobotDynamics:
         self._fill_regressor(self._Y_inertial, self._Y_flat, q, v, psi1, psi2)
         return self._Y
 
+    def warm_kernels(self) -> None:
+        """Call the compiled kernels of this module once (their first call loads or compiles)."""
+        J = np.eye(self.n)
+        _inverse_small_kernel(J, self._sigma_min2)
+        w1, _ = _polarisation_kernel(self._zeros, self._zeros)
+        _assemble_regressor_kernel(self._Y, self._Y, w1, 0, np.zeros_like(self._Y))
+
+    def regressor_scratch_compiled(
+        self, q: FloatArray, v: FloatArray, psi1: FloatArray, psi2: FloatArray
+    ) -> FloatArray:
+        """``regressor_scratch`` with the arithmetic around the two Pinocchio calls compiled
+        (common.jit): the polarisation velocities, ``Ya - Yb`` and the friction columns."""
+        w1, w2 = _polarisation_kernel(v, psi2)
+        Ya = pin.computeJointTorqueRegressor(self.model, self._data, q, w1, psi1)
+        Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, q, w2, self._zeros)
+        _assemble_regressor_kernel(Ya, Yb, v, _N_INERTIAL * self.n_bodies, self._Y)
+        return self._Y
+
     def _fill_regressor(
         self,
         Y_inertial: FloatArray,
@@ -536,3 +564,67 @@ class RobotDynamics:
         factors = 1.0 + rng.uniform(-rel, rel, self.n_bodies)
         beta[: _N_INERTIAL * self.n_bodies] *= np.repeat(factors, _N_INERTIAL)
         return beta
+
+
+# ---- compiled kernels (common.jit); their references are the methods above ---------------------
+
+
+@jit.kernel
+def _inverse_small_kernel(J, sigma_min2):  # type: ignore[no-untyped-def]
+    """``RobotDynamics._regular_inverse_small`` on a (k, k) array, k <= 3: the inverse (k, k) or
+    None, with the same operations in the same order."""
+    k = J.shape[0]
+    adj = np.empty(k * k)
+    if k == 3:
+        a, b, c = J[0, 0], J[0, 1], J[0, 2]
+        d, e, f = J[1, 0], J[1, 1], J[1, 2]
+        g, h, i = J[2, 0], J[2, 1], J[2, 2]
+        A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+        adj[0], adj[1], adj[2] = A, c * h - b * i, b * f - c * e
+        adj[3], adj[4], adj[5] = B, a * i - c * g, c * d - a * f
+        adj[6], adj[7], adj[8] = C, b * g - a * h, a * e - b * d
+        det = a * A + b * B + c * C
+    elif k == 2:
+        a, b, c, d = J[0, 0], J[0, 1], J[1, 0], J[1, 1]
+        adj[0], adj[1], adj[2], adj[3] = d, -b, -c, a
+        det = a * d - b * c
+    else:
+        adj[0] = 1.0
+        det = J[0, 0]
+    det2 = det * det
+    if det2 == 0.0 or not math.isfinite(det2):
+        return None
+    fro2 = 0.0
+    for x in adj:
+        fro2 += x * x
+    fro2 /= det2
+    if not fro2 * sigma_min2 <= _FRO_MARGIN:
+        return None
+    inv = np.empty((k, k))
+    for r in range(k):
+        for col in range(k):
+            inv[r, col] = adj[r * k + col] / det
+    return inv
+
+
+@jit.kernel
+def _polarisation_kernel(v, psi2):  # type: ignore[no-untyped-def]
+    """(qd + psi2) / 2 and (qd - psi2) / 2 of ``_fill_regressor``, (n,) each."""
+    n = v.shape[0]
+    w1, w2 = np.empty(n), np.empty(n)
+    for i in range(n):
+        w1[i] = (v[i] + psi2[i]) * 0.5
+        w2[i] = (v[i] - psi2[i]) * 0.5
+    return w1, w2
+
+
+@jit.kernel
+def _assemble_regressor_kernel(Ya, Yb, v, nb, Y):  # type: ignore[no-untyped-def]
+    """Y[:, :nb] = Ya - Yb and the friction diagonals qd, tanh(qd / V_EPS_RAD_S), in place (the
+    friction block of Y is zero off its diagonals, as ``_fill_regressor`` keeps it)."""
+    n = v.shape[0]
+    for i in range(n):
+        for c in range(nb):
+            Y[i, c] = Ya[i, c] - Yb[i, c]
+        Y[i, nb + i] = v[i]
+        Y[i, nb + n + i] = math.tanh(v[i] / V_EPS_RAD_S)

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
+from common import jit
 from common.config import Impedance
 
 
@@ -99,6 +100,9 @@ class ImpedanceModel:
         self._mck: list[tuple[float, float, float]] = list(
             zip(self.m.tolist(), self.c.tolist(), self.k.tolist(), strict=True)
         )
+        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): _advance_kernel or _advance
+        if self.compiled:  # load (or compile) it now, not on the first control period
+            self.advance_compiled(self.initial_state(), np.zeros(self.n))
 
     def initial_state(
         self, u0: np.ndarray | None = None, e0: np.ndarray | None = None
@@ -119,9 +123,22 @@ class ImpedanceModel:
     ) -> tuple[ImpedanceState, ImpedanceOutput]:
         """Advance one period to the sample where the input u_next (k,) was measured."""
         u_next = self._input(u_next)
-        e, ed, a = self._advance(state, u_next.tolist())
-        new = ImpedanceState(e=np.array(e), e_dot=np.array(ed), u_prev=state.u_curr, u_curr=u_next)
-        return new, ImpedanceOutput(x=new.e, v=new.e_dot, a=np.array(a))
+        if self.compiled:
+            ea, eda, aa = self.advance_compiled(state, u_next)
+        else:
+            e, ed, a = self._advance(state, u_next.tolist())
+            ea, eda, aa = np.array(e), np.array(ed), np.array(a)
+        new = ImpedanceState(e=ea, e_dot=eda, u_prev=state.u_curr, u_curr=u_next)
+        return new, ImpedanceOutput(x=ea, v=eda, a=aa)
+
+    def advance_compiled(
+        self, state: ImpedanceState, u_next: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``_advance`` compiled (common.jit): e, e' and the acceleration as (k,) arrays."""
+        return _advance_kernel(  # type: ignore[no-any-return]
+            self._w, self.m, self.c, self.k, state.e, state.e_dot, state.u_prev, state.u_curr,
+            u_next,
+        )  # fmt: skip
 
     def _input(self, u: np.ndarray) -> np.ndarray:
         """An input sample as a float (k,) array (a scalar is applied to every axis)."""
@@ -201,8 +218,13 @@ class SlaveImpedance:
     ) -> tuple[ImpedanceState, ImpedanceOutput]:
         """One period of Eq. (8) driven by f_env (k,) [N]; returns x_imp_s, its rate and acceleration."""
         u = self.model._input(-np.asarray(f_env, dtype=float))
-        e, ed, a = self.model._advance(state, u.tolist())
-        new = ImpedanceState(e=np.array(e), e_dot=np.array(ed), u_prev=state.u_curr, u_curr=u)
+        if self.model.compiled:
+            ea, eda, aa = self.model.advance_compiled(state, u)
+            e, ed, a = ea.tolist(), eda.tolist(), aa.tolist()
+        else:
+            e, ed, a = self.model._advance(state, u.tolist())
+            ea, eda = np.array(e), np.array(ed)
+        new = ImpedanceState(e=ea, e_dot=eda, u_prev=state.u_curr, u_curr=u)
         kp = self.k_p
         x = [kp * xm + o for xm, o in zip(_floats(x_m, self.model.n), e, strict=True)]
         v = [kp * vm + o for vm, o in zip(_floats(v_m, self.model.n), ed, strict=True)]
@@ -229,3 +251,21 @@ class MasterImpedance:
         """One period of Eq. (9) driven by f_sur and the reflected k_f f_env (k,) [N]."""
         u = np.asarray(f_sur, dtype=float) - self.k_f * np.asarray(f_env, dtype=float)
         return self.model.step(state, u)
+
+
+# ---- compiled kernel (common.jit); the reference is ImpedanceModel._advance ---------------------
+
+
+@jit.kernel
+def _advance_kernel(w, m, c, k, e, ed, up, uc, un):  # type: ignore[no-untyped-def]
+    """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), the rest (k,); e+, e'+, a (k,)."""
+    n = e.shape[0]
+    x_new, v_new, a_new = np.empty(n), np.empty(n), np.empty(n)
+    for j in range(n):
+        x = w[j, 0, 0] * e[j] + w[j, 0, 1] * ed[j] + w[j, 0, 2] * up[j] + w[j, 0, 3] * uc[j]
+        x += w[j, 0, 4] * un[j]
+        v = w[j, 1, 0] * e[j] + w[j, 1, 1] * ed[j] + w[j, 1, 2] * up[j] + w[j, 1, 3] * uc[j]
+        v += w[j, 1, 4] * un[j]
+        x_new[j], v_new[j] = x, v
+        a_new[j] = (un[j] - c[j] * v - k[j] * x) / m[j]
+    return x_new, v_new, a_new

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 from pydantic import Field
 
+from common import jit
 from common.config import Frozen, NonNegFloat, PositiveFloat
 
 # ---------------------------------------------------------------------------------------------
@@ -163,6 +164,11 @@ def quantise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
     return np.where(step > 0, safe * np.round(np.asarray(x) / safe), x)
 
 
+def quantise_compiled(x: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``quantise`` compiled (common.jit) for float (n,) arrays x and step."""
+    return _quantise_kernel(x, step)  # type: ignore[no-any-return]
+
+
 def lowpass_coefficient(cutoff_hz: float, dt: float) -> float:
     """a of y[k] = a y[k-1] + (1 - a) x[k]: the step-invariant first-order low-pass, a = e^(-w dt)."""
     return math.exp(-2.0 * math.pi * cutoff_hz * dt)
@@ -185,8 +191,14 @@ class VelocityEstimator:
         self.a, self.dt = lowpass_coefficient(cutoff_hz, dt), dt
         self.q_prev = np.array(q0, dtype=float)
         self.v = np.zeros_like(self.q_prev)
+        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit)
+        if self.compiled:  # load (or compile) the kernel now, not on the first period
+            _velocity_kernel(self.q_prev, self.q_prev.copy(), self.v.copy(), self.a, dt)
 
     def update(self, q: np.ndarray) -> np.ndarray:
+        if self.compiled:  # the same update in place, compiled
+            self.v = _velocity_kernel(q, self.q_prev, self.v, self.a, self.dt)
+            return self.v.copy()
         diff = (q - self.q_prev) / self.dt
         self.v = self.a * self.v + (1.0 - self.a) * diff
         self.q_prev = np.array(q, dtype=float)
@@ -201,6 +213,11 @@ class ForceSensor:
         self.bias = rng.uniform(-cfg.bias_n, cfg.bias_n, k)
         self.a = lowpass_coefficient(cfg.cutoff_hz, dt)
         self.y: np.ndarray | None = None
+        self._step = np.full(k, cfg.resolution_n)
+        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit)
+        if self.compiled:  # load (or compile) the kernel now, not on the first period
+            z = np.zeros(k)
+            _sensor_kernel(z, z, z, 0.0, self._step, z, self.a, True)
 
     def raw(self, f_true: np.ndarray) -> np.ndarray:
         """The ADC sample before the driver's filter."""
@@ -208,6 +225,13 @@ class ForceSensor:
         return quantise(noisy, np.full(self.k, self.cfg.resolution_n))
 
     def update(self, f_true: np.ndarray) -> np.ndarray:
+        if self.compiled:  # the same chain compiled; the noise drawn here, in the same order
+            noise = self.rng.standard_normal(self.k)
+            first = self.y is None
+            y = self._step if self.y is None else self.y  # (unused when first)
+            self.y = _sensor_kernel(f_true, self.bias, noise, self.cfg.noise_std_n, self._step,
+                                    y, self.a, first)  # fmt: skip
+            return self.y.copy()
         x = self.raw(f_true)
         self.y = x if self.y is None else self.a * self.y + (1.0 - self.a) * x
         return self.y.copy()
@@ -289,3 +313,55 @@ def set_armature(spec: mujoco.MjSpec, joints: tuple[str, ...], armature: tuple[f
         raise ValueError(f"armature has {len(armature)} values; expected {len(joints)}")
     for j, a in zip(joints, armature, strict=True):
         spec.joint(j).armature = a
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels (common.jit); the references are quantise, VelocityEstimator.update,
+# ForceSensor.update and stribeck above
+# ---------------------------------------------------------------------------------------------
+@jit.kernel
+def _quantise_kernel(x, step):  # type: ignore[no-untyped-def]
+    """``quantise`` on (n,) arrays (round half to even, as np.round)."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = step[i] * np.round(x[i] / step[i]) if step[i] > 0 else x[i]
+    return out
+
+
+@jit.kernel
+def _velocity_kernel(q, q_prev, v, a, dt):  # type: ignore[no-untyped-def]
+    """``VelocityEstimator.update``: the new v (n,); q_prev is overwritten with q."""
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        diff = (q[i] - q_prev[i]) / dt
+        out[i] = a * v[i] + (1.0 - a) * diff
+        q_prev[i] = q[i]
+    return out
+
+
+@jit.kernel
+def _sensor_kernel(f_true, bias, noise, std, step, y, a, first):  # type: ignore[no-untyped-def]
+    """``ForceSensor.update`` given the drawn standard-normal noise (k,): the filtered force."""
+    k = f_true.shape[0]
+    x = np.empty(k)
+    for i in range(k):
+        x[i] = f_true[i] + bias[i] + noise[i] * std
+    x = _quantise_kernel(x, step)
+    if first:
+        return x
+    out = np.empty(k)
+    for i in range(k):
+        out[i] = a * y[i] + (1.0 - a) * x[i]
+    return out
+
+
+@jit.kernel
+def stribeck_joints_kernel(  # type: ignore[no-untyped-def]
+    qvel, phases, wt, amp, coulomb, static, v_s, exponent, viscous, v_eps, out
+):
+    """out[i] = -stribeck(qvel[i]) + amp sin(wt + phases[i]): the lab plants' joint torque
+    besides the command (``_StribeckJoints._apply_torque``), in place."""
+    for i in range(qvel.shape[0]):
+        v = qvel[i]
+        level = coulomb + (static - coulomb) * math.exp(-((abs(v) / v_s) ** exponent))
+        out[i] = -(level * math.tanh(v / v_eps) + viscous * v) + amp * math.sin(wt + phases[i])

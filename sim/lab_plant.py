@@ -13,9 +13,12 @@ The controllers get only the driver's Reading: never MuJoCo's qvel, never the tr
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
+from common import jit
 from common.devices import Reading
 from sim.lab import (
     ForceSensor,
@@ -24,7 +27,9 @@ from sim.lab import (
     TorqueDelay,
     VelocityEstimator,
     quantise,
+    quantise_compiled,
     stribeck,
+    stribeck_joints_kernel,
 )
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER
@@ -34,9 +39,23 @@ class _StribeckJoints:
     """The lab plants' joint torque: the command, Stribeck friction of `self.lab.friction` (in place
     of the ideal plant's viscous + Coulomb) and the bounded disturbance."""
 
+    def _warm_kernel(self) -> None:
+        """Load (or compile) the kernel now, not on the first control period."""
+        if self._compiled:
+            z = np.zeros_like(self._qvel_n)
+            stribeck_joints_kernel(z, self.dist.phases.astype(float), 0.0, 0.0, 1.0, 1.0, 1.0,
+                                   2.0, 0.0, 1.0, z.copy())  # fmt: skip
+
     def _apply_torque(self, tau: np.ndarray) -> None:
         f, qfrc = self.lab.friction, []
         self._ctrl_n[:] = tau
+        if self._compiled:  # the kernel (common.jit); the loop below is its reference
+            d = self.dist
+            wt = 2 * math.pi * d.freq_hz * self.t
+            stribeck_joints_kernel(self._qvel_n, d.phases, wt, d.amplitude, f.coulomb, f.static,
+                                   f.stribeck_velocity, f.exponent, f.viscous, f.v_eps,
+                                   self._qfrc_n)  # fmt: skip
+            return
         dist = self.dist.values(self.t)
         for v, dq in zip(self._qvel_n.tolist(), dist, strict=True):
             qfrc.append(-stribeck(v, f) + dq)
@@ -55,7 +74,9 @@ class LabMaster(_StribeckJoints, SimMaster):
 
     def __init__(self, *args, grip: GripConfig, lab: LabDevice, **kwargs) -> None:
         self.grip, self.lab = grip, lab
+        self._compiled = jit.enabled()  # BHT_KERNELS (common.jit)
         super().__init__(*args, **kwargs)
+        self._warm_kernel()
         m, d = self.model, self.data
         self._stylus_xfrc = d.xfrc_applied[m.body("stylus").id, :3]  # view
         adr = m.joint(self.HAND_JOINTS[0]).dofadr[0]
@@ -111,7 +132,9 @@ class LabSlave(_StribeckJoints, SimSlave):
 
     def __init__(self, *args, lab: LabDevice, **kwargs) -> None:
         self.lab = lab
+        self._compiled = jit.enabled()  # BHT_KERNELS (common.jit)
         super().__init__(*args, **kwargs)
+        self._warm_kernel()
 
     def write(self, tau: np.ndarray) -> None:
         h = self.dt / self.substeps
@@ -148,6 +171,7 @@ class LabDriver:
                 f"encoder_step_rad has {len(lab.encoder_step_rad)} values; expected {n}"
             )
         self.plant = plant
+        self._quantise = quantise_compiled if jit.enabled() else quantise  # BHT_KERNELS
         self.step = np.array(lab.encoder_step_rad)
         self.velocity = VelocityEstimator(lab.velocity_cutoff_hz, plant.dt, self.angles())
         self.sensor = ForceSensor(lab.force_sensor, k, plant.dt, rng)
@@ -155,7 +179,7 @@ class LabDriver:
 
     def angles(self) -> np.ndarray:
         """The encoder reading: the plant's joint angles quantised (n,) [rad]."""
-        return quantise(self.plant._qpos_n, self.step)
+        return self._quantise(self.plant._qpos_n, self.step)
 
     def read(self) -> Reading:
         q = self.angles()
