@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, Final, TypeVar
 
 try:  # optional: without it every kernel runs its reference
@@ -65,3 +66,20 @@ def enabled() -> bool:
             stacklevel=2,
         )
     return AVAILABLE
+
+
+@contextmanager
+def using(path: str) -> Iterator[None]:
+    """``BHT_KERNELS=path`` while the block runs (objects built in it keep their path); for the
+    benchmarks and tests that compare the two paths in one process."""
+    if path not in MODES:
+        raise ConfigError(f"kernel path {path!r}: expected one of {', '.join(MODES)}")
+    old = os.environ.get(ENV)
+    os.environ[ENV] = path
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = old

@@ -26,7 +26,7 @@ from common.errors import BhtError
 # each section's module is imported when the section runs: `bht bench --only SECTION` loads only
 # what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
 
-SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep")
+SECTIONS = ("models", "step", "dof", "start", "transport", "loop", "recording", "lockstep")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
@@ -35,6 +35,7 @@ SIZES = {
     "step": ((4.0, 2), (20.0, 5)),  # lockstep seconds of table1, runs
     "dof": ((2000, 2), (10000, 5)),  # steps, runs
     "lockstep": ((5.0, 2), (40.0, 3)),  # simulated seconds, runs
+    "start": ((1,), (3,)),  # runs of (cold, warm, reference) interpreter starts
 }
 
 
@@ -117,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
             res["control_step"] = compute.station_steps(*SIZES["step"][q], progress=say)
         elif name == "dof":
             res["dof_growth"] = compute.dof_growth(*SIZES["dof"][q], progress=say)
+        elif name == "start":
+            res["start_cost"] = compute.start_cost(*SIZES["start"][q], progress=say)
         elif name == "transport":
             from bht.bench import transport
 
@@ -176,28 +179,46 @@ def format_table(res: dict) -> str:
             rows.append((label, _m(sm, key, digits=2), f"≤ {target:g}", _ok(ok)))
     cs = res.get("control_step")
     if cs:
+        p50_t, p99_t = cs.get("target_p50_us", 35.0), cs.get("target_p99_us", 100.0)
         for role, label in (("console", "3-DOF master (console)"), ("slave", "2-DOF slave")):
-            rows.append((f"control step {label}, p50 µs", _m(cs[role], "p50_us"), "", ""))
-            rows.append(
-                (
-                    f"control step {label}, p99 µs",
-                    _m(cs[role], "p99_us"),
-                    "≤ 150",
-                    _ok(cs[role]["p99_us"]["median"] <= 150),
-                )
-            )
+            for key, target in (("p50_us", p50_t), ("p99_us", p99_t)):
+                rows.append((f"control step {label}, {key[:3]} µs ({cs.get('path', 'reference')})",
+                             _m(cs[role], key), f"≤ {target:g}",
+                             _ok(cs[role][key]["median"] <= target)))  # fmt: skip
+            if "reference" in cs:
+                ref = cs["reference"][role]
+                rows.append(("  the same on the reference path, p50 / p99 µs",
+                             f"{_m(ref, 'p50_us')} / {_m(ref, 'p99_us')}", "", ""))  # fmt: skip
+                rows.append(("  speed-up of the step, reference / compiled p50",
+                             _m(cs["speedup_p50"], role, "×", 2), "", ""))  # fmt: skip
     dg = res.get("dof_growth")
     if dg:
         for k in ("2dof", "3dof", "6dof", "7dof"):
-            rows.append((f"BRAIC step {k[0]}-DOF, p50 µs", _m(dg[k], "p50_us"), "", ""))
+            extra = ""
+            if "reference" in dg:
+                extra = f" (reference {_m(dg['reference'][k], 'p50_us')}, speed-up {_m(dg['speedup_p50'], k, '×', 2)})"
+            rows.append((f"BRAIC step {k[0]}-DOF, p50 µs", _m(dg[k], "p50_us") + extra, "", ""))
         rows.append(
             (
-                "7-DOF / 3-DOF step cost",
+                f"7-DOF / 3-DOF step cost ({dg.get('path', 'reference')})",
                 _m(dg, "ratio_7dof_to_3dof_p50", "×", 2),
                 "≤ 3×",
                 _ok(dg["target_met"]),
             )
         )
+    sc = res.get("start_cost")
+    if sc:
+        for key, label in (
+            ("cold_s", "start: import + build both stations, compiled, empty Numba cache, s"),
+            ("warm_s", "start: the same, Numba cache filled, s"),
+            ("reference_s", "start: the same, reference path, s"),
+            ("cold_minus_warm_s", "  compile cost of the first run (cold - warm), s"),
+            (
+                "warm_minus_reference_s",
+                "  cost of the compiled path per process (warm - reference), s",
+            ),
+        ):
+            rows.append((label, _m(sc, key, digits=2), "", ""))
     tr = res.get("transport")
     if tr:
         names = {
@@ -295,24 +316,37 @@ def format_table(res: dict) -> str:
             )
     ls = res.get("lockstep")
     if ls:
+        path = ls.get("path", "reference")
         rows.append(
             (
-                f"lockstep realtime factor, table1 {ls['duration_s']:g} s",
+                f"lockstep realtime factor, table1 {ls['duration_s']:g} s ({path})",
                 _m(ls, "realtime_factor", "×", 2),
-                "≥ 10× (stretch 20×)",
+                f"≥ {ls.get('target', 10.0):g}×",
                 _ok(ls["target_met"]),
             )
         )
-        rows.append(("lockstep µs per 1 ms tick", _m(ls, "us_per_tick"), "≤ 100", ""))
+        rows.append(("lockstep µs per 1 ms tick", _m(ls, "us_per_tick"), "", ""))
         if ls.get("two_process_realtime_factor"):
             rows.append(
                 (
-                    "lockstep realtime factor, two processes (`--parallel`, same tables)",
+                    f"lockstep realtime factor, two processes (`--parallel`, same tables) ({path})",
                     _m(ls, "two_process_realtime_factor", "×", 2),
-                    "≥ 10×",
+                    f"≥ {ls.get('two_process_target', 10.0):g}×",
                     _ok(ls["two_process_target_met"]),
                 )
             )
+        ref = ls.get("reference")
+        if ref:
+            rows.append(
+                ("  one process, reference path", _m(ref, "realtime_factor", "×", 2), "", "")
+            )
+            rows.append(("  one process, speed-up compiled / reference",
+                         _m(ls["speedup"], "one_process", "×", 2), "", ""))  # fmt: skip
+            if ref.get("two_process_realtime_factor"):
+                rows.append(("  two processes, reference path",
+                             _m(ref, "two_process_realtime_factor", "×", 2), "", ""))  # fmt: skip
+                rows.append(("  two processes, speed-up compiled / reference",
+                             _m(ls["speedup"], "two_process", "×", 2), "", ""))  # fmt: skip
     m = res["machine"]
     head = (
         f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}, "

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from bht.bench.stats import over_runs, percentiles_us, spread
+from common import jit
 from common.braic import Braic
 from common.config import PRESETS
 from common.dynamics import RobotDynamics
@@ -101,87 +102,142 @@ class _TimedStep:
         return out
 
 
-def station_steps(duration_s: float, runs: int, progress: Progress = None) -> dict:
-    """p50/p99 [µs] of each station's step within lockstep table1 runs of duration_s (the step
-    alone, timed inside the lockstep runner's two StationLoops: codec and filters left out)."""
+STEP_TARGET_P50_US, STEP_TARGET_P99_US = 35.0, 100.0  # issue 17, per station
+PATHS = ("compiled", "reference")  # common.jit: each figure on both, alternated in one run
+
+
+def _paths() -> tuple[str, ...]:
+    """The kernel paths this machine can run (the reference alone where numba is missing)."""
+    return PATHS if jit.AVAILABLE else ("reference",)
+
+
+def _speedup(per_path: dict[str, list[float]]) -> dict[str, float] | None:
+    """Spread over runs of reference / compiled (a speed-up), or None without the compiled path."""
+    if "compiled" not in per_path:
+        return None
+    return spread(r / c for r, c in zip(per_path["reference"], per_path["compiled"], strict=True))
+
+
+def _one_station_run(cfg, n: int) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """Each station's step durations [s] over one lockstep run of cfg (n ticks)."""
     from console.role import CONSOLE
     from runtime.loop import StationLoop
     from runtime.transport import InProcessTransport
     from sim.lockstep import WIRE_OFFSET_S, ephemeral_keys
-    from sim.scenario import build_console, build_slave, load_config
+    from sim.scenario import build_console, build_slave
     from slave_station.role import SLAVE
+
+    console, mdev = build_console(cfg)
+    slave, sdev = build_slave(cfg)
+    tc, ts = np.empty(n), np.empty(n)
+    keys = ephemeral_keys()
+    to_c, to_s = InProcessTransport.pair("console", "slave", 1)
+    cl = StationLoop(CONSOLE, _TimedStep(console, tc), mdev, to_c, n,
+                     wire_offset_s=WIRE_OFFSET_S, key=keys["console"],
+                     peer_key=keys["slave"])  # fmt: skip
+    sl = StationLoop(SLAVE, _TimedStep(slave, ts), sdev, to_s, n,
+                     wire_offset_s=WIRE_OFFSET_S, key=keys["slave"],
+                     peer_key=keys["console"])  # fmt: skip
+    for i in range(n):
+        t = i * cfg.dt
+        to_c.deliver(i, t + WIRE_OFFSET_S)
+        to_s.deliver(i, t + WIRE_OFFSET_S)
+        tau_m, tau_s = cl.sense(i, t), sl.sense(i, t)
+        cl.actuate(tau_m)
+        sl.actuate(tau_s)
+    return tc, ts
+
+
+def station_steps(duration_s: float, runs: int, progress: Progress = None) -> dict:
+    """p50/p99 [µs] of each station's step within lockstep table1 runs of duration_s (the step
+    alone, timed inside the lockstep runner's two StationLoops: codec and filters left out), on
+    the compiled path (the top-level figures) and on the reference path (``reference``), the
+    two alternated run by run; ``speedup_p50``: reference / compiled per run."""
+    from sim.scenario import load_config
 
     cfg = load_config("table1", [f"duration_s={duration_s}"])
     n = int(round(cfg.duration_s / cfg.dt))
     skip = min(1000, n // 10)  # the first second: caches and allocator warm up
-    per_run: dict[str, list[dict[str, float]]] = {"console": [], "slave": []}
+    paths = _paths()
+    per_run = {p: {"console": [], "slave": []} for p in paths}  # type: ignore[var-annotated]
     for r in range(runs):
-        _say(progress, f"control step: run {r + 1}/{runs} ({duration_s:g} s of table1)")
-        console, mdev = build_console(cfg)
-        slave, sdev = build_slave(cfg)
-        tc, ts = np.empty(n), np.empty(n)
-        keys = ephemeral_keys()
-        to_c, to_s = InProcessTransport.pair("console", "slave", 1)
-        cl = StationLoop(CONSOLE, _TimedStep(console, tc), mdev, to_c, n,
-                         wire_offset_s=WIRE_OFFSET_S, key=keys["console"],
-                         peer_key=keys["slave"])  # fmt: skip
-        sl = StationLoop(SLAVE, _TimedStep(slave, ts), sdev, to_s, n,
-                         wire_offset_s=WIRE_OFFSET_S, key=keys["slave"],
-                         peer_key=keys["console"])  # fmt: skip
-        for i in range(n):
-            t = i * cfg.dt
-            to_c.deliver(i, t + WIRE_OFFSET_S)
-            to_s.deliver(i, t + WIRE_OFFSET_S)
-            tau_m, tau_s = cl.sense(i, t), sl.sense(i, t)
-            cl.actuate(tau_m)
-            sl.actuate(tau_s)
-        per_run["console"].append(percentiles_us(tc[skip:]))
-        per_run["slave"].append(percentiles_us(ts[skip:]))
-    target = 150.0
-    out: dict[str, Any] = {"steps_per_run": n - skip, "runs": runs}
-    for role, rs_ in per_run.items():
-        out[role] = over_runs(rs_, 1)
-    out["target_p99_us"] = target
-    out["target_met"] = all(out[r]["p99_us"]["median"] <= target for r in per_run)
+        for path in paths:
+            _say(progress, f"control step: run {r + 1}/{runs}, {path} ({duration_s:g} s of table1)")
+            with jit.using(path):
+                tc, ts = _one_station_run(cfg, n)
+            per_run[path]["console"].append(percentiles_us(tc[skip:]))
+            per_run[path]["slave"].append(percentiles_us(ts[skip:]))
+    top = paths[0]
+    out: dict[str, Any] = {"steps_per_run": n - skip, "runs": runs, "path": top}
+    for role in ("console", "slave"):
+        out[role] = over_runs(per_run[top][role], 1)
+    if "compiled" in per_run:
+        out["reference"] = {role: over_runs(per_run["reference"][role], 1)
+                            for role in ("console", "slave")}  # fmt: skip
+        out["speedup_p50"] = {
+            role: _speedup({p: [x["p50_us"] for x in per_run[p][role]] for p in paths})
+            for role in ("console", "slave")
+        }
+    out["target_p50_us"], out["target_p99_us"] = STEP_TARGET_P50_US, STEP_TARGET_P99_US
+    out["target_met"] = all(
+        out[r]["p50_us"]["median"] <= STEP_TARGET_P50_US
+        and out[r]["p99_us"]["median"] <= STEP_TARGET_P99_US
+        for r in ("console", "slave")
+    )
     return out
 
 
 # ---- 2. growth with DOF ------------------------------------------------------------------------
 def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
-    """µs per bare BRAIC step on 2-, 3-, 6- and 7-DOF arms; 7-DOF / 3-DOF ratio per run."""
+    """µs per bare BRAIC step on 2-, 3-, 6- and 7-DOF arms; 7-DOF / 3-DOF ratio per run, on the
+    compiled path (top level) and the reference path (``reference``), alternated."""
     from sim.robots import ARM6, ARM7, MASTER, SLAVE
 
     specs = {"2dof": SLAVE, "3dof": MASTER, "6dof": ARM6, "7dof": ARM7}
-    ctrls = {}
+    paths = _paths()
+    ctrls: dict[str, dict[str, Any]] = {p: {} for p in paths}
     for name, spec in specs.items():
         dyn = RobotDynamics.from_mjcf(spec.mjcf, spec.ee_site, spec.task_axes, damping=0.05)
-        ctrl = Braic(dyn, PRESETS["table1"].slave.gains, 1e-3, "slave")
-        ctrls[name] = (dyn, ctrl, np.array(spec.home_qpos))
-    per_run: dict[str, list[dict[str, float]]] = {name: [] for name in specs}
-    ratios = []
+        for path in paths:
+            with jit.using(path):
+                ctrl = Braic(dyn, PRESETS["table1"].slave.gains, 1e-3, "slave")
+            ctrls[path][name] = (dyn, ctrl, np.array(spec.home_qpos))
+    per_run: dict[str, dict[str, list]] = {p: {name: [] for name in specs} for p in paths}
+    ratios: dict[str, list[float]] = {p: [] for p in paths}
     clock = time.perf_counter
     for r in range(runs):
         _say(progress, f"DOF growth: run {r + 1}/{runs}")
-        p50 = {}
-        for name, (dyn, ctrl, q0) in ctrls.items():
-            st = ctrl.initial_state(dyn.parameters())
-            x0 = dyn.task_position(q0)
-            ref = ImpedanceOutput(x=x0, v=np.zeros(dyn.k), a=np.zeros(dyn.k))
-            w = np.linspace(1.0, 2.0, dyn.n)  # each joint swings at its own rate, 2 mrad
-            times = np.empty(steps)
-            for i in range(steps):
-                s = 1e-3 * i
-                q = q0 + 2e-3 * np.sin(w * s)
-                v = 2e-3 * w * np.cos(w * s)
-                t0 = clock()
-                st, _ = ctrl.step(st, q, v, ref, np.zeros(dyn.k))
-                times[i] = clock() - t0
-            pr = percentiles_us(times[steps // 10 :])
-            per_run[name].append(pr)
-            p50[name] = pr["p50_us"]
-        ratios.append(p50["7dof"] / p50["3dof"])
-    out: dict[str, Any] = {name: over_runs(v, 1) for name, v in per_run.items()}
-    out["ratio_7dof_to_3dof_p50"] = spread(ratios)
+        for path in paths:
+            p50 = {}
+            for name, (dyn, ctrl, q0) in ctrls[path].items():
+                st = ctrl.initial_state(dyn.parameters())
+                x0 = dyn.task_position(q0)
+                ref = ImpedanceOutput(x=x0, v=np.zeros(dyn.k), a=np.zeros(dyn.k))
+                w = np.linspace(1.0, 2.0, dyn.n)  # each joint swings at its own rate, 2 mrad
+                times = np.empty(steps)
+                for i in range(steps):
+                    s = 1e-3 * i
+                    q = q0 + 2e-3 * np.sin(w * s)
+                    v = 2e-3 * w * np.cos(w * s)
+                    t0 = clock()
+                    st, _ = ctrl.step(st, q, v, ref, np.zeros(dyn.k))
+                    times[i] = clock() - t0
+                pr = percentiles_us(times[steps // 10 :])
+                per_run[path][name].append(pr)
+                p50[name] = pr["p50_us"]
+            ratios[path].append(p50["7dof"] / p50["3dof"])
+    top = paths[0]
+    out: dict[str, Any] = {name: over_runs(v, 1) for name, v in per_run[top].items()}
+    out["path"] = top
+    out["ratio_7dof_to_3dof_p50"] = spread(ratios[top])
+    if "compiled" in per_run:
+        ref_ = {name: over_runs(v, 1) for name, v in per_run["reference"].items()}
+        ref_["ratio_7dof_to_3dof_p50"] = spread(ratios["reference"])
+        out["reference"] = ref_
+        out["speedup_p50"] = {
+            name: _speedup({p: [x["p50_us"] for x in per_run[p][name]] for p in paths})
+            for name in specs
+        }
     out["target_ratio"] = 3.0
     out["target_met"] = out["ratio_7dof_to_3dof_p50"]["median"] <= 3.0
     out["steps_per_run"], out["runs"] = steps, runs
@@ -189,35 +245,98 @@ def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
 
 
 # ---- 5. lockstep simulation --------------------------------------------------------------------
+LOCKSTEP_TARGET, PARALLEL_TARGET = 12.0, 20.0  # realtime factors, issue 17
+
+
 def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> dict:
-    """Realtime factor of sim.lockstep.run(table1) per run, and one split of its CPU per tick."""
+    """Realtime factor of sim.lockstep.run(table1) per run, in one process and with --parallel,
+    on the compiled path (top level) and the reference path (``reference``), the runs taking
+    turns so that load drifts hit all; one split of the compiled path's CPU per tick."""
     from sim import lockstep, parallel
     from sim.scenario import load_config
 
     cfg = load_config("table1", [f"duration_s={duration_s}"])
-    rtf, rtf2 = [], []
+    paths = _paths()
+    rtf: dict[str, list[float]] = {p: [] for p in paths}
+    rtf2: dict[str, list[float]] = {p: [] for p in paths}
     two = parallel.available()
-    for r in range(runs):  # the two runners take turns, so load drifts hit both
-        _say(progress, f"lockstep: run {r + 1}/{runs} (table1, {duration_s:g} s)")
-        rtf.append(lockstep.run(cfg).realtime_factor)
-        if two:
-            rtf2.append(parallel.run_parallel(cfg).realtime_factor)
+    for r in range(runs):
+        for path in paths:
+            _say(progress, f"lockstep: run {r + 1}/{runs}, {path} (table1, {duration_s:g} s)")
+            with jit.using(path):  # the --parallel child process inherits the switch
+                rtf[path].append(lockstep.run(cfg).realtime_factor)
+                if two:
+                    rtf2[path].append(parallel.run_parallel(cfg).realtime_factor)
     ticks = round(cfg.duration_s / cfg.dt)
-    med = spread(rtf)
-    _say(progress, "lockstep: split of one run")
-    return {
-        "two_process_realtime_factor": spread(rtf2) if two else None,
-        "two_process_target_met": (spread(rtf2)["median"] >= 10.0) if two else None,
+    top = paths[0]
+    med = spread(rtf[top])
+    out: dict[str, Any] = {
+        "path": top,
+        "two_process_realtime_factor": spread(rtf2[top]) if two else None,
+        "two_process_target_met": (spread(rtf2[top])["median"] >= PARALLEL_TARGET) if two else None,
         "scenario": "table1",
         "duration_s": cfg.duration_s,
         "runs": runs,
         "realtime_factor": med,
-        "us_per_tick": spread([1e6 * cfg.duration_s / f / ticks for f in rtf], 1),
-        "target": 10.0,
-        "stretch": 20.0,
-        "target_met": med["median"] >= 10.0,
-        "split_cpu_us_per_tick": lockstep_split(cfg),
+        "us_per_tick": spread([1e6 * cfg.duration_s / f / ticks for f in rtf[top]], 1),
+        "target": LOCKSTEP_TARGET,
+        "two_process_target": PARALLEL_TARGET,
+        "target_met": med["median"] >= LOCKSTEP_TARGET,
     }
+    if "compiled" in rtf:
+        out["reference"] = {
+            "realtime_factor": spread(rtf["reference"]),
+            "two_process_realtime_factor": spread(rtf2["reference"]) if two else None,
+        }
+        out["speedup"] = {  # compiled / reference realtime factor, per run
+            "one_process": _speedup({"reference": rtf["compiled"], "compiled": rtf["reference"]}),
+            "two_process": _speedup({"reference": rtf2["compiled"], "compiled": rtf2["reference"]})
+            if two
+            else None,
+        }
+    _say(progress, "lockstep: split of one run")
+    with jit.using(top):
+        out["split_cpu_us_per_tick"] = lockstep_split(cfg)
+    return out
+
+
+def start_cost(
+    runs: int, progress: Progress = None, launch: Callable[..., Any] | None = None
+) -> dict:
+    """Wall seconds for a fresh interpreter to import the stack and build both stations with
+    their lab devices (every kernel called once): compiled with an empty Numba cache (the first
+    run after install: every kernel compiled), compiled with that cache filled (every later
+    run), and the reference path; the cache in a temporary NUMBA_CACHE_DIR, not the tree's.
+    launch: how a run is started (subprocess.run; tests hand in a fake)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    launch = subprocess.run if launch is None else launch
+    code = (
+        "from sim.scenario import build_console, build_slave, load_config\n"
+        "c = load_config('table1', ['duration_s=1']); build_console(c); build_slave(c)\n"
+    )
+    out: dict[str, list[float]] = {"cold_s": [], "warm_s": [], "reference_s": []}
+    for r in range(runs):
+        with tempfile.TemporaryDirectory(prefix="bht-numba-") as cache:
+            for key, path in (("cold_s", "compiled"), ("warm_s", "compiled"),
+                              ("reference_s", "reference")):  # fmt: skip
+                _say(progress, f"start cost: run {r + 1}/{runs}, {key[:-2]}")
+                env = {**os.environ, jit.ENV: path, "NUMBA_CACHE_DIR": cache}
+                t0 = time.perf_counter()
+                launch([sys.executable, "-c", code], env=env, check=True)
+                out[key].append(time.perf_counter() - t0)
+    res: dict[str, Any] = {k: spread(v) for k, v in out.items()}
+    res["cold_minus_warm_s"] = spread(
+        c - w for c, w in zip(out["cold_s"], out["warm_s"], strict=True)
+    )
+    res["warm_minus_reference_s"] = spread(
+        w - r for w, r in zip(out["warm_s"], out["reference_s"], strict=True)
+    )
+    res["runs"] = runs
+    return res
 
 
 def lockstep_split(cfg) -> dict[str, float]:  # type: ignore[no-untyped-def]

@@ -9,6 +9,7 @@ import time
 import pytest
 
 from bht.bench import cli, compute
+from common import jit
 
 
 def _spread_ok(s: dict) -> bool:
@@ -21,6 +22,36 @@ def test_station_steps_report_both_stations_with_ordered_percentiles():
         assert _spread_ok(r[role]["p50_us"]) and _spread_ok(r[role]["p99_us"])
         assert 0 < r[role]["p50_us"]["median"] <= r[role]["p99_us"]["median"]
     assert r["steps_per_run"] == 600 - 60
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not importable")
+def test_speed_ups_are_the_ratios_of_the_two_paths_figures():
+    """With one run each speed-up is exactly reference / compiled of the figures it names."""
+    r = compute.station_steps(0.3, 1)
+    assert r["path"] == "compiled"
+    for role in ("console", "slave"):
+        ratio = r["reference"][role]["p50_us"]["median"] / r[role]["p50_us"]["median"]
+        assert r["speedup_p50"][role]["median"] == pytest.approx(ratio, rel=0.01)
+    d = compute.dof_growth(200, 1)
+    for arm in ("2dof", "7dof"):
+        ratio = d["reference"][arm]["p50_us"]["median"] / d[arm]["p50_us"]["median"]
+        assert d["speedup_p50"][arm]["median"] == pytest.approx(ratio, rel=0.01)
+
+
+def test_start_cost_runs_cold_then_warm_on_one_fresh_cache_and_the_reference():
+    """The fake launcher records what each start was given; the differences are of the figures."""
+    seen = []
+
+    def launch(cmd, env, check):
+        seen.append((env[jit.ENV], env["NUMBA_CACHE_DIR"]))
+        time.sleep(0.01 * len(seen))  # cold < warm < reference here: only the arithmetic counts
+
+    r = compute.start_cost(1, launch=launch)
+    assert [p for p, _ in seen] == ["compiled", "compiled", "reference"]
+    assert len({c for _, c in seen}) == 1  # warm reuses the cache the cold start filled
+    assert r["cold_minus_warm_s"]["median"] == pytest.approx(
+        r["cold_s"]["median"] - r["warm_s"]["median"], abs=0.011
+    )
 
 
 def test_dof_growth_ratio_is_the_ratio_of_its_figures():

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -35,25 +34,11 @@ small = st.floats(min_value=-1.0, max_value=1.0)
 FEW = settings(SETTINGS, max_examples=25)
 
 
-@contextmanager
-def kernels(mode: str):
-    """BHT_KERNELS=mode while objects are built (the switch is read at construction)."""
-    old = os.environ.get(jit.ENV)
-    os.environ[jit.ENV] = mode
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ[jit.ENV]
-        else:
-            os.environ[jit.ENV] = old
-
-
 def both(factory):
     """(reference, compiled) objects from factory()."""
-    with kernels("reference"):
+    with jit.using("reference"):
         ref = factory()
-    with kernels("compiled"):
+    with jit.using("compiled"):
         fast = factory()
     assert not getattr(ref, "compiled", False) and getattr(fast, "compiled", True)
     return ref, fast
@@ -151,10 +136,13 @@ def test_impedance_models_compiled_equal_reference(axes, data):
 
 
 def test_the_switch_refuses_an_unknown_mode():
-    with kernels("fast"), pytest.raises(ConfigError, match="BHT_KERNELS='fast': expected one of"):
-        jit.enabled()
-    with kernels("reference"):
+    with pytest.raises(ConfigError, match="kernel path 'fast': expected one of"):
+        jit.using("fast").__enter__()
+    with jit.using("reference"):
         assert not jit.enabled()
+        os.environ[jit.ENV] = "fast"
+        with pytest.raises(ConfigError, match="BHT_KERNELS='fast': expected one of"):
+            jit.enabled()
 
 
 def test_without_numba_the_reference_runs_with_one_warning():
