@@ -119,6 +119,7 @@ class Braic:
         self._robust_gain_max = gains.robust_gain_max
         self._rows = dyn.k * dyn.n <= _ROWS_MAX
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): the kernels, or the reference
+        self._psi1, self._psi2, self._w = np.zeros(dyn.n), np.zeros(dyn.n), np.zeros(dyn.n)
         if self.compiled:  # load (or compile) them now, not on the first control period
             dyn.warm_kernels()
             _warm_kernels(dyn.k, dyn.n, dyn.n_params)
@@ -226,9 +227,11 @@ class Braic:
         e1, e2, e3 = self._eta
         x, xd, J, Jd = dyn.kinematics(q, v)
         Ji = dyn.task_inverse_compiled(J)
-        xt, x_int, eps, psi1, psi2 = _surfaces_kernel(
+        xt, x_int, eps = np.empty(k), np.empty(k), np.empty(k)  # new: they leave in the results
+        psi1, psi2 = self._psi1, self._psi2  # scratch, read by the regressor only
+        _surfaces_kernel(
             x, xd, _as_array(ref.x, k), _as_array(ref.v, k), _as_array(ref.a, k),
-            _as_array(state.x_int, k), Ji, Jd, self.dt, e1, e2, e3,
+            _as_array(state.x_int, k), Ji, Jd, self.dt, e1, e2, e3, xt, x_int, eps, psi1, psi2,
         )  # fmt: skip
         Y = dyn.regressor_scratch_compiled(q, v, psi1, psi2)
         mu = state.mu_hat
@@ -237,13 +240,14 @@ class Braic:
         box = self._robust and self._lo is not None
         lo, hi = (self._lo, self._hi) if box else (self._dt_H, self._dt_H)
         # the regressor products stay NumPy's, as in the reference (the same BLAS summation order)
-        tau, w, total, adapt = _torque_kernel(
-            Y @ state.beta_hat, J, Ji, eps, _as_array(f_meas, k), self._force_sign, mu,
-            self._slope(mu), self._robust, ad.dead_zone,
+        tau, w = Y @ state.beta_hat, self._w  # tau: completed in place; w: scratch
+        total, peak = _torque_kernel(
+            tau, J, Ji, eps, _as_array(f_meas, k), self._force_sign, mu, self._slope(mu), w,
         )  # fmt: skip
-        if adapt:
-            beta, mu_new = _adapt_kernel(state.beta_hat, np.dot(w, Y), self._dt_H, mu,
-                                         self._dt_gamma, total, leak, box, lo, hi, ad.mu_max)  # fmt: skip
+        if not (self._robust and peak < ad.dead_zone):
+            beta = np.dot(w, Y)  # Y^T J^-1 eps, into beta_hat in place below
+            mu_new = _adapt_kernel(state.beta_hat, beta, self._dt_H, mu, self._dt_gamma, total,
+                                   leak, box, lo, hi, ad.mu_max)  # fmt: skip
         else:
             beta, mu_new = state.beta_hat, mu - leak
         new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
@@ -330,31 +334,29 @@ def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
 
 def _warm_kernels(k: int, n: int, p: int) -> None:
     """Call each kernel once on zeros of the step's types (their first call loads or compiles)."""
-    vk, vp, Jkn, Jnk = np.zeros(k), np.zeros(p), np.zeros((k, n)), np.zeros((n, k))
-    _surfaces_kernel(vk, vk, vk, vk, vk, vk, Jnk, Jkn, 1e-3, 1.0, 1.0, 1.0)
-    _torque_kernel(np.zeros(n), Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, True, 0.0)
-    _adapt_kernel(vp, vp, vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0)
+    vk, vn, vp, Jkn, Jnk = np.zeros(k), np.zeros(n), np.zeros(p), np.zeros((k, n)), np.zeros((n, k))
+    _surfaces_kernel(vk, vk, vk, vk, vk, vk, Jnk, Jkn, 1e-3, 1.0, 1.0, 1.0, vk, vk, vk, vn, vn)
+    _torque_kernel(vn, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
+    _adapt_kernel(vp, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0)
 
 
 @jit.kernel
-def _matvec_kernel(A, x):  # type: ignore[no-untyped-def]
-    """A x summed left to right, as ``_matvec`` on rows."""
+def _matvec_into(A, x, out):  # type: ignore[no-untyped-def]
+    """out = A x summed left to right, as ``_matvec`` on rows."""
     rows, cols = A.shape
-    out = np.empty(rows)
     for r in range(rows):
         s = A[r, 0] * x[0]
         for c in range(1, cols):
             s += A[r, c] * x[c]
         out[r] = s
-    return out
 
 
 @jit.kernel
-def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3):  # type: ignore[no-untyped-def]
-    """x~, int x~ dt, eps (10), psi1 and psi2 (16) of ``Braic.step``, in its operation order."""
+def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3, xt, xi, eps, psi1, psi2):  # type: ignore[no-untyped-def]
+    """x~, int x~ dt, eps (10), psi1 and psi2 (16) of ``Braic.step``, in its operation order,
+    into xt, xi, eps (k,) and psi1, psi2 (n,)."""
     k = x.shape[0]
-    xt, xi, eps = np.empty(k), np.empty(k), np.empty(k)
-    xr_dot, xr_ddot = np.empty(k), np.empty(k)
+    xr_dot, xr_ddot, b = np.empty(k), np.empty(k), np.empty(k)
     for j in range(k):
         t = x[j] - rx[j]
         td = xd[j] - rv[j]
@@ -363,48 +365,42 @@ def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3):  # type:
         eps[j] = td + e1 * t + e2 * i  # (10)
         xr_dot[j] = rv[j] - e1 * t - e2 * i  # (11)
         xr_ddot[j] = ra[j] - e1 * td - e2 * t
-    psi2 = _matvec_kernel(Ji, xr_dot)  # (16)
-    b = _matvec_kernel(Jd, psi2)
-    u = np.empty(k)
+    _matvec_into(Ji, xr_dot, psi2)  # (16)
+    _matvec_into(Jd, psi2, b)
     for j in range(k):
-        u[j] = -e3 * eps[j] + xr_ddot[j] - b[j]
-    psi1 = _matvec_kernel(Ji, u)  # (16)
-    return xt, xi, eps, psi1, psi2
+        xr_ddot[j] = -e3 * eps[j] + xr_ddot[j] - b[j]
+    _matvec_into(Ji, xr_ddot, psi1)  # (16)
 
 
 @jit.kernel
-def _torque_kernel(tau0, J, Ji, eps, f_meas, sign, mu, slope, robust, dead_zone):  # type: ignore[no-untyped-def]
-    """tau = Y beta_hat + J^T h of (14)/(15) from tau0 = Y beta_hat; J^-1 eps, ||eps||_1 and
-    whether (22), (24) adapt (not in the dead-zone), as ``Braic.step`` and ``Braic._adapt``."""
-    n, k = tau0.shape[0], eps.shape[0]
+def _torque_kernel(tau, J, Ji, eps, f_meas, sign, mu, slope, w):  # type: ignore[no-untyped-def]
+    """tau += J^T h of (14)/(15) in place (tau holds Y beta_hat); w = J^-1 eps; returns
+    ||eps||_1 and ||eps||_inf, as ``Braic.step`` and ``Braic._adapt``."""
+    n, k = tau.shape[0], eps.shape[0]
     h = np.empty(k)
+    total, peak = 0.0, 0.0
     for j in range(k):
         h[j] = sign * f_meas[j] - mu * math.tanh(slope * eps[j])
-    tau = np.empty(n)
+        total += abs(eps[j])
+        peak = max(peak, abs(eps[j]))
     for i in range(n):
         g = J[0, i] * h[0]
         for j in range(1, k):
             g += J[j, i] * h[j]
-        tau[i] = tau0[i] + g
-    peak, total = 0.0, 0.0
-    for j in range(k):
-        a = abs(eps[j])
-        peak = max(peak, a)
-        total += a
-    return tau, _matvec_kernel(Ji, eps), total, not (robust and peak < dead_zone)
+        tau[i] = tau[i] + g
+    _matvec_into(Ji, eps, w)
+    return total, peak
 
 
 @jit.kernel
 def _adapt_kernel(beta_hat, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max):  # type: ignore[no-untyped-def]
-    """The Euler step of (22) and (24) with leakage and box projection, given grad = Y^T J^-1 eps
-    (``Braic._adapt`` outside the dead-zone); returns beta_hat, mu_hat."""
-    p = beta_hat.shape[0]
-    beta = np.empty(p)
-    for c in range(p):
-        beta[c] = beta_hat[c] - grad[c] * dt_H[c]  # (22)
+    """The Euler step of (22) and (24) with leakage and box projection outside the dead-zone
+    (``Braic._adapt``): grad = Y^T J^-1 eps (p,) becomes the new beta_hat in place; returns
+    the new mu_hat."""
+    for c in range(beta_hat.shape[0]):
+        b = beta_hat[c] - grad[c] * dt_H[c]  # (22)
+        grad[c] = min(max(b, lo[c]), hi[c]) if box else b
     mu_new = mu + dt_gamma * total - leak  # (24)
     if box:
-        for c in range(p):
-            beta[c] = min(max(beta[c], lo[c]), hi[c])
         mu_new = min(mu_new, mu_max)
-    return beta, mu_new
+    return mu_new

@@ -190,6 +190,7 @@ class RobotDynamics:
         self._Y: FloatArray = np.zeros((self.n, self.n_params))  # regressor_scratch's buffer
         self._Y_inertial: FloatArray = self._Y[:, :nb]
         self._Y_flat: FloatArray = self._Y.reshape(-1)
+        self._w1, self._w2 = np.zeros(self.n), np.zeros(self.n)  # the compiled path's scratch
         # The same arm without gravity, for the velocity half of the regressor's polarisation.
         self._model0: pin.Model = pin.Model(model)
         self._model0.gravity.linear = np.zeros(3)
@@ -357,8 +358,8 @@ class RobotDynamics:
         """``task_inverse(J)`` with the closed-form fast path compiled (common.jit): the same
         adjugate over determinant and bound as ``_regular_inverse_small``; the SVD otherwise."""
         if J.shape[0] == J.shape[1] <= 3:
-            Ji = _inverse_small_kernel(J, self._sigma_min2)
-            if Ji is not None:
+            Ji = np.empty((self.n, self.k))  # a new array: the caller may keep it
+            if _inverse_small_kernel(J, self._sigma_min2, Ji):
                 return Ji  # (n,k)
         return self.task_inverse(J)
 
@@ -486,16 +487,17 @@ class RobotDynamics:
     def warm_kernels(self) -> None:
         """Call the compiled kernels of this module once (their first call loads or compiles)."""
         J = np.eye(self.n)
-        _inverse_small_kernel(J, self._sigma_min2)
-        w1, _ = _polarisation_kernel(self._zeros, self._zeros)
-        _assemble_regressor_kernel(self._Y, self._Y, w1, 0, np.zeros_like(self._Y))
+        _inverse_small_kernel(J, self._sigma_min2, J.copy())
+        _polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
+        _assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
 
     def regressor_scratch_compiled(
         self, q: FloatArray, v: FloatArray, psi1: FloatArray, psi2: FloatArray
     ) -> FloatArray:
         """``regressor_scratch`` with the arithmetic around the two Pinocchio calls compiled
         (common.jit): the polarisation velocities, ``Ya - Yb`` and the friction columns."""
-        w1, w2 = _polarisation_kernel(v, psi2)
+        w1, w2 = self._w1, self._w2  # scratch: Pinocchio reads them before it returns
+        _polarisation_kernel(v, psi2, w1, w2)
         Ya = pin.computeJointTorqueRegressor(self.model, self._data, q, w1, psi1)
         Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, q, w2, self._zeros)
         _assemble_regressor_kernel(Ya, Yb, v, _N_INERTIAL * self.n_bodies, self._Y)
@@ -570,9 +572,9 @@ class RobotDynamics:
 
 
 @jit.kernel
-def _inverse_small_kernel(J, sigma_min2):  # type: ignore[no-untyped-def]
-    """``RobotDynamics._regular_inverse_small`` on a (k, k) array, k <= 3: the inverse (k, k) or
-    None, with the same operations in the same order."""
+def _inverse_small_kernel(J, sigma_min2, inv):  # type: ignore[no-untyped-def]
+    """``RobotDynamics._regular_inverse_small`` on a (k, k) array, k <= 3, with the same
+    operations in the same order: True with the inverse written to inv (k, k), or False."""
     k = J.shape[0]
     adj = np.empty(k * k)
     if k == 3:
@@ -593,29 +595,25 @@ def _inverse_small_kernel(J, sigma_min2):  # type: ignore[no-untyped-def]
         det = J[0, 0]
     det2 = det * det
     if det2 == 0.0 or not math.isfinite(det2):
-        return None
+        return False
     fro2 = 0.0
     for x in adj:
         fro2 += x * x
     fro2 /= det2
     if not fro2 * sigma_min2 <= _FRO_MARGIN:
-        return None
-    inv = np.empty((k, k))
+        return False
     for r in range(k):
         for col in range(k):
             inv[r, col] = adj[r * k + col] / det
-    return inv
+    return True
 
 
 @jit.kernel
-def _polarisation_kernel(v, psi2):  # type: ignore[no-untyped-def]
-    """(qd + psi2) / 2 and (qd - psi2) / 2 of ``_fill_regressor``, (n,) each."""
-    n = v.shape[0]
-    w1, w2 = np.empty(n), np.empty(n)
-    for i in range(n):
+def _polarisation_kernel(v, psi2, w1, w2):  # type: ignore[no-untyped-def]
+    """(qd + psi2) / 2 and (qd - psi2) / 2 of ``_fill_regressor`` into w1, w2 (n,)."""
+    for i in range(v.shape[0]):
         w1[i] = (v[i] + psi2[i]) * 0.5
         w2[i] = (v[i] - psi2[i]) * 0.5
-    return w1, w2
 
 
 @jit.kernel

@@ -134,11 +134,11 @@ class ImpedanceModel:
     def advance_compiled(
         self, state: ImpedanceState, u_next: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``_advance`` compiled (common.jit): e, e' and the acceleration as (k,) arrays."""
-        return _advance_kernel(  # type: ignore[no-any-return]
-            self._w, self.m, self.c, self.k, state.e, state.e_dot, state.u_prev, state.u_curr,
-            u_next,
-        )  # fmt: skip
+        """``_advance`` compiled (common.jit): e, e' and the acceleration as new (k,) arrays."""
+        e, ed, a = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+        _advance_kernel(self._w, self.m, self.c, self.k, state.e, state.e_dot, state.u_prev,
+                        state.u_curr, u_next, e, ed, a)  # fmt: skip
+        return e, ed, a
 
     def _input(self, u: np.ndarray) -> np.ndarray:
         """An input sample as a float (k,) array (a scalar is applied to every axis)."""
@@ -257,15 +257,13 @@ class MasterImpedance:
 
 
 @jit.kernel
-def _advance_kernel(w, m, c, k, e, ed, up, uc, un):  # type: ignore[no-untyped-def]
-    """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), the rest (k,); e+, e'+, a (k,)."""
-    n = e.shape[0]
-    x_new, v_new, a_new = np.empty(n), np.empty(n), np.empty(n)
-    for j in range(n):
+def _advance_kernel(w, m, c, k, e, ed, up, uc, un, x_new, v_new, a_new):  # type: ignore[no-untyped-def]
+    """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), the rest (k,); e+, e'+ and the
+    acceleration into x_new, v_new, a_new (k,)."""
+    for j in range(e.shape[0]):
         x = w[j, 0, 0] * e[j] + w[j, 0, 1] * ed[j] + w[j, 0, 2] * up[j] + w[j, 0, 3] * uc[j]
         x += w[j, 0, 4] * un[j]
         v = w[j, 1, 0] * e[j] + w[j, 1, 1] * ed[j] + w[j, 1, 2] * up[j] + w[j, 1, 3] * uc[j]
         v += w[j, 1, 4] * un[j]
         x_new[j], v_new[j] = x, v
         a_new[j] = (un[j] - c[j] * v - k[j] * x) / m[j]
-    return x_new, v_new, a_new

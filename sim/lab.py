@@ -166,7 +166,9 @@ def quantise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
 
 def quantise_compiled(x: np.ndarray, step: np.ndarray) -> np.ndarray:
     """``quantise`` compiled (common.jit) for float (n,) arrays x and step."""
-    return _quantise_kernel(x, step)  # type: ignore[no-any-return]
+    out = np.empty(x.shape[0])
+    _quantise_kernel(x, step, out)
+    return out
 
 
 def lowpass_coefficient(cutoff_hz: float, dt: float) -> float:
@@ -197,7 +199,7 @@ class VelocityEstimator:
 
     def update(self, q: np.ndarray) -> np.ndarray:
         if self.compiled:  # the same update in place, compiled
-            self.v = _velocity_kernel(q, self.q_prev, self.v, self.a, self.dt)
+            _velocity_kernel(q, self.q_prev, self.v, self.a, self.dt)
             return self.v.copy()
         diff = (q - self.q_prev) / self.dt
         self.v = self.a * self.v + (1.0 - self.a) * diff
@@ -217,7 +219,7 @@ class ForceSensor:
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit)
         if self.compiled:  # load (or compile) the kernel now, not on the first period
             z = np.zeros(k)
-            _sensor_kernel(z, z, z, 0.0, self._step, z, self.a, True)
+            _sensor_kernel(z, z, z.copy(), 0.0, self._step, z.copy(), self.a, True)
 
     def raw(self, f_true: np.ndarray) -> np.ndarray:
         """The ADC sample before the driver's filter."""
@@ -228,9 +230,10 @@ class ForceSensor:
         if self.compiled:  # the same chain compiled; the noise drawn here, in the same order
             noise = self.rng.standard_normal(self.k)
             first = self.y is None
-            y = self._step if self.y is None else self.y  # (unused when first)
-            self.y = _sensor_kernel(f_true, self.bias, noise, self.cfg.noise_std_n, self._step,
-                                    y, self.a, first)  # fmt: skip
+            if self.y is None:
+                self.y = np.empty(self.k)
+            _sensor_kernel(f_true, self.bias, noise, self.cfg.noise_std_n, self._step, self.y,
+                           self.a, first)  # fmt: skip
             return self.y.copy()
         x = self.raw(f_true)
         self.y = x if self.y is None else self.a * self.y + (1.0 - self.a) * x
@@ -320,39 +323,30 @@ def set_armature(spec: mujoco.MjSpec, joints: tuple[str, ...], armature: tuple[f
 # ForceSensor.update and stribeck above
 # ---------------------------------------------------------------------------------------------
 @jit.kernel
-def _quantise_kernel(x, step):  # type: ignore[no-untyped-def]
-    """``quantise`` on (n,) arrays (round half to even, as np.round)."""
-    out = np.empty(x.shape[0])
+def _quantise_kernel(x, step, out):  # type: ignore[no-untyped-def]
+    """``quantise`` on (n,) arrays into out (round half to even, as np.round)."""
     for i in range(x.shape[0]):
         out[i] = step[i] * np.round(x[i] / step[i]) if step[i] > 0 else x[i]
-    return out
 
 
 @jit.kernel
 def _velocity_kernel(q, q_prev, v, a, dt):  # type: ignore[no-untyped-def]
-    """``VelocityEstimator.update``: the new v (n,); q_prev is overwritten with q."""
-    out = np.empty(q.shape[0])
+    """``VelocityEstimator.update`` in place: v (n,) becomes the new estimate, q_prev q."""
     for i in range(q.shape[0]):
         diff = (q[i] - q_prev[i]) / dt
-        out[i] = a * v[i] + (1.0 - a) * diff
+        v[i] = a * v[i] + (1.0 - a) * diff
         q_prev[i] = q[i]
-    return out
 
 
 @jit.kernel
 def _sensor_kernel(f_true, bias, noise, std, step, y, a, first):  # type: ignore[no-untyped-def]
-    """``ForceSensor.update`` given the drawn standard-normal noise (k,): the filtered force."""
-    k = f_true.shape[0]
-    x = np.empty(k)
-    for i in range(k):
-        x[i] = f_true[i] + bias[i] + noise[i] * std
-    x = _quantise_kernel(x, step)
-    if first:
-        return x
-    out = np.empty(k)
-    for i in range(k):
-        out[i] = a * y[i] + (1.0 - a) * x[i]
-    return out
+    """``ForceSensor.update`` given the drawn standard-normal noise (k,), in place: noise
+    becomes the ADC sample, y the filtered force (the sample itself when first)."""
+    for i in range(f_true.shape[0]):
+        noise[i] = f_true[i] + bias[i] + noise[i] * std
+    _quantise_kernel(noise, step, noise)
+    for i in range(f_true.shape[0]):
+        y[i] = noise[i] if first else a * y[i] + (1.0 - a) * noise[i]
 
 
 @jit.kernel
