@@ -24,6 +24,7 @@ from operator import mul
 import numpy as np
 from pydantic import Field, model_validator
 
+from common import jit
 from common.config import Frozen
 
 
@@ -133,3 +134,80 @@ def finite(*arrays: np.ndarray | float) -> bool:
         elif not all(map(math.isfinite, (a if a.ndim == 1 else np.ravel(a)).tolist())):
             return False
     return True
+
+
+# ---- compiled kernels (common.jit); the references are the functions above ---------------------
+def saturate_torque_compiled(
+    tau: np.ndarray, J_inv: np.ndarray, tau_max: float, f_max: float
+) -> np.ndarray:
+    """``saturate_torque`` compiled, for J_inv an (n, k) array (the compiled BRAIC's)."""
+    scale = _saturation_kernel(tau, J_inv, tau_max, f_max)
+    return tau * scale if scale < 1.0 else tau
+
+
+def plausible_compiled(
+    reading_q: np.ndarray, reading_v: np.ndarray, force: np.ndarray, cfg: SafetyConfig
+) -> bool:
+    """``plausible`` compiled."""
+    return _plausible_kernel(reading_q, reading_v, force, cfg.force_range, cfg.joint_speed_max)  # type: ignore[no-any-return]
+
+
+def finite_compiled(a: np.ndarray, b: np.ndarray, c: float) -> bool:
+    """``finite(a, b, c)`` compiled, for two 1-D arrays and a float."""
+    return _finite_kernel(a, b, c)  # type: ignore[no-any-return]
+
+
+def warm_kernels(n: int, k: int) -> None:
+    """Call each kernel once (its first call loads or compiles)."""
+    vn, vk = np.zeros(n), np.zeros(k)
+    _saturation_kernel(vn, np.zeros((n, k)), 1.0, 1.0)
+    _plausible_kernel(vn, vn, vk, 1.0, 1.0)
+    _finite_kernel(vn, vn, 0.0)
+
+
+@jit.kernel
+def _saturation_kernel(tau, J_inv, tau_max, f_max):  # type: ignore[no-untyped-def]
+    """The uniform scale factor of ``saturate_torque`` (1.0: no limit reached)."""
+    n, k = J_inv.shape
+    scale, peak = 1.0, 0.0
+    for i in range(n):
+        peak = max(peak, abs(tau[i]))
+    if peak > tau_max:
+        scale = tau_max / peak
+    ss = 0.0
+    for j in range(k):
+        f = 0.0
+        for i in range(n):
+            f += J_inv[i, j] * tau[i]  # (J^-1)^T tau
+        ss += f * f
+    fn = math.sqrt(ss) * scale
+    if fn > f_max:
+        scale *= f_max / fn
+    return scale
+
+
+@jit.kernel
+def _plausible_kernel(q, v, force, f_lim, v_lim):  # type: ignore[no-untyped-def]
+    """``plausible``: NaN fails each comparison, inf exceeds each limit."""
+    for x in force:
+        if not abs(x) <= f_lim:
+            return False
+    for x in v:
+        if not abs(x) <= v_lim:
+            return False
+    for x in q:
+        if not abs(x) <= 1e3:
+            return False
+    return True
+
+
+@jit.kernel
+def _finite_kernel(a, b, c):  # type: ignore[no-untyped-def]
+    """``finite(a, b, c)`` for 1-D arrays a, b and a float c."""
+    for x in a:
+        if not math.isfinite(x):
+            return False
+    for x in b:
+        if not math.isfinite(x):
+            return False
+    return math.isfinite(c)

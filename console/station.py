@@ -26,7 +26,17 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
+from common.safety import (
+    SafetyConfig,
+    finite,
+    finite_compiled,
+    plausible,
+    plausible_compiled,
+    ramp,
+    saturate_torque,
+    saturate_torque_compiled,
+)
+from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
 
 S = OperatingState
@@ -94,6 +104,13 @@ class ConsoleStation:
         )
         self.impedance = MasterImpedance(imp3, cfg.scaling.k_f, 3, dt)
         self.braic = Braic(dyn, cfg.master.gains, dt, "master")
+        # the safety checks of the BRAIC path: compiled with it (common.jit), else the reference
+        fast = self.braic.compiled and mode == "braic"
+        self._plausible = plausible_compiled if fast else plausible
+        self._finite3 = finite_compiled if fast else finite
+        self._saturate = saturate_torque_compiled if fast else saturate_torque
+        if fast:
+            warm_safety_kernels(dyn.n, dyn.k)
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self.beta0 = np.asarray(beta0, dtype=float).copy()
@@ -163,7 +180,7 @@ class ConsoleStation:
         f_sur = reading.force
         if (
             self.state == S.FAULT
-            or not plausible(reading.q, reading.v, f_sur, self.safety)
+            or not self._plausible(reading.q, reading.v, f_sur, self.safety)
             or not finite(self.f_env)
         ):
             return self._fault(t, reading)
@@ -175,7 +192,7 @@ class ConsoleStation:
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
             new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
-            if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+            if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
                 return self._fault(t, reading)  # the estimate is kept as it was
             self.ctrl_state = new_ctrl
             tau, x, xd, eps, J_inv = out.tau, out.x, out.x_dot, out.eps, out.J_inv
@@ -188,7 +205,7 @@ class ConsoleStation:
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
             J_inv = self.dyn.task_inverse(J)
-        tau = saturate_torque(tau, J_inv, self.safety.tau_max, self.safety.f_max)
+        tau = self._saturate(tau, J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self.seq += 1

@@ -30,7 +30,17 @@ from common.dynamics import RobotDynamics
 from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
+from common.safety import (
+    SafetyConfig,
+    finite,
+    finite_compiled,
+    plausible,
+    plausible_compiled,
+    rate_limit,
+    saturate_torque,
+    saturate_torque_compiled,
+)
+from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
 
 S = OperatingState
@@ -91,6 +101,13 @@ class SlaveStation:
         self.registration = self.home.copy()
         self.impedance = ImpedanceModel(cfg.slave.impedance, k, dt)  # Eq. (8) in x~
         self.braic = Braic(dyn, cfg.slave.gains, dt, "slave")
+        # the safety checks: compiled with the controller (common.jit), else the reference
+        fast = self.braic.compiled
+        self._plausible = plausible_compiled if fast else plausible
+        self._finite3 = finite_compiled if fast else finite
+        self._saturate = saturate_torque_compiled if fast else saturate_torque
+        if fast:
+            warm_safety_kernels(dyn.n, k)
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self._beta0 = np.asarray(beta0, dtype=float).copy()
@@ -148,7 +165,7 @@ class SlaveStation:
             self._latency = t - master.t_send
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         f_env = reading.force
-        if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
+        if self.state == S.FAULT or not self._plausible(reading.q, reading.v, f_env, self.safety):
             return self._fault(t, reading)
         f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
@@ -163,10 +180,10 @@ class SlaveStation:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
         new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
-        if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+        if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
             return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
         self.ctrl_state = new_ctrl
-        tau = saturate_torque(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
+        tau = self._saturate(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self._update_alarm(f_env)
