@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from common import dfr
+from common import dfr, jit
 from common.braic import Braic, BraicState
 from common.config import Bilateral, Impedance
 from common.devices import Reading
@@ -109,8 +109,13 @@ class ConsoleStation:
         self._plausible = plausible_compiled if fast else plausible
         self._finite3 = finite_compiled if fast else finite
         self._saturate = saturate_torque_compiled if fast else saturate_torque
+        self._fast_row = fast  # the telemetry row by _row_kernel
         if fast:
             warm_safety_kernels(dyn.n, dyn.k)
+            z = np.zeros(3)
+            _row_kernel(
+                np.zeros(LAYOUT.width), 0.0, z, z, z, z, z, 1.0, z, 0.0, z, 0.0, 0.0, 0.0, 0.0, 0.0
+            )
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self.beta0 = np.asarray(beta0, dtype=float).copy()
@@ -264,6 +269,11 @@ class ConsoleStation:
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
         x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        if self._fast_row:
+            _row_kernel(self.row, t, x, xd, self.imp_out.x, f_sur, self.f_env, kf_f, eps,
+                        self.ctrl_state.mu_hat, tau, self._latency, age, float(int(self.state)),
+                        float(fresh), self.reflection)  # fmt: skip
+            return
         self.row[:] = [
             t,
             *x.tolist(),
@@ -281,3 +291,16 @@ class ConsoleStation:
             float(fresh),
             self.reflection,
         ]
+
+
+@jit.kernel
+def _row_kernel(row, t, x, xd, x_imp, f_sur, f_env, kf, eps, mu, tau, latency, age, state, fresh,
+                reflection):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``ConsoleStation._telemetry``'s row (BRAIC mode) in LAYOUT's field order, compiled."""
+    row[0] = t
+    for j in range(3):
+        row[1 + j], row[4 + j], row[7 + j] = x[j], xd[j], x_imp[j]
+        row[10 + j], row[13 + j], row[16 + j] = f_sur[j], f_env[j], kf * f_env[j]
+        row[19 + j], row[23 + j] = eps[j], tau[j]
+    row[22] = mu
+    row[26], row[27], row[28], row[29], row[30] = latency, age, state, fresh, reflection

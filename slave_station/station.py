@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from common import jit
 from common.band_monitor import BandMonitor, BandMonitorParams, BandState, advised_design
 from common.braic import Braic, BraicState
 from common.config import Bilateral
@@ -106,8 +107,13 @@ class SlaveStation:
         self._plausible = plausible_compiled if fast else plausible
         self._finite3 = finite_compiled if fast else finite
         self._saturate = saturate_torque_compiled if fast else saturate_torque
+        self._fast_row = fast and k == 2  # the telemetry row by _row_kernel
         if fast:
             warm_safety_kernels(dyn.n, k)
+        if self._fast_row:
+            z = np.zeros(2)
+            _row_kernel(np.zeros(LAYOUT.width), 0.0, z, z, z, z, z, z, 0.0, z, 0.0, 0.0, 0.0, 0.0,
+                        0.0, 0.0, 0.0, 0.0)  # fmt: skip
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self._beta0 = np.asarray(beta0, dtype=float).copy()
@@ -270,6 +276,12 @@ class SlaveStation:
         """
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
         row = self.row
+        if self._fast_row:
+            hr, band = self.hr_state, self.band_state
+            _row_kernel(row, t, x, xd, ref_x, self._target, f_env, eps, self.ctrl_state.mu_hat,
+                        tau, self._latency, age, float(int(self.state)), float(fresh),
+                        float(self.alarm), hr.bpm, float(hr.valid), float(band.warning))  # fmt: skip
+            return row
         row[:] = [
             t,
             *x.tolist(),
@@ -290,3 +302,16 @@ class SlaveStation:
             float(self.band_state.warning),
         ]
         return row
+
+
+@jit.kernel
+def _row_kernel(row, t, x, xd, ref_x, target, f_env, eps, mu, tau, latency, age, state, fresh,
+                alarm, hr_bpm, hr_valid, band_warning):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``SlaveStation._telemetry``'s row (k = 2) in LAYOUT's field order, compiled."""
+    row[0] = t
+    for j in range(2):
+        row[1 + j], row[3 + j], row[5 + j], row[7 + j] = x[j], xd[j], ref_x[j], target[j]
+        row[9 + j], row[11 + j], row[14 + j] = f_env[j], eps[j], tau[j]
+    row[13] = mu
+    row[16], row[17], row[18], row[19], row[20] = latency, age, state, fresh, alarm
+    row[21], row[22], row[23] = hr_bpm, hr_valid, band_warning

@@ -16,14 +16,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common import jit
+from common import jit, safety
 from common.braic import Braic
 from common.config import PRESETS, Adaptation, Impedance
 from common.dynamics import RobotDynamics
 from common.errors import ConfigError
 from common.impedance import ImpedanceModel, ImpedanceOutput, MasterImpedance, SlaveImpedance
 from sim.robots import ARM7
-from tests.station_checks import MD, SD, SETTINGS, vec
+from tests.station_checks import MD, SD, SETTINGS, any_vec, floats, sane, vec
 
 pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not importable")
 TOL = dict(rtol=1e-12, atol=1e-12)
@@ -161,3 +161,25 @@ def test_without_numba_the_reference_runs_with_one_warning():
     assert r.stdout.split() == ["False", "False", "False"]
     warnings = [line for line in r.stderr.splitlines() if "numba is not importable" in line]
     assert len(warnings) == 1, r.stderr
+
+
+@SETTINGS
+@given(
+    tau=vec(3, st.floats(-10.0, 10.0)),
+    J_inv=vec(9, st.floats(-20.0, 20.0)),
+    tau_max=st.floats(0.1, 5.0),
+    f_max=st.floats(0.1, 20.0),
+)
+def test_torque_saturation_compiled_equals_reference(tau, J_inv, tau_max, f_max):
+    """The reference takes J^-1 as rows of floats (the reference BRAIC's), the kernel as an array."""
+    J_inv = J_inv.reshape(3, 3)
+    ref = safety.saturate_torque(tau, J_inv.tolist(), tau_max, f_max)
+    _close(ref, safety.saturate_torque_compiled(tau, J_inv, tau_max, f_max))
+
+
+@SETTINGS
+@given(q=any_vec(3), v=any_vec(3), f=any_vec(2), mu=st.one_of(sane, floats))
+def test_plausible_and_finite_compiled_equal_reference(q, v, f, mu):
+    cfg = safety.SafetyConfig(force_range=1.5, joint_speed_max=1.0)
+    assert safety.plausible_compiled(q, v, f, cfg) == safety.plausible(q, v, f, cfg)
+    assert safety.finite_compiled(q, v, mu) == safety.finite(q, v, mu)
