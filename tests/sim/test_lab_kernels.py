@@ -65,3 +65,23 @@ def test_stribeck_joints_kernel_equals_reference(qvel, t, seed):
     lab.stribeck_joints_kernel(qvel, dist.phases, wt, dist.amplitude, f.coulomb, f.static,
                                f.stribeck_velocity, f.exponent, f.viscous, f.v_eps, out)  # fmt: skip
     assert out.tolist() == ref
+
+
+@pytest.mark.parametrize("scenario", ["table1", "dfr"])
+def test_lockstep_tables_are_the_same_on_both_paths(scenario):
+    """Every kernel at once (stations and lab plants): the telemetry and truth tables of the
+    first 1.5 s (the approach, before contact) agree bit for bit, NaN slots included (the kernels
+    keep the references' operation order; NumPy keeps the regressor products). Contact is
+    covered by the golden metrics of the 40 s scenarios (tests/sim/test_experiments.py), which
+    both paths must give."""
+    from sim.lockstep import run
+    from sim.scenario import load_config
+
+    cfg = load_config(scenario, ["duration_s=1.5"])
+    with jit.using("reference"):
+        ref = run(cfg)
+    with jit.using("compiled"):
+        fast = run(cfg)
+    for name in ("console", "slave", "truth"):
+        a, b = getattr(ref, name), getattr(fast, name)
+        assert np.array_equal(a, b, equal_nan=True), name
