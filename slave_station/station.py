@@ -242,7 +242,7 @@ class SlaveStation:
         if any(abs(r - c) > h for r, c in zip(raw.tolist(), self.home.tolist(), strict=True)):
             raw = np.clip(raw, self.home - h, self.home + h)
         new = rate_limit(self._target, raw, sc.v_ref_max, dt)
-        if not np.array_equal(new, raw):  # limited: its own rate, no feed-forward acceleration
+        if new.tolist() != raw.tolist():  # limited: its own rate, no feed-forward acceleration
             v_raw, a_raw = (new - self._target) / dt, self._zero
         self._target = new
         return new, v_raw, a_raw
