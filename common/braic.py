@@ -221,8 +221,9 @@ class Braic:
         ref: ImpedanceOutput,
         f_meas: np.ndarray,
     ) -> tuple[BraicState, BraicOutput]:
-        """``step`` with its arithmetic in two compiled kernels around Pinocchio's calls (the
-        reference is the float code of ``step`` and ``_adapt``; J^-1 is then an (n, k) array)."""
+        """``step`` with its arithmetic in compiled kernels around Pinocchio's calls and the two
+        regressor products (the reference is the float code of ``step`` and ``_adapt``; J^-1
+        is then an (n, k) array)."""
         dyn, k = self.dyn, self.dyn.k
         e1, e2, e3 = self._eta
         x, xd, J, Jd = dyn.kinematics(q, v)
