@@ -19,14 +19,24 @@ import math
 
 import numpy as np
 
-from common import dfr
+from common import dfr, jit
 from common.braic import Braic, BraicState
 from common.config import Bilateral, Impedance
 from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
+from common.safety import (
+    SafetyConfig,
+    finite,
+    finite_compiled,
+    plausible,
+    plausible_compiled,
+    ramp,
+    saturate_torque,
+    saturate_torque_compiled,
+)
+from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
 
 S = OperatingState
@@ -94,6 +104,18 @@ class ConsoleStation:
         )
         self.impedance = MasterImpedance(imp3, cfg.scaling.k_f, 3, dt)
         self.braic = Braic(dyn, cfg.master.gains, dt, "master")
+        # the safety checks of the BRAIC path: compiled with it (common.jit), else the reference
+        fast = self.braic.compiled and mode == "braic"
+        self._plausible = plausible_compiled if fast else plausible
+        self._finite3 = finite_compiled if fast else finite
+        self._saturate = saturate_torque_compiled if fast else saturate_torque
+        self._fast_row = fast  # the telemetry row by _row_kernel
+        if fast:
+            warm_safety_kernels(dyn.n, dyn.k)
+            z = np.zeros(3)
+            _row_kernel(
+                np.zeros(LAYOUT.width), 0.0, z, z, z, z, z, 1.0, z, 0.0, z, 0.0, 0.0, 0.0, 0.0, 0.0
+            )
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self.beta0 = np.asarray(beta0, dtype=float).copy()
@@ -163,7 +185,7 @@ class ConsoleStation:
         f_sur = reading.force
         if (
             self.state == S.FAULT
-            or not plausible(reading.q, reading.v, f_sur, self.safety)
+            or not self._plausible(reading.q, reading.v, f_sur, self.safety)
             or not finite(self.f_env)
         ):
             return self._fault(t, reading)
@@ -175,7 +197,7 @@ class ConsoleStation:
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
             new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
-            if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+            if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
                 return self._fault(t, reading)  # the estimate is kept as it was
             self.ctrl_state = new_ctrl
             tau, x, xd, eps, J_inv = out.tau, out.x, out.x_dot, out.eps, out.J_inv
@@ -188,7 +210,7 @@ class ConsoleStation:
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
             J_inv = self.dyn.task_inverse(J)
-        tau = saturate_torque(tau, J_inv, self.safety.tau_max, self.safety.f_max)
+        tau = self._saturate(tau, J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self.seq += 1
@@ -247,6 +269,11 @@ class ConsoleStation:
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
         x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        if self._fast_row:
+            _row_kernel(self.row, t, x, xd, self.imp_out.x, f_sur, self.f_env, kf_f, eps,
+                        self.ctrl_state.mu_hat, tau, self._latency, age, float(int(self.state)),
+                        float(fresh), self.reflection)  # fmt: skip
+            return
         self.row[:] = [
             t,
             *x.tolist(),
@@ -264,3 +291,16 @@ class ConsoleStation:
             float(fresh),
             self.reflection,
         ]
+
+
+@jit.kernel
+def _row_kernel(row, t, x, xd, x_imp, f_sur, f_env, kf, eps, mu, tau, latency, age, state, fresh,
+                reflection):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``ConsoleStation._telemetry``'s row (BRAIC mode) in LAYOUT's field order, compiled."""
+    row[0] = t
+    for j in range(3):
+        row[1 + j], row[4 + j], row[7 + j] = x[j], xd[j], x_imp[j]
+        row[10 + j], row[13 + j], row[16 + j] = f_sur[j], f_env[j], kf * f_env[j]
+        row[19 + j], row[23 + j] = eps[j], tau[j]
+    row[22] = mu
+    row[26], row[27], row[28], row[29], row[30] = latency, age, state, fresh, reflection

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from common import jit
 from common.band_monitor import BandMonitor, BandMonitorParams, BandState, advised_design
 from common.braic import Braic, BraicState
 from common.config import Bilateral
@@ -30,7 +31,17 @@ from common.dynamics import RobotDynamics
 from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
+from common.safety import (
+    SafetyConfig,
+    finite,
+    finite_compiled,
+    plausible,
+    plausible_compiled,
+    rate_limit,
+    saturate_torque,
+    saturate_torque_compiled,
+)
+from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
 
 S = OperatingState
@@ -91,6 +102,18 @@ class SlaveStation:
         self.registration = self.home.copy()
         self.impedance = ImpedanceModel(cfg.slave.impedance, k, dt)  # Eq. (8) in x~
         self.braic = Braic(dyn, cfg.slave.gains, dt, "slave")
+        # the safety checks: compiled with the controller (common.jit), else the reference
+        fast = self.braic.compiled
+        self._plausible = plausible_compiled if fast else plausible
+        self._finite3 = finite_compiled if fast else finite
+        self._saturate = saturate_torque_compiled if fast else saturate_torque
+        self._fast_row = fast and k == 2  # the telemetry row by _row_kernel
+        if fast:
+            warm_safety_kernels(dyn.n, k)
+        if self._fast_row:
+            z = np.zeros(2)
+            _row_kernel(np.zeros(LAYOUT.width), 0.0, z, z, z, z, z, z, 0.0, z, 0.0, 0.0, 0.0, 0.0,
+                        0.0, 0.0, 0.0, 0.0)  # fmt: skip
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
         self._beta0 = np.asarray(beta0, dtype=float).copy()
@@ -148,7 +171,7 @@ class SlaveStation:
             self._latency = t - master.t_send
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         f_env = reading.force
-        if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
+        if self.state == S.FAULT or not self._plausible(reading.q, reading.v, f_env, self.safety):
             return self._fault(t, reading)
         f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
@@ -163,10 +186,10 @@ class SlaveStation:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
         new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
-        if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+        if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
             return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
         self.ctrl_state = new_ctrl
-        tau = saturate_torque(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
+        tau = self._saturate(out.tau, out.J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
         self._update_alarm(f_env)
@@ -219,7 +242,7 @@ class SlaveStation:
         if any(abs(r - c) > h for r, c in zip(raw.tolist(), self.home.tolist(), strict=True)):
             raw = np.clip(raw, self.home - h, self.home + h)
         new = rate_limit(self._target, raw, sc.v_ref_max, dt)
-        if not np.array_equal(new, raw):  # limited: its own rate, no feed-forward acceleration
+        if new.tolist() != raw.tolist():  # limited: its own rate, no feed-forward acceleration
             v_raw, a_raw = (new - self._target) / dt, self._zero
         self._target = new
         return new, v_raw, a_raw
@@ -253,6 +276,12 @@ class SlaveStation:
         """
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
         row = self.row
+        if self._fast_row:
+            hr, band = self.hr_state, self.band_state
+            _row_kernel(row, t, x, xd, ref_x, self._target, f_env, eps, self.ctrl_state.mu_hat,
+                        tau, self._latency, age, float(int(self.state)), float(fresh),
+                        float(self.alarm), hr.bpm, float(hr.valid), float(band.warning))  # fmt: skip
+            return row
         row[:] = [
             t,
             *x.tolist(),
@@ -273,3 +302,16 @@ class SlaveStation:
             float(self.band_state.warning),
         ]
         return row
+
+
+@jit.kernel
+def _row_kernel(row, t, x, xd, ref_x, target, f_env, eps, mu, tau, latency, age, state, fresh,
+                alarm, hr_bpm, hr_valid, band_warning):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``SlaveStation._telemetry``'s row (k = 2) in LAYOUT's field order, compiled."""
+    row[0] = t
+    for j in range(2):
+        row[1 + j], row[3 + j], row[5 + j], row[7 + j] = x[j], xd[j], ref_x[j], target[j]
+        row[9 + j], row[11 + j], row[14 + j] = f_env[j], eps[j], tau[j]
+    row[13] = mu
+    row[16], row[17], row[18], row[19], row[20] = latency, age, state, fresh, alarm
+    row[21], row[22], row[23] = hr_bpm, hr_valid, band_warning
