@@ -26,7 +26,8 @@ from common.errors import BhtError
 # each section's module is imported when the section runs: `bht bench --only SECTION` loads only
 # what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
 
-SECTIONS = ("models", "step", "dof", "start", "transport", "loop", "recording", "lockstep", "viewer")
+SECTIONS = ("models", "step", "dof", "start", "transport", "loop", "recording", "lockstep")
+SECTIONS += ("viewer",)
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
