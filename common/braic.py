@@ -114,6 +114,8 @@ class Braic:
         self._dt_H = dt * self._H_eff  # (p,) Euler factor of (22)
         self._dt_gamma = dt * ad.gamma  # Euler factor of (24)
         self._dt_sigma = dt * ad.leakage  # Euler factor of the leakage on (24)
+        self._dt_sigma_b = dt * ad.beta_leakage  # Euler factor of the leakage on (22)
+        self._beta0: np.ndarray | None = None
         self._eta = (float(gains.eta1), float(gains.eta2), float(gains.eta3))
         self._tanh_slope = gains.tanh_slope
         self._robust_gain_max = gains.robust_gain_max
@@ -139,9 +141,13 @@ class Braic:
             fric = slice(10 * self.dyn.n_bodies, None)  # the 2 n friction coefficients
             half[fric] = np.maximum(half[fric], ad.friction_box)
             self._lo, self._hi = beta0 - half, beta0 + half
+            # physical consistency: viscous and Coulomb coefficients are not negative (the truth
+            # of every plant is >= 0, so the box still contains it)
+            self._lo[fric] = np.maximum(self._lo[fric], 0.0)
         else:
             self._H_eff = self._H
         self._dt_H = self.dt * self._H_eff
+        self._beta0 = beta0.copy()
         return BraicState(x_int=np.zeros(self.dyn.k), beta_hat=beta0, mu_hat=float(ad.mu0))
 
     @property
@@ -247,8 +253,9 @@ class Braic:
         )  # fmt: skip
         if not (self._robust and peak < ad.dead_zone):
             beta = np.dot(w, Y)  # Y^T J^-1 eps, into beta_hat in place below
+            b0 = self._beta0 if self._beta0 is not None else state.beta_hat
             mu_new = _adapt_kernel(state.beta_hat, beta, self._dt_H, mu, self._dt_gamma, total,
-                                   leak, box, lo, hi, ad.mu_max)  # fmt: skip
+                                   leak, box, lo, hi, ad.mu_max, self._dt_sigma_b, b0)  # fmt: skip
         else:
             beta, mu_new = state.beta_hat, mu - leak
         new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
@@ -276,7 +283,9 @@ class Braic:
         Jinv: Matrix,
     ) -> BraicState:
         """Euler step of (22) and (24), with dead-zone and projection when law = 'robust', and
-        the leakage -sigma (mu_hat - mu_hat(0)) on (24) when adaptation.leakage = sigma > 0."""
+        the leakage -sigma (mu_hat - mu_hat(0)) on (24) when adaptation.leakage = sigma > 0, and
+        -sigma_b (beta_hat - beta_hat(0)) on (22) outside the dead-zone when adaptation.beta_leakage
+        = sigma_b > 0."""
         ad = self.gains.adaptation
         x_int_a = np.array(x_int)
         # leakage (sigma-modification) pulls mu_hat back towards mu_hat(0); none when sigma = 0
@@ -287,6 +296,9 @@ class Braic:
         grad = np.dot(_matvec(Jinv, eps), Y)  # (p,) Y^T J^-1 eps
         grad *= self._dt_H
         beta = np.subtract(state.beta_hat, grad, out=grad)  # (22)
+        if self._dt_sigma_b and self._beta0 is not None:
+            # sigma-modification of (22): bounded drift under unmodelled dynamics (docs/gains.md)
+            beta -= self._dt_sigma_b * (state.beta_hat - self._beta0)
         mu = state.mu_hat + self._dt_gamma * sum(map(abs, eps))  # (24)
         if leak:
             mu -= leak
@@ -338,7 +350,7 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     vk, vn, vp, Jkn, Jnk = np.zeros(k), np.zeros(n), np.zeros(p), np.zeros((k, n)), np.zeros((n, k))
     _surfaces_kernel(vk, vk, vk, vk, vk, vk, Jnk, Jkn, 1e-3, 1.0, 1.0, 1.0, vk, vk, vk, vn, vn)
     _torque_kernel(vn, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
-    _adapt_kernel(vp, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0)
+    _adapt_kernel(vp, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
 
 
 @jit.kernel
@@ -394,12 +406,14 @@ def _torque_kernel(tau, J, Ji, eps, f_meas, sign, mu, slope, w):  # type: ignore
 
 
 @jit.kernel
-def _adapt_kernel(beta_hat, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max):  # type: ignore[no-untyped-def]
-    """The Euler step of (22) and (24) with leakage and box projection outside the dead-zone
+def _adapt_kernel(beta_hat, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max, dt_sb, beta0):  # type: ignore[no-untyped-def]  # fmt: skip
+    """The Euler step of (22) and (24) with leakages and box projection outside the dead-zone
     (``Braic._adapt``): grad = Y^T J^-1 eps (p,) becomes the new beta_hat in place; returns
     the new mu_hat."""
     for c in range(beta_hat.shape[0]):
         b = beta_hat[c] - grad[c] * dt_H[c]  # (22)
+        if dt_sb != 0.0:
+            b = b - dt_sb * (beta_hat[c] - beta0[c])  # its leakage
         grad[c] = min(max(b, lo[c]), hi[c]) if box else b
     mu_new = mu + dt_gamma * total - leak  # (24)
     if box:

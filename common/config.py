@@ -203,6 +203,12 @@ class Adaptation(Frozen):
         description="sigma of the leakage on (24): mu_hat' = gamma ||eps||_1 - sigma (mu_hat - "
         "mu_hat(0)), applied also inside the dead-zone [1/s]; 0 = none (the paper's law)",
     )
+    beta_leakage: NonNegFloat = Field(
+        default=0.0,
+        le=100.0,
+        description="sigma_b of the leakage on (22): beta_hat' = -H Y^T J^-1 eps - sigma_b "
+        "(beta_hat - beta_hat(0)), outside the dead-zone only [1/s]; 0 = none (the paper's law)",
+    )
 
 
 class Gains(Frozen):
@@ -249,20 +255,21 @@ class Bilateral(Frozen):
 # cut-offs halved and two periods of delay (common.loop_limits.braic_margins; master 5 N s/m
 # on its 13 g (model) / 22 g (lab) handle, slave 20 N s/m on its 0.12 / 0.16 kg tip). The
 # dead-zones sit 3-4x above the per-axis encoder noise of eps (master 7.7 mm/s, slave 2 mm/s
-# RMS), and the leakage bounds mu_hat where noise or a limit cycle keeps eps above them.
+# RMS), and the leakage bounds mu_hat where noise or a limit cycle keeps eps above them; the
+# leakage on (22) stops beta_hat's drift under the plant's unmodelled friction and kinematics.
 MASTER_GAINS = Gains(
     eta1=30.0,
     eta2=225.0,
     eta3=30.0,
     robust_gain_max=5.0,
-    adaptation=Adaptation(dead_zone=0.025, leakage=0.1),
+    adaptation=Adaptation(dead_zone=0.025, leakage=0.1, beta_leakage=0.3),
 )
 SLAVE_GAINS = Gains(
     eta1=60.0,
     eta2=900.0,
     eta3=60.0,
     robust_gain_max=20.0,
-    adaptation=Adaptation(gamma=10.0, dead_zone=0.008, leakage=0.1),
+    adaptation=Adaptation(gamma=10.0, dead_zone=0.008, leakage=0.1, beta_leakage=0.2),
 )
 
 _TABLE1_MASTER = Impedance.scalar(16.0, 11.2, 4.0)

@@ -1,13 +1,14 @@
 """The 10-minute `session` scenario (issue 12 part 3): the task repeated, with idle periods and a
-clutched reposition between cycles, on the ideal plant with the presets' gains.
+clutched reposition between cycles, on the default (lab) plant with the presets' gains.
 
 One run (module-scoped, 600 s simulated) feeds every test. beta_hat is not in the telemetry; the
 runner's `observe` hook samples both stations' BRAIC state every 0.5 s.
 
 Stated rates for "settled": at its final rate an estimate must not reach its bound within an hour
-of operation: mu_hat drifts less than mu_max / 3600 s (1.4 mN/s for mu_max = 5 N), and each beta_hat_j
-less than its box half-width beta_rel s_j per hour (s_j its physical scale), measured over the
-last minute.
+of operation: mu_hat drifts less than mu_max / 3600 s (1.4 mN/s for mu_max = 5 N) over the last
+minute, and no beta_hat_j more than its projection box's half-width per hour from one task cycle
+to the next (beta_hat moves in each transient of a cycle and comes back; sampled at the same
+phase of two cycles, what remains is the drift).
 """
 
 from __future__ import annotations
@@ -30,20 +31,23 @@ HOUR_S = 3600.0
 @pytest.fixture(scope="module")
 def session():
     cfg = load_config("session")
-    samples = []
+    samples, boxes = [], {}
 
     def observe(done, console, slave):
+        if not boxes:  # the projection boxes Braic.initial_state set
+            boxes["master"] = console.braic.projection_box()
+            boxes["slave"] = slave.braic.projection_box()
         samples.append(
             (done * cfg.dt, console.ctrl_state.beta_hat.copy(), slave.ctrl_state.beta_hat.copy(),
              console.ctrl_state.mu_hat, slave.ctrl_state.mu_hat)
         )  # fmt: skip
 
     r = run(cfg, observe=observe)
-    return r, samples
+    return r, samples, boxes
 
 
 def test_the_session_runs_ten_minutes_of_repeated_tasks_without_a_fault(session):
-    r, _ = session
+    r, _, _ = session
     assert r.simulated_s == pytest.approx(600.0)
     assert not np.any(CL.get(r.console, "state")[:, 0] == S.FAULT)
     assert not np.any(SL.get(r.slave, "state")[:, 0] == S.FAULT)
@@ -54,7 +58,7 @@ def test_the_session_runs_ten_minutes_of_repeated_tasks_without_a_fault(session)
 def test_every_hold_keeps_the_papers_bounds(session):
     """Tracking < 2 mm (both robots), hf attenuation >= 10 dB, contact loss <= 0.02 and
     f_env <= 3 N, in each complete hold (the Must-show bounds of issue 12, per hold)."""
-    r, _ = session
+    r, _, _ = session
     cfg = r.config
     tc, ts = CL.get(r.console, "t")[:, 0], SL.get(r.slave, "t")[:, 0]
     em = np.linalg.norm(CL.get(r.console, "x_m") - CL.get(r.console, "x_imp_m"), axis=1)
@@ -75,7 +79,7 @@ def test_the_clutch_moves_the_master_and_holds_the_slave(session):
     """While the surgeon repositions with the pedal pressed, the console is PAUSED, the master
     moves back to where the session started (within 3 mm: the hand's intent returns exactly, the
     handle lags it through the grip and the soft k_m) and the slave stays where it was (1 mm)."""
-    r, _ = session
+    r, _, _ = session
     paused = CL.get(r.console, "state")[:, 0] == S.PAUSED
     starts = np.flatnonzero(np.diff(paused.astype(int)) == 1) + 1
     ends = np.flatnonzero(np.diff(paused.astype(int)) == -1) + 1
@@ -97,13 +101,17 @@ def _last_minute(samples):
 
 def test_the_estimates_stay_bounded(session):
     """mu_hat in (0, mu_max] and beta_hat inside its projection box, all run long."""
-    r, samples = session
+    r, samples, boxes = session
     for role, k in (("master", 1), ("slave", 2)):
         gains = getattr(r.config, role).gains
         mu = np.array([s[2 + k] for s in samples])
         assert np.all(np.isfinite(mu)) and mu.min() > 0 and mu.max() <= gains.adaptation.mu_max
         beta = np.array([s[k] for s in samples])
+        lo, hi = boxes[role]
         assert np.all(np.isfinite(beta))
+        assert np.all(beta >= lo - 1e-12) and np.all(beta <= hi + 1e-12), role
+        n = beta.shape[1] // 12  # the friction coefficients (last 2 n) are never negative
+        assert beta[:, 10 * n :].min() >= 0.0, role
 
 
 def _drifts(r, samples):
@@ -130,23 +138,36 @@ def test_mu_hat_settles_its_last_minute_drift_is_below_the_stated_rate(session):
     minute, by less than mu_max per hour. Measured on the lab plant with the gains of
     docs/gains.md (leakage on (24)): master 0.13 N drifting 0.07 mN/s, slave 0.87 N, 0.57 mN/s
     (stated: 1.4 mN/s)."""
-    r, samples = session
+    r, samples, _ = session
     for role, (mu, mu_rate, _) in _drifts(r, samples).items():
         ad = getattr(r.config, role).gains.adaptation
         assert mu < ad.mu_max, (role, mu)
         assert mu_rate <= ad.mu_max / HOUR_S, (role, mu_rate)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="beta_hat stays in its projection box (test_the_estimates_stay_bounded) but does not "
-    "settle: over the last minute of the lab session (an approach, hold and retract) a component "
-    "moves up to 2.8e-3 (master) and 7.8e-3 (slave) of its scale per s, against the stated "
-    "beta_rel per hour (1.4e-4/s); the gradient law (22) keeps adapting in each transient, as it "
-    "does without persistent excitation",
-)
-def test_beta_hat_settles_its_last_minute_drift_is_below_the_stated_rate(session):
-    r, samples = session
-    for role, (_, _, beta_rate) in _drifts(r, samples).items():
-        ad = getattr(r.config, role).gains.adaptation
-        assert beta_rate <= ad.beta_rel / HOUR_S, (role, beta_rate)
+def _cycle_trend(r, samples, box, k, cycles=5):
+    """beta_hat sampled at the same phase of the last `cycles` task cycles (the starts of the last
+    complete holds): per component, the slope of a straight line through those samples, as a
+    fraction of the component's box half-width per hour (>= 1: at that rate it would cross its
+    half-width within an hour). Within a cycle beta_hat moves in every transient and comes back;
+    what accumulates from cycle to cycle is the drift, and the fit over several cycles keeps the
+    cycle-to-cycle wander (a few 1e-2 of a scale, either sign) from reading as one."""
+    t = np.array([s[0] for s in samples])
+    starts = [w[0] for w in r.hold_windows if w[1] <= r.simulated_s][-cycles:]
+    idx = [int(np.searchsorted(t, x)) for x in starts]
+    lo, hi = box
+    slope = np.polyfit(t[idx] - t[idx[0]], np.array([samples[i][k] for i in idx]), 1)[0]
+    return np.abs(slope) / (0.5 * (hi - lo)) * HOUR_S
+
+
+def test_beta_hat_settles_its_drift_over_the_last_cycles_is_below_the_stated_rate(session):
+    """At the drift of the last five task cycles (about 4.6 min) no component of beta_hat would
+    cross its projection box's half-width within an hour (the stated rate, as for mu_hat).
+    Measured with the presets' leakage on (22) (docs/gains.md): master 0.29, slave 0.46
+    half-widths an hour; without it (adaptation.beta_leakage = 0, a 300 s session) the master's
+    distal mass and the slave's inertia estimates drifted 11 and 7.5 half-widths an hour."""
+    r, samples, boxes = session
+    for role, k in (("master", 1), ("slave", 2)):
+        per_hour = _cycle_trend(r, samples, boxes[role], k)
+        print(f"{role}: beta_hat half-widths per hour, last five cycles: {per_hour.max():.3g}")
+        assert per_hour.max() < 1.0, (role, int(per_hour.argmax()), per_hour.max())
