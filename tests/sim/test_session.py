@@ -35,8 +35,8 @@ def session():
 
     def observe(done, console, slave):
         if not boxes:  # the projection boxes Braic.initial_state set
-            boxes["master"] = console.braic.projection_box()
-            boxes["slave"] = slave.braic.projection_box()
+            boxes["master"] = console.braic.projection_box
+            boxes["slave"] = slave.braic.projection_box
         samples.append(
             (done * cfg.dt, console.ctrl_state.beta_hat.copy(), slave.ctrl_state.beta_hat.copy(),
              console.ctrl_state.mu_hat, slave.ctrl_state.mu_hat)
