@@ -136,7 +136,8 @@ def _drifts(r, samples):
 def test_mu_hat_settles_its_last_minute_drift_is_below_the_stated_rate(session):
     """mu_hat ends below its cap (not held there by the projection) and drifts, over the last
     minute, by less than mu_max per hour. Measured on the lab plant with the gains of
-    docs/gains.md (leakage on (24)): master 0.13 N drifting 0.07 mN/s, slave 0.87 N, 0.57 mN/s
+    docs/gains.md (leakages on (22) and (24)): master 0.10 N drifting 0.013 mN/s, slave 0.73 N,
+    0.19 mN/s
     (stated: 1.4 mN/s)."""
     r, samples, _ = session
     for role, (mu, mu_rate, _) in _drifts(r, samples).items():
@@ -163,7 +164,7 @@ def _cycle_trend(r, samples, box, k, cycles=5):
 def test_beta_hat_settles_its_drift_over_the_last_cycles_is_below_the_stated_rate(session):
     """At the drift of the last five task cycles (about 4.6 min) no component of beta_hat would
     cross its projection box's half-width within an hour (the stated rate, as for mu_hat).
-    Measured with the presets' leakage on (22) (docs/gains.md): master 0.29, slave 0.46
+    Measured with the presets' leakage on (22) (docs/gains.md): master 0.29, slave 0.47
     half-widths an hour; without it (adaptation.beta_leakage = 0, a 300 s session) the master's
     distal mass and the slave's inertia estimates drifted 11 and 7.5 half-widths an hour."""
     r, samples, boxes = session
