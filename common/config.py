@@ -229,6 +229,44 @@ class Side(Frozen):
     gains: Gains = Gains()
 
 
+class TrocarCompensation(Frozen):
+    """Trocar friction identified online and taken out of the sensed force (Sec. 6.5.2,
+        common.trocar): f_env - f_fric in Eqs. (8) and (9). The static model along the approach axis
+        f_fric(v) = [F_c + (F_s - F_c) exp(-(|v|/v_s)^delta)] tanh(v / v_eps) + b v, with v_s and delta
+        given, F_c, F_s - F_c and b identified by recursive least squares in free motion (until the
+    first contact the whole axial force is taken as friction)."""
+
+    enabled: bool = Field(default=False, description="use f_env - f_fric in Eqs. (8), (9)")
+    stribeck_velocity: PositiveFloat = Field(default=0.01, le=1.0, description="v_s [m/s]")
+    exponent: PositiveFloat = Field(default=2.0, le=10.0, description="delta [-]")
+    bristle_stiffness: PositiveFloat = Field(
+        default=2e4, le=1e6, description="sigma0 of the LuGre observer, not identified [N/m]"
+    )
+    bristle_damping: NonNegFloat = Field(
+        default=0.0, le=1e3, description="sigma1 of the observer (0: no noise on v passed on) [N s/m]"
+    )
+    cutoff_hz: PositiveFloat = Field(
+        default=20.0, le=500.0, description="low-pass on v and f for the identification [Hz]"
+    )
+    v_min: PositiveFloat = Field(
+        default=0.005, le=0.5, description="identify only while |v| (low-passed) exceeds this [m/s]"
+    )
+    p0: PositiveFloat = Field(default=100.0, description="initial RLS covariance (per parameter)")
+    forgetting: float = Field(default=1.0, gt=0.9, le=1.0, description="RLS forgetting factor")
+    contact_residual_n: PositiveFloat = Field(
+        default=0.3, description="|f - f_fric| above this means contact [N]"
+    )
+    contact_s: PositiveFloat = Field(
+        default=0.02, description="... for this long: identification stops [s]"
+    )
+    warmup_s: PositiveFloat = Field(
+        default=0.5, description="identified motion before the model's bounds are trusted [s]"
+    )
+    prior_max_n: PositiveFloat = Field(
+        default=3.0, description="largest trocar friction expected, before warm-up [N]"
+    )
+
+
 class Bilateral(Frozen):
     """Both impedance models, the scaling and the heart band they are tuned for."""
 
@@ -238,6 +276,7 @@ class Bilateral(Frozen):
     slave: Side
     scaling: Scaling = Scaling()
     heart_band: HeartBand = HeartBand()
+    trocar_compensation: TrocarCompensation = TrocarCompensation()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from common.config import (
     Impedance,
     Scaling,
     Side,
+    TrocarCompensation,
     deep_merge,
     describe_validation_error,
 )
@@ -36,6 +37,7 @@ from sim.lab_plant import LabDriver, LabMaster, LabSlave
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER, SLAVE
 from sim.surgeon import Surgeon, SurgeonConfig
+from sim.trocar import TrocarConfig, TrocarSlave
 from slave_station.station import SLAVE_SAFETY, SlaveStation
 
 
@@ -97,6 +99,8 @@ class ExperimentConfig(Frozen):
     heart_band: HeartBand = HeartBand()
     teleop: Teleop = Teleop()
     plant: PlantProfile = PlantProfile()
+    trocar: TrocarConfig = TrocarConfig()
+    trocar_compensation: TrocarCompensation = TrocarCompensation()
 
     def bilateral(self) -> Bilateral:
         return Bilateral(
@@ -105,6 +109,7 @@ class ExperimentConfig(Frozen):
             slave=Side(impedance=self.slave.impedance, gains=self.slave.gains),
             scaling=self.scaling,
             heart_band=self.heart_band,
+            trocar_compensation=self.trocar_compensation,
         )
 
 
@@ -206,6 +211,24 @@ SCENARIOS.update(
             surgeon={"hold_s": 45.0},
         ),
     }
+)
+
+# Issue 16 part 4: a trocar on the slave's instrument (sim.trocar: LuGre, F_c = 1 N, F_s = 1.5 N),
+# the force sensor at the wrist (before the trocar). The surgeon first works the tool out and in
+# through the port (two 30 mm strokes of the intent, back first, 3 s each), the free
+# motion the slave station identifies f_fric from; `--set trocar_compensation.enabled=true` takes
+# it out of the force in Eqs. (8) and (9) (Sec. 6.5.2).
+SCENARIOS["trocar"] = _rhythm(
+    "table1 with 1 N trocar friction on the slave's instrument, sensor before the trocar",
+    {},
+    trocar={"enabled": True},
+    surgeon={
+        "start_delay_s": 7.0,
+        "probe_amplitude_m": -0.03,
+        "probe_period_s": 3.0,
+        "contact_timeout_s": 25.0,
+    },
+    duration_s=50.0,
 )
 
 
@@ -384,12 +407,15 @@ def slave_device(cfg: ExperimentConfig) -> SimSlave | LabDriver:
         disturbance=p.disturbance,
         noise_n=p.force_noise,
     )
+    if cfg.trocar.enabled and cfg.plant.profile != "lab":
+        raise ConfigError("trocar.enabled = true needs plant.profile = 'lab' (sim.trocar)")
     if cfg.plant.profile == "lab":
         lab = cfg.plant.slave
         edit = _lab_edit(lab, _rng(cfg, 10), SLAVE_LINKS, SLAVE_BODIES, SLAVE.joints)
-        plant = LabSlave(
-            heart, cfg.dt, rng, edit=edit, substeps=cfg.plant.substeps, lab=lab, **kwargs
-        )
+        if cfg.trocar.enabled:
+            kwargs["trocar"] = cfg.trocar
+        cls = TrocarSlave if cfg.trocar.enabled else LabSlave
+        plant = cls(heart, cfg.dt, rng, edit=edit, substeps=cfg.plant.substeps, lab=lab, **kwargs)
         return LabDriver(plant, lab, 2, cfg.plant.actuation_delay_ticks, _rng(cfg, 8))
     return SimSlave(heart, cfg.dt, rng, **kwargs)
 

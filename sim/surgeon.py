@@ -21,7 +21,11 @@ so ``f_felt > 0`` means the device pushes the hand back, against the approach di
 
 Task script (phases, exposed as :attr:`Surgeon.phase`)
 ------------------------------------------------------
-``approach``  intent still for ``start_delay_s``, then a minimum-jerk move of
+``approach``  intent still for ``start_delay_s`` (or, with ``probe_amplitude_m`` = A != 0, moving
+              out and in along the axis by (A/2)(1 - cos(2 pi t / probe_period_s)) for the whole
+              periods that fit in it, as a surgeon works a new instrument through its trocar:
+              the free motion in both directions that common.trocar identifies friction
+              from), then a minimum-jerk move of
               ``approach_distance_m`` along ``approach_axis`` plus ``lateral_offset_m`` (so x and
               y both move, as in Fig. 5) over ``approach_s``; then it creeps on along the axis at
               ``creep_speed_m_s``. From ``CREEP_ARM_S`` (1 s) after the move it ends when the
@@ -179,6 +183,13 @@ class SurgeonConfig(BaseModel):
     lateral_offset_m: Vec3 = Field(
         (0.0, 0.01, 0.0), description="Extra offset of the approach move, world [m]."
     )
+    probe_amplitude_m: float = Field(
+        0.0,
+        ge=-0.1,
+        le=0.1,
+        description="Stroke A along the axis during the start delay (< 0: back first); 0 = none [m].",
+    )
+    probe_period_s: float = Field(2.0, gt=0.0, le=60.0, description="Period of the stroke [s].")
     creep_speed_m_s: float = Field(
         0.005, gt=0.0, le=0.1, description="Speed along the axis after the approach [m/s]."
     )
@@ -573,6 +584,12 @@ class Surgeon:
         s, ds = min_jerk(t_move / cfg.approach_s)
         self._base = [a + s * m for a, m in zip(self._anchor, self._move, strict=True)]
         self._base_vel = [(ds / cfg.approach_s) * m for m in self._move]
+        t_probe, w = t_move + cfg.start_delay_s, 2.0 * math.pi / cfg.probe_period_s
+        if t_probe < cfg.probe_period_s * math.floor(cfg.start_delay_s / cfg.probe_period_s):
+            amp = 0.5 * cfg.probe_amplitude_m
+            x, xd = amp * (1.0 - math.cos(w * t_probe)), amp * w * math.sin(w * t_probe)
+            self._base = [b + x * a for b, a in zip(self._base, self._axis, strict=True)]
+            self._base_vel = [xd * a for a in self._axis]
         extra = t_move - cfg.approach_s
         if extra > 0.0:  # creep on along the axis until contact or timeout
             creep = cfg.creep_speed_m_s * extra

@@ -8,6 +8,12 @@ compared with the band the impedances were designed for (common.band_monitor: hr
 advised_design()). In DFR mode the reference is the
 rigid k_p x_m (Sec. 6.3). No I/O, no clock: `t` is the caller's time.
 
+Trocar friction (Sec. 6.5.2, cfg.trocar_compensation.enabled): the friction f_fric of a trocar on
+the instrument is identified online from the sensed force in free motion (common.trocar) and
+f_env - f_fric is what enters Eq. (8), is published to the console for Eq. (9), and feeds the
+heart-rate estimate, the alarm and the f_env telemetry; BRAIC (15) keeps the sensed f_env, the
+force the robot's dynamics (4) really meet. Off by default (f_fric = 0).
+
 Safety (common.safety): the slave follows only while ENGAGED with fresh master samples. Without a
 fresh sample for link_timeout_s, or when the console is not ENGAGED, it holds its last reference
 (PAUSED) with Eq. (8) still active, so the contact stays compliant while the heart beats; after
@@ -32,6 +38,7 @@ from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
 from common.telemetry import Layout
+from common.trocar import TrocarIdentifier, TrocarState
 
 S = OperatingState
 
@@ -62,6 +69,7 @@ LAYOUT = Layout(
         ("hr_est", 1),  # heart rate estimated from f_env (common.heart_rate) [beats/min], NaN: none
         ("hr_valid", 1),  # 1 while there is an estimate (in steady contact with a periodic force)
         ("hr_band_warning", 1),  # 1 while the mean rate is out of the designed band (band_monitor)
+        ("f_fric", 2),  # trocar friction taken out of the sensed force (common.trocar), world [N]
     ]
 )
 
@@ -113,6 +121,11 @@ class SlaveStation:
         self.hr_state: HeartRateState = self.heart_rate.initial_state()
         self.band_monitor = BandMonitor(BandMonitorParams(cfg.heart_band, dt))
         self.band_state: BandState = self.band_monitor.initial_state()
+        self.trocar: TrocarIdentifier | None = None
+        if cfg.trocar_compensation.enabled:
+            self.trocar = TrocarIdentifier(cfg.trocar_compensation, dt)
+        self.trocar_state: TrocarState | None = self.trocar and self.trocar.initial_state()
+        self._f_fric = np.zeros(k)
         self.alarm = False
         self.alarm_events = 0
         self.link_losses = 0
@@ -147,9 +160,10 @@ class SlaveStation:
             self._master, self._t_rx = master, t
             self._latency = t - master.t_send
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
-        f_env = reading.force
-        if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
+        f_sensed = reading.force
+        if self.state == S.FAULT or not plausible(reading.q, reading.v, f_sensed, self.safety):
             return self._fault(t, reading)
+        f_env = f_sensed if self.trocar is None else self._without_trocar(reading)
         f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         hr = self.hr_state
@@ -162,7 +176,7 @@ class SlaveStation:
         else:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
-        new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_env)
+        new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sensed)
         if not finite(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
             return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
         self.ctrl_state = new_ctrl
@@ -175,6 +189,16 @@ class SlaveStation:
             self._publish(t, f_env, out.x, out.x_dot),
             self._telemetry(t, out.x, out.x_dot, ref_x, f_env, out.eps, tau, fresh),
         )
+
+    def _without_trocar(self, reading: Reading) -> np.ndarray:
+        """f_env - f_fric (k,): the identifier stepped on the axial velocity and sensed force."""
+        axis = self._approach
+        v = float(axis @ (self.dyn.jacobian(reading.q) @ reading.v))
+        f = float(axis @ reading.force)
+        assert self.trocar is not None and self.trocar_state is not None
+        self.trocar_state = self.trocar.step(self.trocar_state, v, f)
+        self._f_fric = self.trocar.compensation(self.trocar_state, v, f) * axis
+        return reading.force - self._f_fric  # type: ignore[no-any-return]
 
     def _supervise(self, t: float, fresh: bool) -> None:
         """State transitions from link freshness and the console's state."""
@@ -271,5 +295,6 @@ class SlaveStation:
             self.hr_state.bpm,
             float(self.hr_state.valid),
             float(self.band_state.warning),
+            *self._f_fric.tolist(),
         ]
         return row

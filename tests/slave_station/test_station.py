@@ -111,5 +111,6 @@ def test_slave_row_fields_hold_what_they_name(engaged):
             "hr_est": float("nan"),  # one tick of contact: no estimate yet
             "hr_valid": 0.0,
             "hr_band_warning": 0.0,
+            "f_fric": np.zeros(2),  # trocar compensation off (tests/common/test_trocar.py)
         },
     )
