@@ -86,9 +86,7 @@ class LuGre:
     def force(self, v: float) -> float:
         """F [N], the force of the shaft on the port, at tip velocity v [m/s] and the current z."""
         c = self.cfg
-        return lugre_force(
-            self.z, v, c.level(v), c.bristle_stiffness, c.bristle_damping, c.viscous
-        )
+        return lugre_force(self.z, v, c.level(v), c.bristle_stiffness, c.bristle_damping, c.viscous)
 
     def advance(self, v: float, h: float) -> None:
         """z after h [s] at constant v (exact for v held)."""

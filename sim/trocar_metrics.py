@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.station import LAYOUT as CL
 from sim.lockstep import TRUTH_FIELDS, RunResult, run
 from sim.metrics import hf_part, rms
 from sim.scenario import load_config
@@ -34,7 +35,10 @@ def trocar_report(result: RunResult, trocar_state=None) -> dict[str, object]:  #
     """A lockstep run's bounds from the plant's true forces (tissue contact, f_sur).
 
     felt_error_n: RMS over the hold of the slow part (below half the heart rate, sim.metrics'
-    hf cut) of f_sur - k_f f_tissue, both true: the error in the force the surgeon feels.
+    hf cut) of f_sur - k_f f_tissue, both true: the error in the force the surgeon feels, which
+    holds what Eq. (9) renders besides k_f f_env (its spring k_m x_imp_m, mass and damper).
+    felt_error_eq9_n: the same of f_sur - k_f f_tissue - (m_m x'' + c_m x' + k_m x) of x_imp_m,
+    the felt force's error against Eq. (9) driven by the true tissue force.
     model_force_error_n: RMS over the hold of (f_env the impedance models got - f_tissue) along x.
     With ``trocar_state`` (common.trocar.TrocarState): the identified F_c, F_s, b and their
     relative errors against the plant's.
@@ -58,6 +62,15 @@ def trocar_report(result: RunResult, trocar_state=None) -> dict[str, object]:  #
         felt = result.f_sur_true[h, 0] - cfg.scaling.k_f * tissue[h]
         out["contact_loss_true"] = float(np.mean(tissue[h] < 0.05))
         out["felt_error_n"] = rms(felt - hf_part(felt, cfg.dt, f_cut))
+        tc = CL.get(result.console, "t")[:, 0]
+        hc = (tc >= hw[0]) & (tc < hw[1])
+        x = CL.get(result.console, "x_imp_m")[:, 0]
+        xd = np.gradient(x, cfg.dt)
+        xdd = np.gradient(xd, cfg.dt)
+        m, c, k = (float(a[0]) for a in cfg.master.impedance.arrays(3))
+        rendered = (m * xdd + c * xd + k * x)[hc]
+        eq9 = result.f_sur_true[hc, 0] - cfg.scaling.k_f * tissue[h] - rendered
+        out["felt_error_eq9_n"] = rms(eq9 - hf_part(eq9, cfg.dt, f_cut))
         out["model_force_error_n"] = rms(SL.get(result.slave, "f_env")[h, 0] - tissue[h])
     if trocar_state is not None:
         tr = cfg.trocar
