@@ -14,6 +14,7 @@ Key expressions (CRTK-style names, `<session>` is one path segment):
     bht/<session>/slave/measured_cf         SlaveSample   (kind 2)
     bht/<session>/<role>/operating_state    StateMessage  (kind 3)
     bht/<session>/<role>/operator           OperatorCommand (kind 4)
+    bht/<session>/slave/heart_rate          HeartRateMessage (kind 5)
     bht/<session>/alive/<role>              liveliness token (no payload)
 """
 
@@ -42,8 +43,9 @@ MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
 SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
 STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
 OPERATOR = struct.Struct("<4sBBHB7xQdQQB7x16s")  # header + target epoch + command + tag
+HEART = struct.Struct("<4sBBHB7xQdQ5d16s")  # header + bpm, valid, warning, advised band + tag
 assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
-assert OPERATOR.size == 72
+assert OPERATOR.size == 72 and HEART.size == 96
 _NO_TAG = bytes(auth.TAG_SIZE)
 
 _SEQ_MAX = 2**64 - 1
@@ -58,6 +60,7 @@ class Kind(IntEnum):
     SLAVE = 2  # slave -> console, measured_cf
     STATE = 3  # either way, operating_state
     OPERATOR = 4  # bht operator -> a station, operator
+    HEART = 5  # slave -> console, heart_rate
 
 
 class WireError(BhtError, ValueError):
@@ -67,6 +70,7 @@ class WireError(BhtError, ValueError):
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
         "epoch", "mac", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
         "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator", "overflow",
+        "heart",
     )  # fmt: skip
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -212,6 +216,60 @@ def _unknown_command(word: str, role: str) -> str:
         f"unknown operator command {word[:32]!r} for {role}; valid: "
         f"{', '.join(OPERATOR_COMMANDS[role])}"
     )
+
+
+def key_heart(session: str) -> str:
+    """Key of the slave's heart-rate estimate and band warning (kind 5)."""
+    return f"bht/{validate_session(session)}/slave/heart_rate"
+
+
+@dataclass(frozen=True)
+class HeartRateMessage:
+    """The slave's heart-rate estimate (kind 5, docs/protocol.md): bpm is 0 without an estimate;
+    advised_* the band of the re-tuning the slave advises while warning (0, 0 otherwise)."""
+
+    seq: int
+    t_send: float  # [s] sender's monotonic clock
+    bpm: float  # [beats/min]
+    valid: bool
+    warning: bool  # the mean rate is out of the band the impedances were designed for
+    advised_min_bpm: float
+    advised_max_bpm: float
+
+
+HEART_BPM_MAX = 400.0  # plausibility bound of every rate field [beats/min]
+
+
+def encode_heart(
+    msg: HeartRateMessage,
+    state: OperatingState,
+    station_id: int,
+    epoch: int,
+    key: auth.SenderKey | None = None,
+) -> bytes:
+    """HeartRateMessage -> 96 bytes (kind 5)."""
+    _check_out(msg.seq, msg.t_send, station_id, epoch)
+    buf = HEART.pack(
+        MAGIC, SCHEMA_VERSION, Kind.HEART, station_id, int(state), msg.seq, msg.t_send, epoch,
+        msg.bpm, float(msg.valid), float(msg.warning), msg.advised_min_bpm, msg.advised_max_bpm,
+        _NO_TAG,
+    )  # fmt: skip
+    return _signed(buf, key)
+
+
+def decode_heart(
+    buf: bytes, station_id: int | None = None, key: auth.SenderKey | None = None
+) -> HeartRateMessage:
+    """96 bytes -> HeartRateMessage; rates in [0, HEART_BPM_MAX], flags 0 or 1."""
+    _, seq, t, p = _header(bytes(buf), HEART, Kind.HEART, station_id, key)
+    bpm, valid, warning, lo, hi = p
+    for name, x in (("bpm", bpm), ("advised_min_bpm", lo), ("advised_max_bpm", hi)):
+        if not 0.0 <= x <= HEART_BPM_MAX:
+            raise WireError("heart", f"{name} {x:.6g} must be in [0, {HEART_BPM_MAX:g}]")
+    for name, x in (("valid", valid), ("warning", warning)):
+        if x not in (0.0, 1.0):
+            raise WireError("heart", f"{name} must be 0 or 1, got {x:.6g}")
+    return HeartRateMessage(seq, t, bpm, valid == 1.0, warning == 1.0, lo, hi)
 
 
 def key_alive(session: str, role: str) -> str:

@@ -28,6 +28,7 @@ from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
 from common.telemetry import Layout
+from common.wire import HeartRateMessage
 
 S = OperatingState
 
@@ -57,6 +58,8 @@ LAYOUT = Layout(
         ("state", 1),  # OperatingState
         ("link_ok", 1),  # 1 while slave samples are fresh
         ("reflection", 1),  # ramp factor on k_f f_env in [0, 1]
+        ("hr_est", 1),  # the slave's heart-rate estimate (kind 5 message) [beats/min], NaN: none
+        ("hr_band_warning", 1),  # 1 while the slave warns the rate is out of the designed band
     ]
 )
 
@@ -103,6 +106,7 @@ class ConsoleStation:
         self.state = S.ENGAGED
         self.row = LAYOUT.row()
         self.reflection = 0.0  # ramps to 1 once the slave is heard
+        self.heart: HeartRateMessage | None = None  # the slave's latest heart-rate message
         self._t_rx = -np.inf
         self._heard = False  # a slave sample has arrived at least once
         self.link_losses = 0
@@ -117,6 +121,12 @@ class ConsoleStation:
     def presence(self) -> bool | None:
         """The last hand-presence reading (None: the master has no such sensor)."""
         return self._presence
+
+    def peer_heart(self, msg: HeartRateMessage) -> bool:
+        """Take the slave's heart-rate message (runtime.loop); returns the warning it replaces."""
+        before = self.heart is not None and self.heart.warning
+        self.heart = msg
+        return before
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
@@ -247,6 +257,7 @@ class ConsoleStation:
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
         x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        h = self.heart
         self.row[:] = [
             t,
             *x.tolist(),
@@ -263,4 +274,6 @@ class ConsoleStation:
             int(self.state),
             float(fresh),
             self.reflection,
+            h.bpm if h is not None and h.valid else np.nan,
+            float(h is not None and h.warning),
         ]

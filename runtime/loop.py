@@ -37,6 +37,7 @@ from common.telemetry import Layout
 from runtime.transport import Transport
 
 STATE_PERIOD_TICKS = 100  # operating_state is announced every 100 ticks (100 ms at 1 kHz)
+HEART_PERIOD_TICKS = 250  # the slave's heart_rate every 250 ticks (the estimator's update period)
 SCENE_PERIOD_TICKS = 40  # 3-D scene to the sink every 40 ticks (25 Hz at 1 kHz)
 OPERATOR_PER_TICK = 4  # operator commands taken per tick at most (a flood costs a tick ~4 decodes)
 
@@ -52,6 +53,18 @@ LINK_FIELDS = (
     ("loop/work_us", 1),  # read -> step -> publish -> write
 )
 LINK_LAYOUT = Layout([("t", 1), *LINK_FIELDS])
+
+
+def heart_notice(msg: wire.HeartRateMessage) -> str:
+    """The console's one line when the slave's band warning rises or clears."""
+    now = f"{msg.bpm:.0f} bpm now" if msg.valid else "no estimate now"
+    if not msg.warning:
+        return f"heart rate back in the band the impedances were designed for ({now})"
+    return (
+        f"heart rate out of the band the impedances were designed for ({now}); "
+        f"advised: bht tune --design --hr-min {msg.advised_min_bpm:g} "
+        f"--hr-max {msg.advised_max_bpm:g}"
+    )
 
 
 @dataclass(frozen=True)
@@ -148,6 +161,7 @@ class StationLoop:
         self.row = np.empty(self.n_station + len(LINK_FIELDS))  # station row + link row (sink)
         self.done = 0  # ticks whose rows are written
         self.state_seq = 0
+        self.heart_seq = 0
         self.peer_losses = 0
         self.commands: list[str] = []
         self._peer_alive = False
@@ -188,6 +202,13 @@ class StationLoop:
                     self.state_seq, t_wire, out.state, self.station_id, self.wire_epoch, self.key
                 )
             )
+        heart = getattr(self.station, "heart_message", None)  # the slave's
+        if heart is not None and k % HEART_PERIOD_TICKS == 0:
+            self.heart_seq += 1
+            msg = heart(self.heart_seq, now + self.wire_offset_s)
+            self.tp.publish_heart(
+                wire.encode_heart(msg, out.state, self.station_id, self.wire_epoch, self.key)
+            )
         self.table[k] = srow
         lr = self.link[k]
         lr[0] = now
@@ -206,6 +227,7 @@ class StationLoop:
     def _receive(self) -> tuple[Any, float]:
         got = self.tp.sample_in.take()
         self._receive_state()
+        self._receive_heart()
         if got is None:
             return None, math.nan
         buf, t_recv = got
@@ -266,6 +288,22 @@ class StationLoop:
             self.commands.append(cmd.command)
             if cmd.command == "engage" and getattr(self.station, "presence", None) is False:
                 self.info("engage refused: the hand-presence sensor reports no hand on the handle")
+
+    def _receive_heart(self) -> None:
+        """The slave's heart-rate message -> the console (``peer_heart``); a change of the band
+        warning is reported on the console's terminal (info)."""
+        got = self.tp.heart_in.take()
+        take = getattr(self.station, "peer_heart", None)
+        if got is None or take is None:
+            return
+        try:
+            msg = wire.decode_heart(got[0], self.peer_id, self.peer_key)
+        except wire.WireError as exc:
+            self._reject(exc, got[1])
+            return
+        before = take(msg)
+        if msg.warning != before:
+            self.info(heart_notice(msg))
 
     def _receive_state(self) -> None:
         got = self.tp.state_in.take()

@@ -367,6 +367,10 @@ def blueprint(session: str):
         )
     )
     views.append(series("robust gains mu_hat [N]", [f"{c}/mu_m", f"{s}/mu_s"]))
+    views.append(  # the slave's estimate and what the console shows of it (kind 5)
+        series("heart rate [bpm], band warning", [f"{c}/hr_est", f"{s}/hr_est",
+                                                   f"{c}/hr_band_warning"])
+    )  # fmt: skip
     views.append(
         series("link one-way latency [ms]", [f"{c}/link/latency_ms", f"{s}/link/latency_ms"])
     )

@@ -103,6 +103,7 @@ class Transport(Protocol):
     sample_in: Mailbox  # the peer's samples
     state_in: Mailbox  # the peer's operating_state announcements
     operator_in: CommandQueue  # operator commands (pedal, buttons) for this station, in order
+    heart_in: Mailbox  # the slave's heart-rate messages (console side; unused on the slave)
     sent: int  # samples published
 
     @property
@@ -113,6 +114,8 @@ class Transport(Protocol):
     def publish(self, payload: bytes) -> None: ...
 
     def publish_state(self, payload: bytes) -> None: ...
+
+    def publish_heart(self, payload: bytes) -> None: ...
 
 
 class InProcessTransport:
@@ -128,6 +131,7 @@ class InProcessTransport:
         self.role, self.peer = role, peer
         self.delay = max(1, int(delay_ticks))
         self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), CommandQueue()
+        self.heart_in = Mailbox()
         self.sent = 0
         self.cut = False
         self.peer_alive = True
@@ -135,6 +139,7 @@ class InProcessTransport:
         self._tick = 0
         self._samples: deque[tuple[int, bytes]] = deque()
         self._states: deque[tuple[int, bytes]] = deque()
+        self._hearts: deque[tuple[int, bytes]] = deque()
 
     @classmethod
     def pair(
@@ -154,9 +159,17 @@ class InProcessTransport:
         if not self.cut and self.other is not None:
             self.other._states.append((self._tick + self.delay, payload))
 
+    def publish_heart(self, payload: bytes) -> None:
+        if not self.cut and self.other is not None:
+            self.other._hearts.append((self._tick + self.delay, payload))
+
     def deliver(self, tick: int, t_recv: float) -> None:
         """Start tick `tick` at this end: what is due by now arrives, stamped `t_recv`."""
         self._tick = tick
-        for queue, box in ((self._samples, self.sample_in), (self._states, self.state_in)):
+        for queue, box in (
+            (self._samples, self.sample_in),
+            (self._states, self.state_in),
+            (self._hearts, self.heart_in),
+        ):
             while queue and queue[0][0] <= tick:
                 box.put(queue.popleft()[1], t_recv)

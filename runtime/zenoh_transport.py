@@ -162,6 +162,7 @@ class StationTransport:
         self.sample_in = Mailbox()
         self.state_in = Mailbox()
         self.operator_in = CommandQueue()
+        self.heart_in = Mailbox()
         self.watch = PeerWatch()
         self.sent = 0
         self._session: zenoh.Session | None = None
@@ -174,6 +175,7 @@ class StationTransport:
         sample_key = {"console": wire.key_master, "slave": wire.key_slave}
         self._pub = s.declare_publisher(sample_key[own](self.name), express=True)
         self._state_pub = s.declare_publisher(wire.key_state(self.name, own), express=True)
+        self._heart_pub = s.declare_publisher(wire.key_heart(self.name)) if own == "slave" else None
         cb = zenoh.handlers.Callback
         self._keep = [
             s.declare_subscriber(
@@ -185,6 +187,9 @@ class StationTransport:
             s.declare_subscriber(
                 wire.key_operator(self.name, own), cb(self.operator_in.callback, indirect=False)
             ),
+            *([s.declare_subscriber(wire.key_heart(self.name),
+                                    cb(self.heart_in.callback, indirect=False))]
+              if own == "console" else []),
             s.liveliness().declare_token(wire.key_alive(self.name, own)),
             s.liveliness().declare_subscriber(
                 wire.key_alive(self.name, peer), cb(self.watch.callback, indirect=False),
@@ -205,6 +210,11 @@ class StationTransport:
 
     def publish_state(self, payload: bytes) -> None:
         self._state_pub.put(payload)
+
+    def publish_heart(self, payload: bytes) -> None:
+        """Put the slave's heart-rate message (the console publishes none)."""
+        if self._heart_pub is not None:
+            self._heart_pub.put(payload)
 
     def wait_for_peer(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
         """Block until the peer's liveliness token is seen, the timeout passes or `stop` is set."""

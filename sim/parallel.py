@@ -103,6 +103,7 @@ class _RingTransport:
     def __init__(self, peer, out_ring, out_len, in_ring, in_len, ctrl, peer_idx, d, alive) -> None:  # type: ignore[no-untyped-def]
         self.peer, self.peer_alive, self.sent = peer, True, 0
         self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), CommandQueue()
+        self.heart_in = Mailbox()
         self._out, self._out_len, self._in, self._in_len = out_ring, out_len, in_ring, in_len
         self._ctrl, self._peer_idx, self._d, self._alive = ctrl, peer_idx, d, alive
         self._cap, self._tick = len(out_ring), 0
@@ -122,6 +123,9 @@ class _RingTransport:
 
     def publish_state(self, payload: bytes) -> None:
         pass  # not carried (see the module docstring)
+
+    def publish_heart(self, payload: bytes) -> None:
+        pass  # not carried, as the operating state
 
 
 def _wait(ctrl: np.ndarray, idx: int, need: float, alive: Callable[[], bool]) -> None:

@@ -28,7 +28,13 @@ import math
 
 import numpy as np
 
-from common.band_monitor import BandMonitor, BandMonitorParams, BandState, advised_design
+from common.band_monitor import (
+    BandMonitor,
+    BandMonitorParams,
+    BandState,
+    advised_band,
+    advised_design,
+)
 from common.braic import Braic, BraicState
 from common.config import Bilateral
 from common.devices import Reading
@@ -39,6 +45,7 @@ from common.messages import MasterSample, OperatingState, SlaveSample
 from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
 from common.telemetry import Layout
 from common.trocar import TrocarIdentifier, TrocarState
+from common.wire import HeartRateMessage
 
 S = OperatingState
 
@@ -135,6 +142,17 @@ class SlaveStation:
         takes in the worst mean rate seen (common.band_monitor); else None."""
         b = self.band_state
         return advised_design(self.cfg, b.worst_bpm) if b.warning else None
+
+    def heart_message(self, seq: int, t_send: float) -> HeartRateMessage:
+        """The heart-rate estimate and band warning for the console (kind 5; runtime.loop sends
+        it every 250 ms); the advised band is the one advised_design() designs for."""
+        hr, b = self.hr_state, self.band_state
+        lo = hi = 0.0
+        if b.warning:
+            band = advised_band(self.cfg.heart_band, b.worst_bpm)
+            lo, hi = band.hr_min_bpm, band.hr_max_bpm
+        bpm = hr.bpm if hr.valid and math.isfinite(hr.bpm) else 0.0
+        return HeartRateMessage(seq, t_send, bpm, bpm > 0.0, b.warning, lo, hi)
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""

@@ -62,6 +62,19 @@ def test_state_round_trip():
     assert (got.seq, got.t_send, got.state, got.role) == (5, 2.0, OperatingState.PAUSED, "slave")
 
 
+HEART = wire.HeartRateMessage(4, 3.0, 152.5, True, True, 60.0, 165.0)
+GOOD_H = wire.encode_heart(HEART, OperatingState.ENGAGED, 2, EPOCH)
+
+
+def test_heart_round_trip_and_documented_offsets():
+    """Kind 5 (docs/protocol.md): header, then bpm, valid, warning, advised band as float64 at
+    40, 48, 56, 64, 72, the tag at 80."""
+    assert len(GOOD_H) == 96 and GOOD_H[5] == 5
+    assert struct.unpack("<5d", GOOD_H[40:80]) == (152.5, 1.0, 1.0, 60.0, 165.0)
+    assert wire.decode_heart(GOOD_H, 2) == HEART
+    assert wire.key_heart("s1") == "bht/s1/slave/heart_rate"
+
+
 def test_layout_matches_the_documented_offsets():
     """Independent of the encoder's Struct: read fields at the offsets of docs/protocol.md."""
     buf = wire.encode_master(master(), 513, EPOCH)
@@ -168,6 +181,11 @@ REJECTIONS = [
     ("version", lambda: wire.decode_operator(b"reset\n", "slave")),
     ("length", lambda: wire.decode_operator(b"fly", "console")),
     ("kind", lambda: wire.decode_operator(_patch(GOOD_OP, 5, "<B", 3), "console")),
+    ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 40, "<d", 401.0))),
+    ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 72, "<d", -1.0))),
+    ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 48, "<d", 0.5))),
+    ("length", lambda: wire.decode_heart(GOOD_H[:-1])),
+    ("mac", lambda: wire.decode_heart(GOOD_H, key=KEY)),
     ("station", lambda: wire.decode_operator(GOOD_OP, "console", station_id=2)),
     ("epoch", lambda: wire.decode_operator(_patch(GOOD_OP, 40, "<Q", 0), "console")),
     ("mac", lambda: wire.decode_operator(GOOD_OP, "console", key=KEY)),  # the sample key

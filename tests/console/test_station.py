@@ -87,5 +87,7 @@ def test_console_row_fields_hold_what_they_name():
             "state": int(OperatingState.ENGAGED),
             "link_ok": 1.0,
             "reflection": DT / c.safety.force_ramp_s,  # one step of the ramp from 0
+            "hr_est": float("nan"),  # no heart-rate message from the slave yet
+            "hr_band_warning": 0.0,
         },
     )

@@ -330,3 +330,27 @@ def test_a_replay_of_the_previous_console_after_a_restart_is_rejected():
     assert p.sl.counters.rejected["replay"] == 1
     assert p.sl.counters.accepted == before + 1  # only the genuine sample of the next tick
     assert p.slave_col("master_age")[k] == pytest.approx(DT)
+
+
+def test_the_slave_band_warning_reaches_the_console_and_is_printed_once():
+    """The slave's heart_rate message (kind 5, every 250 ticks, signed with its key): a warning
+    set on the slave's band monitor shows in the console's row one tick after the next send, and
+    the console prints one line naming the advised band (the slave's advised_design band); an
+    unsigned one is rejected."""
+    p = Pair(1.0)
+    notices: list[str] = []
+    p.cl.info = notices.append
+    p.run_to(0.3)
+    p.slave.band_state = p.slave.band_state._replace(warning=True, worst_bpm=150.0)
+    p.run_to(0.6)
+    warn = p.console.layout.get(p.cl.table[: p.cl.done], "hr_band_warning")[:, 0]
+    assert not warn[:501].any() and warn[501:].all()  # sent at tick 500, seen at 501
+    assert notices == [
+        "heart rate out of the band the impedances were designed for (no estimate now); advised: "
+        "bht tune --design --hr-min 60 --hr-max 160"
+    ]
+    assert p.slave.advised_design().heart_band.hr_max_bpm == 160.0
+    msg = wire.HeartRateMessage(1, p.t_wire(), 70.0, True, False, 0.0, 0.0)
+    p.tc.heart_in.put(wire.encode_heart(msg, S.ENGAGED, 2, p.sl.wire_epoch), p.t_wire())
+    p.run_to(0.6 + DT)
+    assert p.cl.counters.rejected["mac"] == 1

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from console.station import LAYOUT as CL
 from sim.lockstep import TRUTH_FIELDS, run
 from sim.metrics import heart_rate_metrics
 from sim.scenario import load_config
@@ -64,3 +65,14 @@ def test_closed_loop_table1_estimate() -> None:
     assert not SL.get(r.slave, "hr_valid")[t < first_contact, 0].any()
     truth = r.truth[:, TRUTH_FIELDS.index("heart_rate_bpm")]
     assert np.all(truth == 70.0)
+    # the console shows the slave's estimate (kind 5 on bht/<session>/slave/heart_rate, sent
+    # every 250 ticks, seen one tick later and held): console row i holds the slave's at the
+    # last multiple of 250 before i
+    shown = CL.get(r.console, "hr_est")[:, 0]
+    sent = np.where(
+        SL.get(r.slave, "hr_valid")[:, 0] > 0.5, SL.get(r.slave, "hr_est")[:, 0], np.nan
+    )
+    i = np.arange(1, len(shown))
+    k = 250 * ((i - 1) // 250)
+    np.testing.assert_array_equal(shown[i], sent[k])
+    assert np.isfinite(shown).sum() > 0.4 * len(shown)
