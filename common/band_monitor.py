@@ -25,7 +25,14 @@ from typing import NamedTuple
 from common.config import Bilateral, HeartBand
 from common.design import design
 
-__all__ = ["BandMonitor", "BandMonitorParams", "BandState", "advised_band", "advised_design"]
+__all__ = [
+    "BandMonitor",
+    "BandMonitorParams",
+    "BandState",
+    "advised_band",
+    "advised_design",
+    "scheduled",
+]
 
 
 @dataclass(frozen=True)
@@ -112,3 +119,28 @@ def advised_design(running: Bilateral, bpm: float, margin_bpm: float = 10.0) -> 
     k_s = float(running.slave.impedance.k[0])
     k_m = float(running.master.impedance.k[0])
     return design(band, k_s, k_m, scaling=running.scaling)
+
+
+def scheduled(running: Bilateral, bpm: float, margin_bpm: float = 10.0) -> Bilateral:
+    """The running config with its impedances re-designed for the advised band
+    (heart_band.schedule): advised_design's models, the running gains, scaling and flags."""
+    return redesigned(running, advised_band(running.heart_band, bpm, margin_bpm))
+
+
+def redesigned(running: Bilateral, band: HeartBand) -> Bilateral:
+    """The running config with both impedances designed for `band` (common.design.design with
+    the running stiffnesses and scaling); gains and the schedule flag kept."""
+    new = design(
+        band,
+        float(running.slave.impedance.k[0]),
+        float(running.master.impedance.k[0]),
+        scaling=running.scaling,
+    )
+    flag = {"schedule": running.heart_band.schedule}
+    return running.model_copy(
+        update={
+            "master": running.master.model_copy(update={"impedance": new.master.impedance}),
+            "slave": running.slave.model_copy(update={"impedance": new.slave.impedance}),
+            "heart_band": band.model_copy(update=flag),
+        }
+    )

@@ -138,6 +138,11 @@ class HeartBand(Frozen):
 
     hr_min_bpm: float = Field(default=60.0, gt=10.0, le=300.0)
     hr_max_bpm: float = Field(default=100.0, gt=10.0, le=300.0)
+    schedule: bool = Field(
+        default=False,
+        description="re-design the impedances online when the band monitor warns (both stations, "
+        "docs/heart.md, Scheduling); off: warn only",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> HeartBand:

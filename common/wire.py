@@ -43,9 +43,9 @@ MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
 SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
 STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
 OPERATOR = struct.Struct("<4sBBHB7xQdQQB7x16s")  # header + target epoch + command + tag
-HEART = struct.Struct("<4sBBHB7xQdQ5d16s")  # header + bpm, valid, warning, advised band + tag
+HEART = struct.Struct("<4sBBHB7xQdQ7d16s")  # header + bpm, valid, warning, 2 bands + tag
 assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
-assert OPERATOR.size == 72 and HEART.size == 96
+assert OPERATOR.size == 72 and HEART.size == 112
 _NO_TAG = bytes(auth.TAG_SIZE)
 
 _SEQ_MAX = 2**64 - 1
@@ -226,7 +226,8 @@ def key_heart(session: str) -> str:
 @dataclass(frozen=True)
 class HeartRateMessage:
     """The slave's heart-rate estimate (kind 5, docs/protocol.md): bpm is 0 without an estimate;
-    advised_* the band of the re-tuning the slave advises while warning (0, 0 otherwise)."""
+    advised_* the band of the re-tuning the slave advises while warning (0, 0 otherwise);
+    band_* the band the slave's running impedances were designed for."""
 
     seq: int
     t_send: float  # [s] sender's monotonic clock
@@ -235,6 +236,8 @@ class HeartRateMessage:
     warning: bool  # the mean rate is out of the band the impedances were designed for
     advised_min_bpm: float
     advised_max_bpm: float
+    band_min_bpm: float
+    band_max_bpm: float
 
 
 HEART_BPM_MAX = 400.0  # plausibility bound of every rate field [beats/min]
@@ -247,12 +250,12 @@ def encode_heart(
     epoch: int,
     key: auth.SenderKey | None = None,
 ) -> bytes:
-    """HeartRateMessage -> 96 bytes (kind 5)."""
+    """HeartRateMessage -> 112 bytes (kind 5)."""
     _check_out(msg.seq, msg.t_send, station_id, epoch)
     buf = HEART.pack(
         MAGIC, SCHEMA_VERSION, Kind.HEART, station_id, int(state), msg.seq, msg.t_send, epoch,
         msg.bpm, float(msg.valid), float(msg.warning), msg.advised_min_bpm, msg.advised_max_bpm,
-        _NO_TAG,
+        msg.band_min_bpm, msg.band_max_bpm, _NO_TAG,
     )  # fmt: skip
     return _signed(buf, key)
 
@@ -260,16 +263,18 @@ def encode_heart(
 def decode_heart(
     buf: bytes, station_id: int | None = None, key: auth.SenderKey | None = None
 ) -> HeartRateMessage:
-    """96 bytes -> HeartRateMessage; rates in [0, HEART_BPM_MAX], flags 0 or 1."""
+    """112 bytes -> HeartRateMessage; rates in [0, HEART_BPM_MAX], flags 0 or 1."""
     _, seq, t, p = _header(bytes(buf), HEART, Kind.HEART, station_id, key)
-    bpm, valid, warning, lo, hi = p
-    for name, x in (("bpm", bpm), ("advised_min_bpm", lo), ("advised_max_bpm", hi)):
+    bpm, valid, warning, lo, hi, b_lo, b_hi = p
+    rates = (("bpm", bpm), ("advised_min_bpm", lo), ("advised_max_bpm", hi),
+             ("band_min_bpm", b_lo), ("band_max_bpm", b_hi))  # fmt: skip
+    for name, x in rates:
         if not 0.0 <= x <= HEART_BPM_MAX:
             raise WireError("heart", f"{name} {x:.6g} must be in [0, {HEART_BPM_MAX:g}]")
     for name, x in (("valid", valid), ("warning", warning)):
         if x not in (0.0, 1.0):
             raise WireError("heart", f"{name} must be 0 or 1, got {x:.6g}")
-    return HeartRateMessage(seq, t, bpm, valid == 1.0, warning == 1.0, lo, hi)
+    return HeartRateMessage(seq, t, bpm, valid == 1.0, warning == 1.0, lo, hi, b_lo, b_hi)
 
 
 def key_alive(session: str, role: str) -> str:

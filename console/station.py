@@ -20,8 +20,9 @@ import math
 import numpy as np
 
 from common import dfr
+from common.band_monitor import redesigned
 from common.braic import Braic, BraicState
-from common.config import Bilateral, Impedance
+from common.config import Bilateral, HeartBand, Impedance
 from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
@@ -89,13 +90,8 @@ class ConsoleStation:
         self.home = np.asarray(
             home, dtype=float
         ).copy()  # (3,) world position of the handle at home
-        m = cfg.master.impedance
-        imp3 = Impedance(
-            m=(m.m[0], m.m[-1], plane_hold.m[0]),
-            c=(m.c[0], m.c[-1], plane_hold.c[0]),
-            k=(m.k[0], m.k[-1], plane_hold.k[0]),
-        )
-        self.impedance = MasterImpedance(imp3, cfg.scaling.k_f, 3, dt)
+        self.plane_hold = plane_hold
+        self.impedance = self._master_impedance(cfg)
         self.braic = Braic(dyn, cfg.master.gains, dt, "master")
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
@@ -107,6 +103,7 @@ class ConsoleStation:
         self.row = LAYOUT.row()
         self.reflection = 0.0  # ramps to 1 once the slave is heard
         self.heart: HeartRateMessage | None = None  # the slave's latest heart-rate message
+        self.reschedules = 0
         self._t_rx = -np.inf
         self._heard = False  # a slave sample has arrived at least once
         self.link_losses = 0
@@ -122,11 +119,32 @@ class ConsoleStation:
         """The last hand-presence reading (None: the master has no such sensor)."""
         return self._presence
 
+    def _master_impedance(self, cfg: Bilateral) -> MasterImpedance:
+        """Eq. (9) of `cfg` in x, y and the plane hold on z."""
+        m, p = cfg.master.impedance, self.plane_hold
+        imp3 = Impedance(
+            m=(m.m[0], m.m[-1], p.m[0]), c=(m.c[0], m.c[-1], p.c[0]), k=(m.k[0], m.k[-1], p.k[0])
+        )
+        return MasterImpedance(imp3, cfg.scaling.k_f, 3, self.dt)
+
     def peer_heart(self, msg: HeartRateMessage) -> bool:
-        """Take the slave's heart-rate message (runtime.loop); returns the warning it replaces."""
+        """Take the slave's heart-rate message (runtime.loop); returns the warning it replaces.
+        With heart_band.schedule, a slave running on another band re-designs Eq. (9) for it."""
         before = self.heart is not None and self.heart.warning
         self.heart = msg
+        band = self.cfg.heart_band
+        other = (msg.band_min_bpm, msg.band_max_bpm) != (band.hr_min_bpm, band.hr_max_bpm)
+        if band.schedule and other and 0.0 < msg.band_min_bpm <= msg.band_max_bpm:
+            new = HeartBand(hr_min_bpm=msg.band_min_bpm, hr_max_bpm=msg.band_max_bpm)
+            self.reschedule(redesigned(self.cfg, new))
         return before
+
+    def reschedule(self, cfg: Bilateral) -> None:
+        """Run Eq. (9) of `cfg` from now on: x_imp_m, its rate and the input history are kept,
+        so the reference stays continuous (bumpless)."""
+        self.cfg = cfg
+        self.impedance = self._master_impedance(cfg)
+        self.reschedules += 1
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""

@@ -34,6 +34,7 @@ from common.band_monitor import (
     BandState,
     advised_band,
     advised_design,
+    scheduled,
 )
 from common.braic import Braic, BraicState
 from common.config import Bilateral
@@ -128,6 +129,7 @@ class SlaveStation:
         self.hr_state: HeartRateState = self.heart_rate.initial_state()
         self.band_monitor = BandMonitor(BandMonitorParams(cfg.heart_band, dt))
         self.band_state: BandState = self.band_monitor.initial_state()
+        self.reschedules = 0
         self.trocar: TrocarIdentifier | None = None
         if cfg.trocar_compensation.enabled:
             self.trocar = TrocarIdentifier(cfg.trocar_compensation, dt)
@@ -143,6 +145,16 @@ class SlaveStation:
         b = self.band_state
         return advised_design(self.cfg, b.worst_bpm) if b.warning else None
 
+    def reschedule(self, cfg: Bilateral) -> None:
+        """Run Eq. (8) of `cfg` from now on (heart_band.schedule): the response e, e' and the input
+        history are kept, so the reference stays continuous (bumpless); the band monitor starts
+        over on the new band."""
+        self.cfg = cfg
+        self.impedance = ImpedanceModel(cfg.slave.impedance, self.k, self.dt)
+        self.band_monitor = BandMonitor(BandMonitorParams(cfg.heart_band, self.dt))
+        self.band_state = self.band_monitor.initial_state()
+        self.reschedules += 1
+
     def heart_message(self, seq: int, t_send: float) -> HeartRateMessage:
         """The heart-rate estimate and band warning for the console (kind 5; runtime.loop sends
         it every 250 ms); the advised band is the one advised_design() designs for."""
@@ -152,7 +164,10 @@ class SlaveStation:
             band = advised_band(self.cfg.heart_band, b.worst_bpm)
             lo, hi = band.hr_min_bpm, band.hr_max_bpm
         bpm = hr.bpm if hr.valid and math.isfinite(hr.bpm) else 0.0
-        return HeartRateMessage(seq, t_send, bpm, bpm > 0.0, b.warning, lo, hi)
+        band = self.cfg.heart_band
+        return HeartRateMessage(
+            seq, t_send, bpm, bpm > 0.0, b.warning, lo, hi, band.hr_min_bpm, band.hr_max_bpm
+        )
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
@@ -185,7 +200,10 @@ class SlaveStation:
         f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         hr = self.hr_state
+        warned = self.band_state.warning
         self.band_state = self.band_monitor.step(self.band_state, hr.bpm, hr.valid)
+        if self.cfg.heart_band.schedule and self.band_state.warning and not warned:
+            self.reschedule(scheduled(self.cfg, self.band_state.worst_bpm))
         self._supervise(t, fresh)
         target, v_t, a_t = self._reference(t)
         if self.mode == "braic":

@@ -62,15 +62,15 @@ def test_state_round_trip():
     assert (got.seq, got.t_send, got.state, got.role) == (5, 2.0, OperatingState.PAUSED, "slave")
 
 
-HEART = wire.HeartRateMessage(4, 3.0, 152.5, True, True, 60.0, 165.0)
+HEART = wire.HeartRateMessage(4, 3.0, 152.5, True, True, 60.0, 165.0, 60.0, 100.0)
 GOOD_H = wire.encode_heart(HEART, OperatingState.ENGAGED, 2, EPOCH)
 
 
 def test_heart_round_trip_and_documented_offsets():
-    """Kind 5 (docs/protocol.md): header, then bpm, valid, warning, advised band as float64 at
-    40, 48, 56, 64, 72, the tag at 80."""
-    assert len(GOOD_H) == 96 and GOOD_H[5] == 5
-    assert struct.unpack("<5d", GOOD_H[40:80]) == (152.5, 1.0, 1.0, 60.0, 165.0)
+    """Kind 5 (docs/protocol.md): header, then bpm, valid, warning, advised band, designed band
+    as float64 at 40, 48, ..., 88, the tag at 96."""
+    assert len(GOOD_H) == 112 and GOOD_H[5] == 5
+    assert struct.unpack("<7d", GOOD_H[40:96]) == (152.5, 1.0, 1.0, 60.0, 165.0, 60.0, 100.0)
     assert wire.decode_heart(GOOD_H, 2) == HEART
     assert wire.key_heart("s1") == "bht/s1/slave/heart_rate"
 
@@ -184,6 +184,7 @@ REJECTIONS = [
     ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 40, "<d", 401.0))),
     ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 72, "<d", -1.0))),
     ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 48, "<d", 0.5))),
+    ("heart", lambda: wire.decode_heart(_patch(GOOD_H, 88, "<d", 500.0))),
     ("length", lambda: wire.decode_heart(GOOD_H[:-1])),
     ("mac", lambda: wire.decode_heart(GOOD_H, key=KEY)),
     ("station", lambda: wire.decode_operator(GOOD_OP, "console", station_id=2)),

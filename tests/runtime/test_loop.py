@@ -350,7 +350,7 @@ def test_the_slave_band_warning_reaches_the_console_and_is_printed_once():
         "bht tune --design --hr-min 60 --hr-max 160"
     ]
     assert p.slave.advised_design().heart_band.hr_max_bpm == 160.0
-    msg = wire.HeartRateMessage(1, p.t_wire(), 70.0, True, False, 0.0, 0.0)
+    msg = wire.HeartRateMessage(1, p.t_wire(), 70.0, True, False, 0.0, 0.0, 60.0, 100.0)
     p.tc.heart_in.put(wire.encode_heart(msg, S.ENGAGED, 2, p.sl.wire_epoch), p.t_wire())
     p.run_to(0.6 + DT)
     assert p.cl.counters.rejected["mac"] == 1
