@@ -6,6 +6,7 @@ import pytest
 
 from sim.lockstep import run
 from sim.scenario import load_config
+from tests.sim.bounds import assert_bounds
 
 pytestmark = pytest.mark.slow
 SCENARIOS = ("hrv", "pvc", "af", "ramp")
@@ -20,10 +21,9 @@ def metrics():
 def test_bounds_hold_on_every_heart_scenario(metrics, name):
     """Tracking < 2 mm (both robots), contact loss in the hold <= 0.02, f_env peak <= 3 N,
     heartbeat attenuation at the hand >= 10 dB from the sensed and from the true forces."""
-    m = metrics[name]
-    assert m["tracking_error_master_max_mm"] < 2.0
-    assert m["tracking_error_slave_max_mm"] < 2.0
-    assert m["contact_loss_fraction"] <= 0.02
-    assert m["f_env_peak_n"] <= 3.0
-    assert m["hf_attenuation_db"] >= 10.0
-    assert m["hf_attenuation_true_db"] >= 10.0
+    assert_bounds(
+        metrics[name],
+        "contact_loss_fraction",
+        "f_env_peak_n",
+        ("hf_attenuation_db", "hf_attenuation_true_db"),
+    )

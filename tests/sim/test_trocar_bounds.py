@@ -6,6 +6,7 @@ forces: the wrist sensor's f_env holds the friction."""
 import pytest
 
 from sim.trocar_metrics import run_cases
+from tests.sim.bounds import assert_bounds
 
 pytestmark = pytest.mark.slow
 NONE, RAW, COMP = "no trocar", "trocar, uncompensated", "trocar, compensated"
@@ -34,11 +35,7 @@ def test_compensated_run_keeps_the_bounds_and_the_attenuation(reports):
     """Tracking < 2 mm, contact loss <= 0.02, tissue force <= 3 N, attenuation >= 10 dB; no
     chatter at the reversals: attenuation within 2 dB of the run without a trocar."""
     comp = reports[COMP]
-    assert comp["tracking_error_master_max_mm"] < 2.0
-    assert comp["tracking_error_slave_max_mm"] < 2.0
-    assert comp["contact_loss_true"] <= 0.02
-    assert comp["f_env_peak_true_n"] <= 3.0
-    assert comp["hf_attenuation_true_db"] >= 10.0
+    assert_bounds(comp, "contact_loss_true", "f_env_peak_true_n", ("hf_attenuation_true_db",))
     assert abs(comp["hf_attenuation_true_db"] - reports[NONE]["hf_attenuation_true_db"]) <= 2.0
 
 
