@@ -129,6 +129,11 @@ def test_two_sessions_exchange_samples_and_liveliness():
         c.publish_state(wire.encode_state(1, 1.0, wire.OperatingState.ENGAGED, 1, 7))
         assert _wait(lambda: s.state_in.received >= 1)
         assert wire.decode_state(s.state_in.take()[0], "console", 1).state == 2
+        heart = wire.HeartRateMessage(1, 2.0, 72.0, True, False, 0.0, 0.0, 60.0, 100.0)
+        s.publish_heart(wire.encode_heart(heart, wire.OperatingState.ENGAGED, 2, 7))
+        assert _wait(lambda: c.heart_in.received >= 1)  # on bht/<session>/slave/heart_rate
+        assert wire.decode_heart(c.heart_in.take()[0], 2) == heart
+        c.publish_heart(b"not sent")  # the console publishes none
         assert c.sent == 0 and s.sent == 3
         s.close()  # the slave leaves: the console's liveliness subscriber gets DELETE
         assert _wait(lambda: not c.watch.alive, 5.0)
