@@ -585,7 +585,8 @@ class Surgeon:
         self._base = [a + s * m for a, m in zip(self._anchor, self._move, strict=True)]
         self._base_vel = [(ds / cfg.approach_s) * m for m in self._move]
         t_probe, w = t_move + cfg.start_delay_s, 2.0 * math.pi / cfg.probe_period_s
-        if t_probe < cfg.probe_period_s * math.floor(cfg.start_delay_s / cfg.probe_period_s):
+        probing = t_probe < cfg.probe_period_s * math.floor(cfg.start_delay_s / cfg.probe_period_s)
+        if cfg.probe_amplitude_m != 0.0 and probing:
             amp = 0.5 * cfg.probe_amplitude_m
             x, xd = amp * (1.0 - math.cos(w * t_probe)), amp * w * math.sin(w * t_probe)
             self._base = [b + x * a for b, a in zip(self._base, self._axis, strict=True)]

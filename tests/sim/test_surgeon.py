@@ -458,3 +458,19 @@ def test_a_session_repeats_the_task_with_idle_and_a_clutched_reposition() -> Non
     i_c1 = run.phase.index("contact")
     i_c2 = i_app + run.phase[i_app:].index("contact")
     assert run.t[i_c2] - run.t[i_app] == pytest.approx(run.t[i_c1], abs=0.05)
+
+
+def test_probe_strokes_during_the_start_delay() -> None:
+    """probe_amplitude_m = A, period T: the intent along the axis is (A/2)(1 - cos(2 pi t / T))
+    (tremor off) for the whole periods inside the start delay (two here), then still at the start
+    until the approach move begins; A < 0 moves back first."""
+    A, T = -0.03, 3.0
+    cfg = SurgeonConfig(start_delay_s=7.0, probe_amplitude_m=A, probe_period_s=T, tremor_rms_m=0.0,
+                        contact_timeout_s=25.0)  # fmt: skip
+    s = Surgeon(cfg, np.random.default_rng(0), DT, np.zeros(3))
+    z = np.zeros(3)
+    for i in range(int(6.9 / DT)):
+        t = i * DT
+        s.step(t, z, z, z)
+        want = 0.5 * A * (1.0 - math.cos(2 * math.pi * t / T)) if t < 2 * T else 0.0
+        assert s.intent[0] == pytest.approx(want, abs=1e-12), t
