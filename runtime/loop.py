@@ -162,6 +162,8 @@ class StationLoop:
         self.done = 0  # ticks whose rows are written
         self.state_seq = 0
         self.heart_seq = 0
+        self._heart_out = getattr(station, "heart_message", None)  # the slave sends kind 5 ...
+        self._heart_in = getattr(station, "peer_heart", None)  # ... and the console takes it
         self.peer_losses = 0
         self.commands: list[str] = []
         self._peer_alive = False
@@ -202,7 +204,7 @@ class StationLoop:
                     self.state_seq, t_wire, out.state, self.station_id, self.wire_epoch, self.key
                 )
             )
-        heart = getattr(self.station, "heart_message", None)  # the slave's
+        heart = self._heart_out
         if heart is not None and k % HEART_PERIOD_TICKS == 0:
             self.heart_seq += 1
             msg = heart(self.heart_seq, now + self.wire_offset_s)
@@ -292,9 +294,11 @@ class StationLoop:
     def _receive_heart(self) -> None:
         """The slave's heart-rate message -> the console (``peer_heart``); a change of the band
         warning is reported on the console's terminal (info)."""
+        take = self._heart_in
+        if take is None:
+            return
         got = self.tp.heart_in.take()
-        take = getattr(self.station, "peer_heart", None)
-        if got is None or take is None:
+        if got is None:
             return
         try:
             msg = wire.decode_heart(got[0], self.peer_id, self.peer_key)
