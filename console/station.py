@@ -20,8 +20,9 @@ import math
 import numpy as np
 
 from common import dfr, jit
+from common.band_monitor import redesigned
 from common.braic import Braic, BraicState
-from common.config import Bilateral, Impedance
+from common.config import Bilateral, HeartBand, Impedance
 from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
@@ -38,6 +39,7 @@ from common.safety import (
 )
 from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
+from common.wire import HeartRateMessage
 
 S = OperatingState
 
@@ -67,6 +69,8 @@ LAYOUT = Layout(
         ("state", 1),  # OperatingState
         ("link_ok", 1),  # 1 while slave samples are fresh
         ("reflection", 1),  # ramp factor on k_f f_env in [0, 1]
+        ("hr_est", 1),  # the slave's heart-rate estimate (kind 5 message) [beats/min], NaN: none
+        ("hr_band_warning", 1),  # 1 while the slave warns the rate is out of the designed band
     ]
 )
 
@@ -96,13 +100,8 @@ class ConsoleStation:
         self.home = np.asarray(
             home, dtype=float
         ).copy()  # (3,) world position of the handle at home
-        m = cfg.master.impedance
-        imp3 = Impedance(
-            m=(m.m[0], m.m[-1], plane_hold.m[0]),
-            c=(m.c[0], m.c[-1], plane_hold.c[0]),
-            k=(m.k[0], m.k[-1], plane_hold.k[0]),
-        )
-        self.impedance = MasterImpedance(imp3, cfg.scaling.k_f, 3, dt)
+        self.plane_hold = plane_hold
+        self.impedance = self._master_impedance(cfg)
         self.braic = Braic(dyn, cfg.master.gains, dt, "master")
         # the safety checks of the BRAIC path: compiled with it (common.jit), else the reference
         fast = self.braic.compiled and mode == "braic"
@@ -125,6 +124,8 @@ class ConsoleStation:
         self.state = S.ENGAGED
         self.row = LAYOUT.row()
         self.reflection = 0.0  # ramps to 1 once the slave is heard
+        self.heart: HeartRateMessage | None = None  # the slave's latest heart-rate message
+        self.reschedules = 0
         self._t_rx = -np.inf
         self._heard = False  # a slave sample has arrived at least once
         self.link_losses = 0
@@ -139,6 +140,33 @@ class ConsoleStation:
     def presence(self) -> bool | None:
         """The last hand-presence reading (None: the master has no such sensor)."""
         return self._presence
+
+    def _master_impedance(self, cfg: Bilateral) -> MasterImpedance:
+        """Eq. (9) of `cfg` in x, y and the plane hold on z."""
+        m, p = cfg.master.impedance, self.plane_hold
+        imp3 = Impedance(
+            m=(m.m[0], m.m[-1], p.m[0]), c=(m.c[0], m.c[-1], p.c[0]), k=(m.k[0], m.k[-1], p.k[0])
+        )
+        return MasterImpedance(imp3, cfg.scaling.k_f, 3, self.dt)
+
+    def peer_heart(self, msg: HeartRateMessage) -> bool:
+        """Take the slave's heart-rate message (runtime.loop); returns the warning it replaces.
+        With heart_band.schedule, a slave running on another band re-designs Eq. (9) for it."""
+        before = self.heart is not None and self.heart.warning
+        self.heart = msg
+        band = self.cfg.heart_band
+        other = (msg.band_min_bpm, msg.band_max_bpm) != (band.hr_min_bpm, band.hr_max_bpm)
+        if band.schedule and other and 0.0 < msg.band_min_bpm <= msg.band_max_bpm:
+            new = HeartBand(hr_min_bpm=msg.band_min_bpm, hr_max_bpm=msg.band_max_bpm)
+            self.reschedule(redesigned(self.cfg, new))
+        return before
+
+    def reschedule(self, cfg: Bilateral) -> None:
+        """Run Eq. (9) of `cfg` from now on: x_imp_m, its rate and the input history are kept,
+        so the reference stays continuous (bumpless)."""
+        self.cfg = cfg
+        self.impedance = self._master_impedance(cfg)
+        self.reschedules += 1
 
     def peer_lost(self) -> None:
         """The transport saw the peer's liveliness token go (crash, kill): stale at once."""
@@ -269,10 +297,14 @@ class ConsoleStation:
         # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
         x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        h = self.heart
         if self._fast_row:
             _row_kernel(self.row, t, x, xd, self.imp_out.x, f_sur, self.f_env, kf_f, eps,
                         self.ctrl_state.mu_hat, tau, self._latency, age, float(int(self.state)),
                         float(fresh), self.reflection)  # fmt: skip
+            # the last two fields, hr_est and hr_band_warning, as in the list below
+            self.row[-2] = h.bpm if h is not None and h.valid else np.nan
+            self.row[-1] = float(h is not None and h.warning)
             return
         self.row[:] = [
             t,
@@ -290,6 +322,8 @@ class ConsoleStation:
             int(self.state),
             float(fresh),
             self.reflection,
+            h.bpm if h is not None and h.valid else np.nan,
+            float(h is not None and h.warning),
         ]
 
 
