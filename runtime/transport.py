@@ -12,9 +12,13 @@ dropped and counted.
 
 from __future__ import annotations
 
+import heapq
+import math
 import time
 from collections import deque
 from typing import Any, Protocol
+
+from common.linkmodel import LinkModel
 
 
 class Mailbox:
@@ -120,43 +124,69 @@ class InProcessTransport:
     control periods later (at least one: a sample published at tick i is first seen at tick
     i + 1, as over a real link). `deliver(tick, t_recv)` moves what is due into the mailboxes.
 
+    With a `link` (common.linkmodel.LinkModel, this end's outgoing direction) each message draws
+    its own delay and may be lost: a message published at tick i with delay d arrives at tick
+    i + max(1, ceil(d / dt)); messages arrive in the order of their arrival times, so jitter
+    larger than the period reorders them (the newest to arrive in a tick is the one the mailbox
+    keeps, as with a real subscriber). `delay_ticks` is then unused.
+
     `cut` (a flag the caller may set) drops everything this end publishes while it is True, and
     `peer_alive` can be set to stand for the peer's liveliness token; both are for fault injection.
     """
 
-    def __init__(self, role: str, peer: str, delay_ticks: int = 1) -> None:
+    def __init__(
+        self, role: str, peer: str, delay_ticks: int = 1, link: LinkModel | None = None,
+        dt: float = 0.001,
+    ) -> None:  # fmt: skip
         self.role, self.peer = role, peer
         self.delay = max(1, int(delay_ticks))
+        self.link, self.dt = link, dt
         self.sample_in, self.state_in, self.operator_in = Mailbox(), Mailbox(), CommandQueue()
         self.sent = 0
+        self.lost = 0  # messages the link model dropped
         self.cut = False
         self.peer_alive = True
         self.other: InProcessTransport | None = None
         self._tick = 0
-        self._samples: deque[tuple[int, bytes]] = deque()
-        self._states: deque[tuple[int, bytes]] = deque()
+        self._n = 0  # messages queued (heap tie-break: arrival order within one instant)
+        self._samples: list[tuple[int, float, int, bytes]] = []  # heaps (tick, t_arr, n, msg)
+        self._states: list[tuple[int, float, int, bytes]] = []
 
     @classmethod
     def pair(
-        cls, a: str, b: str, delay_ticks: int = 1
-    ) -> tuple[InProcessTransport, InProcessTransport]:
-        """Two connected ends, for roles `a` and `b`."""
-        ta, tb = cls(a, b, delay_ticks), cls(b, a, delay_ticks)
+        cls, a: str, b: str, delay_ticks: int = 1,
+        links: tuple[LinkModel, LinkModel] | None = None, dt: float = 0.001,
+    ) -> tuple[InProcessTransport, InProcessTransport]:  # fmt: skip
+        """Two connected ends, for roles `a` and `b`; links: the a -> b and b -> a models."""
+        la, lb = links if links is not None else (None, None)
+        ta, tb = cls(a, b, delay_ticks, la, dt), cls(b, a, delay_ticks, lb, dt)
         ta.other, tb.other = tb, ta
         return ta, tb
 
     def publish(self, payload: bytes) -> None:
         self.sent += 1
         if not self.cut and self.other is not None:
-            self.other._samples.append((self._tick + self.delay, payload))
+            self._send(self.other._samples, payload)
 
     def publish_state(self, payload: bytes) -> None:
         if not self.cut and self.other is not None:
-            self.other._states.append((self._tick + self.delay, payload))
+            self._send(self.other._states, payload)
+
+    def _send(self, heap: list[tuple[int, float, int, bytes]], payload: bytes) -> None:
+        self._n += 1
+        if self.link is None:
+            heapq.heappush(heap, (self._tick + self.delay, self._tick * self.dt, self._n, payload))
+            return
+        d = self.link.transit()
+        if d is None:
+            self.lost += 1
+            return
+        ticks = max(1, math.ceil(d / self.dt - 1e-9))  # first tick at or after the arrival
+        heapq.heappush(heap, (self._tick + ticks, self._tick * self.dt + d, self._n, payload))
 
     def deliver(self, tick: int, t_recv: float) -> None:
         """Start tick `tick` at this end: what is due by now arrives, stamped `t_recv`."""
         self._tick = tick
-        for queue, box in ((self._samples, self.sample_in), (self._states, self.state_in)):
-            while queue and queue[0][0] <= tick:
-                box.put(queue.popleft()[1], t_recv)
+        for heap, box in ((self._samples, self.sample_in), (self._states, self.state_in)):
+            while heap and heap[0][0] <= tick:
+                box.put(heapq.heappop(heap)[3], t_recv)

@@ -12,6 +12,7 @@ result).
 
 from __future__ import annotations
 
+import math
 import secrets
 import time
 from collections.abc import Callable
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from common import auth, wire
+from common import auth, linkmodel, wire
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import InProcessTransport
@@ -90,6 +91,20 @@ class RunResult:
         )
 
 
+def link_pair(cfg: ExperimentConfig) -> tuple[InProcessTransport, InProcessTransport]:
+    """The in-process link of `cfg.link` (common.linkmodel): a constant delay of whole periods,
+    or, with jitter or loss, a model per direction seeded from cfg.seed."""
+    p = cfg.link.params()
+    if not p.impaired:
+        return InProcessTransport.pair("console", "slave", delay_ticks(cfg))
+    return InProcessTransport.pair("console", "slave", links=linkmodel.pair(p, cfg.seed), dt=cfg.dt)
+
+
+def delay_ticks(cfg: ExperimentConfig) -> int:
+    """link.delay_ms in whole control periods (at least one)."""
+    return max(1, math.ceil(cfg.link.delay_ms * 1e-3 / cfg.dt - 1e-9))
+
+
 def run(
     cfg: ExperimentConfig,
     progress: Callable[[int, int], None] | None = None,
@@ -105,8 +120,7 @@ def run(
     console, mdev = build_console(cfg)
     slave, sdev = build_slave(cfg)
     n = int(round(cfg.duration_s / cfg.dt))
-    delay = int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt))
-    to_c, to_s = InProcessTransport.pair("console", "slave", delay)
+    to_c, to_s = link_pair(cfg)
     keys = ephemeral_keys()
     op_key = keys[wire.operator_role("console")]
     cl = StationLoop(CONSOLE, console, mdev, to_c, n, wire_offset_s=WIRE_OFFSET_S,

@@ -31,10 +31,11 @@ from collections.abc import Callable
 import numpy as np
 
 from common import wire
+from common.errors import ConfigError
 from console.role import CONSOLE
 from runtime.loop import StationLoop
 from runtime.transport import CommandQueue, Mailbox
-from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult, ephemeral_keys
+from sim.lockstep import TRUTH_FIELDS, WIRE_OFFSET_S, RunResult, delay_ticks, ephemeral_keys
 from sim.scenario import ExperimentConfig, build_console, build_slave
 from slave_station.role import SLAVE
 from slave_station.station import LAYOUT as SLAVE_LAYOUT
@@ -153,7 +154,10 @@ def run_parallel(
     if not available():
         raise RuntimeError("two-process lockstep needs x86-64, two cores and fork")
     n = int(round(cfg.duration_s / cfg.dt))
-    d = max(1, int(round(cfg.teleop.link_delay_ms * 1e-3 / cfg.dt)))
+    if cfg.link.params().impaired:
+        raise ConfigError("--parallel carries only link.delay_ms: run link.jitter_ms / link.loss "
+                          "in one process (without --parallel)")  # fmt: skip
+    d = delay_ticks(cfg)
     sh = _Shared(n, 2 * d + 2)  # a slot is rewritten only after its reader took it (skew <= d)
     keys = ephemeral_keys()  # before the fork: both sides hold them
     ctx = mp.get_context("fork")

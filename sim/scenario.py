@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from common.config import (
     PRESETS,
@@ -28,6 +28,7 @@ from common.config import (
 )
 from common.dynamics import RobotDynamics
 from common.errors import ConfigError
+from common.linkmodel import LinkParams
 from common.safety import SafetyConfig
 from console.station import MASTER_SAFETY, PLANE_HOLD, ConsoleStation
 from sim.heart import HeartConfig, HeartMotion
@@ -75,7 +76,26 @@ class SlaveSide(Side):
 
 class Teleop(Frozen):
     mode: Literal["braic", "dfr"] = "braic"
-    link_delay_ms: int = Field(default=0, ge=0, le=1000, description="one-way in-process delay")
+    passivity: Literal["none", "tdpa"] = Field(
+        default="none", description="passivity layer over the link (common.passivity)"
+    )
+
+
+class Link(Frozen):
+    """The link between the stations (common.linkmodel), the same figures in lockstep and live."""
+
+    delay_ms: float = Field(default=0.0, ge=0.0, le=1000.0, description="one-way delay [ms]")
+    jitter_ms: float = Field(default=0.0, ge=0.0, le=1000.0, description="uniform +- [ms]")
+    loss: float = Field(default=0.0, ge=0.0, lt=1.0, description="loss probability")
+    burst_len: float = Field(default=0.0, ge=0.0, le=1000.0, description="0: independent")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Link:
+        self.params()  # raises ValueError naming the figures
+        return self
+
+    def params(self) -> LinkParams:
+        return LinkParams(self.delay_ms, self.jitter_ms, self.loss, self.burst_len)
 
 
 class ExperimentConfig(Frozen):
@@ -96,6 +116,7 @@ class ExperimentConfig(Frozen):
     scaling: Scaling = Scaling()
     heart_band: HeartBand = HeartBand()
     teleop: Teleop = Teleop()
+    link: Link = Link()
     plant: PlantProfile = PlantProfile()
 
     def bilateral(self) -> Bilateral:
@@ -235,6 +256,7 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     path = [p for p in key.strip().split(".") if p]
     if not path:
         raise ConfigError(f"--set {item!r}: empty key")
+    _moved(".".join(path))
     bad_model, keys = _valid_keys(ExperimentConfig, path)
     if bad_model is not None:
         raise ConfigError(f"unknown key {key.strip()!r}; valid keys here: {', '.join(keys)}")
@@ -245,8 +267,17 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     return path, value
 
 
+MOVED_KEYS = {"teleop.link_delay_ms": "link.delay_ms"}  # old key -> the key that replaced it
+
+
+def _moved(key: str) -> None:
+    if key in MOVED_KEYS:
+        raise ConfigError(f"{key} is now {MOVED_KEYS[key]} (the link model's one-way delay [ms])")
+
+
 def _check_keys(data: dict, model: type[BaseModel], prefix: str = "") -> None:
     for k, v in data.items():
+        _moved(prefix + k)
         if k not in model.model_fields:
             raise ConfigError(
                 f"unknown key {prefix + k!r}; valid keys here: {', '.join(sorted(model.model_fields))}"

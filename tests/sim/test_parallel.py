@@ -15,7 +15,7 @@ from sim.scenario import load_config
 pytestmark = pytest.mark.skipif(not parallel.available(), reason="needs x86-64, 2 cores, fork")
 
 
-@pytest.mark.parametrize("extra", [[], ["teleop.link_delay_ms=5"]])
+@pytest.mark.parametrize("extra", [[], ["link.delay_ms=5"]])
 def test_tables_are_bit_identical_to_the_one_process_runner(extra):
     cfg = load_config("table1", ["duration_s=2.5", *extra])
     a, b = lockstep.run(cfg), parallel.run_parallel(cfg)

@@ -23,9 +23,10 @@ loss (pass `impaired=("console", "router-console", ...)` to impair other ends). 
   when the kernel has sch_netem.
 - `nfqueue`: for kernels built without netem (this machine's). An iptables rule in the
   station's namespace queues every packet leaving c0/s0 to NFQUEUE; `python tests/tools/netns.py
-  emulate` (a small stdlib-only process in that namespace, speaking nfnetlink_queue directly)
-  holds each packet for a delay drawn like netem's (uniform in delay ± jitter, packets may
-  reorder as in netem's time-sorted queue) and drops it with probability loss_pct, by verdict.
+  emulate` (a small process in that namespace, speaking nfnetlink_queue directly, with no
+  dependency beyond common.linkmodel) holds each packet for the delay the lockstep link's model
+  draws (uniform in delay ± jitter, packets may reorder as in netem's time-sorted queue) and
+  drops it as that model's loss process says (independent or bursty), by verdict.
   It counts packets, drops and the hold times it achieved.
 
 `cut(link)` sets both veth ends of a link down (`ip link set ... down`), `restore(link)` sets them
@@ -46,7 +47,6 @@ import contextlib
 import heapq
 import json
 import os
-import random
 import re
 import select
 import shutil
@@ -59,6 +59,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from common.linkmodel import LinkModel, LinkParams
 
 SUBNET = "10.77"
 ADDR = {
@@ -85,25 +87,24 @@ class NetnsError(RuntimeError):
 
 @dataclass(frozen=True)
 class Impairment:
-    """One-way delay (uniform in delay ± jitter), independent random loss, like netem's."""
+    """One-way delay (uniform in delay ± jitter) and loss (independent, or Gilbert-Elliott bursts
+    of mean burst_len packets): common.linkmodel's figures, as the lockstep link applies them."""
 
     delay_ms: float = 5.0
     jitter_ms: float = 1.0
     loss_pct: float = 1.0
+    burst_len: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.delay_ms >= 0 and 0 <= self.jitter_ms <= self.delay_ms):
-            raise ValueError(f"need 0 <= jitter_ms <= delay_ms, got {self}")
         if not 0 <= self.loss_pct <= 100:
             raise ValueError(f"loss_pct must be in [0, 100], got {self.loss_pct}")
+        self.params()  # the link model's checks
+
+    def params(self) -> LinkParams:
+        return LinkParams(self.delay_ms, self.jitter_ms, self.loss_pct / 100.0, self.burst_len)
 
     def netem_args(self) -> list[str]:
-        a = ["delay", f"{self.delay_ms:g}ms"]
-        if self.jitter_ms > 0:
-            a.append(f"{self.jitter_ms:g}ms")
-        if self.loss_pct > 0:
-            a += ["loss", f"{self.loss_pct:g}%"]
-        return a
+        return self.params().netem_args()
 
 
 def _which(*names: str) -> dict[str, str | None]:
@@ -371,7 +372,8 @@ class TwoHosts:
             stats.unlink(missing_ok=True)
             cmd = [sys.executable, str(Path(__file__).resolve()), "emulate", "--queue",
                    str(queue), "--delay-ms", str(imp.delay_ms), "--jitter-ms",
-                   str(imp.jitter_ms), "--loss-pct", str(imp.loss_pct), "--seed",
+                   str(imp.jitter_ms), "--loss-pct", str(imp.loss_pct), "--burst-len",
+                   str(imp.burst_len), "--seed",
                    str(self.seed + k), "--stats", str(stats), "--rt-priority",
                    str(self.emulator_rt_priority)]  # fmt: skip
             proc = subprocess.Popen(
@@ -563,7 +565,8 @@ class NfQueue:
 def emulate(
     queue: int, imp: Impairment, seed: int, stats_path: Path | None, rt_priority: int = 0
 ) -> int:
-    """Hold each queued packet for U(delay ± jitter), drop with probability loss; until SIGTERM.
+    """Hold or drop each queued packet as common.linkmodel.LinkModel says (the lockstep link's
+    model: U(delay ± jitter), independent or bursty loss), until SIGTERM.
 
     rt_priority > 0: run under SCHED_FIFO at that priority (best effort). On one machine the
     emulated wire shares the CPUs with the stations, whose control threads are SCHED_FIFO 10:
@@ -573,7 +576,7 @@ def emulate(
     if rt_priority > 0:
         with contextlib.suppress(AttributeError, PermissionError, OSError):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-    rng = random.Random(seed)
+    link = LinkModel(imp.params(), seed)
     q = NfQueue(queue)
     stop: list[int] = []
     dump_now: list[int] = []
@@ -583,8 +586,6 @@ def emulate(
     heap: list[tuple[float, int, float]] = []  # (release time, packet id, arrival time)
     holds: list[float] = []
     counts = {"packets": 0, "dropped": 0, "accepted": 0}
-    lo, hi = (imp.delay_ms - imp.jitter_ms) * 1e-3, (imp.delay_ms + imp.jitter_ms) * 1e-3
-    p_loss = imp.loss_pct / 100.0
     next_dump = time.monotonic() + 1.0
     print("ready", flush=True)
 
@@ -615,11 +616,12 @@ def emulate(
             if ready:
                 for pid in q.packets():
                     counts["packets"] += 1
-                    if p_loss > 0 and rng.random() < p_loss:
+                    d = link.transit()
+                    if d is None:
                         q.verdict(pid, NF_DROP)
                         counts["dropped"] += 1
                     else:
-                        heapq.heappush(heap, (now + rng.uniform(lo, hi), pid, now))
+                        heapq.heappush(heap, (now + d, pid, now))
             now = time.monotonic()
             while heap and heap[0][0] <= now:
                 _, pid, t_in = heapq.heappop(heap)
@@ -648,6 +650,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     e.add_argument("--delay-ms", type=float, default=5.0)
     e.add_argument("--jitter-ms", type=float, default=1.0)
     e.add_argument("--loss-pct", type=float, default=1.0)
+    e.add_argument("--burst-len", type=float, default=0.0, help="0: independent loss")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--stats", type=Path, default=None)
     e.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (0: off)")
@@ -655,7 +658,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub.add_parser("cleanup", help="delete namespaces left by dead processes")
     a = p.parse_args(argv)
     if a.cmd == "emulate":
-        imp = Impairment(a.delay_ms, a.jitter_ms, a.loss_pct)
+        imp = Impairment(a.delay_ms, a.jitter_ms, a.loss_pct, a.burst_len)
         return emulate(a.queue, imp, a.seed, a.stats, a.rt_priority)
     if a.cmd == "cleanup":
         print("\n".join(cleanup_stale()) or "nothing to clean")
