@@ -52,6 +52,12 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
             "run a paper experiment in lockstep simulation",
             experiment.add_arguments,
         )
+        from bht import sweep
+
+        table["sweep"] = (
+            "run a grid of overrides and seeds on parallel processes into one table",
+            sweep.add_arguments,
+        )
     except ImportError:  # pragma: no cover - during bring-up of the simulation package
         pass
     return table

@@ -34,6 +34,7 @@ class MasterSample(NamedTuple):
     x: np.ndarray  # (3,) master handle position re home [m]
     v: np.ndarray  # (3,) [m/s]
     a: np.ndarray  # (3,) acceleration estimate [m/s^2]
+    e_in: float = 0.0  # energy into the link at the master port [J] (common.passivity; 0: off)
 
 
 class SlaveSample(NamedTuple):
@@ -43,3 +44,4 @@ class SlaveSample(NamedTuple):
     f_env: np.ndarray  # (3,) force the slave applies to the tissue, world frame [N]
     x: np.ndarray  # (3,) slave tip position, world frame [m]
     v: np.ndarray  # (3,) [m/s]
+    e_in: float = 0.0  # energy into the link at the slave port [J] (common.passivity; 0: off)

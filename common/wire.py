@@ -32,17 +32,17 @@ from common.errors import BhtError
 from common.messages import MasterSample, OperatingState, SlaveSample
 
 MAGIC = b"BHTW"
-SCHEMA_VERSION = 2  # 2: the per-run epoch in the header (1 had none, 32-byte header)
+SCHEMA_VERSION = 3  # 3: the passivity energy E_in in kinds 1, 2; 2: the per-run epoch (1 had none)
 ROLES = ("console", "slave")
 
 # Header: magic 4s | version u8 | kind u8 | station_id u16 | state u8 | reserved 7x | seq u64
 # | t_send f64 | epoch u64; every message ends with the 16-byte tag
 HEADER = struct.Struct("<4sBBHB7xQdQ")
-MASTER = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + x(3) v(3) a(3) + tag
-SLAVE = struct.Struct("<4sBBHB7xQdQ9d16s")  # header + f_env(3) x(3) v(3) + tag
+MASTER = struct.Struct("<4sBBHB7xQdQ10d16s")  # header + x(3) v(3) a(3) E_in + tag
+SLAVE = struct.Struct("<4sBBHB7xQdQ10d16s")  # header + f_env(3) x(3) v(3) E_in + tag
 STATE = struct.Struct("<4sBBHB7xQdQ16s")  # header + tag
 OPERATOR = struct.Struct("<4sBBHB7xQdQQB7x16s")  # header + target epoch + command + tag
-assert HEADER.size == 40 and MASTER.size == SLAVE.size == 128 and STATE.size == 56
+assert HEADER.size == 40 and MASTER.size == SLAVE.size == 136 and STATE.size == 56
 assert OPERATOR.size == 72
 _NO_TAG = bytes(auth.TAG_SIZE)
 
@@ -65,7 +65,8 @@ class WireError(BhtError, ValueError):
 
     REASONS = (
         "length", "magic", "version", "kind", "station", "state", "seq", "time", "nonfinite",
-        "epoch", "mac", "position", "velocity", "acceleration", "force", "replay", "new_epoch",
+        "epoch", "mac", "position", "velocity", "acceleration", "force", "energy", "replay",
+        "new_epoch",
         "duplicate", "out_of_order", "seq_jump", "clock", "stale", "key", "operator", "overflow",
     )  # fmt: skip
 
@@ -242,12 +243,13 @@ def _check_out(seq: int, t_send: float, station_id: int, epoch: int) -> None:
 def encode_master(
     sample: MasterSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
 ) -> bytes:
-    """MasterSample -> 128 bytes (kind 1); `epoch` is the sender's per-run epoch, `key` its
+    """MasterSample -> 136 bytes (kind 1); `epoch` is the sender's per-run epoch, `key` its
     sender key (common.auth.SenderKey; None: an all-zero tag)."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
     buf = MASTER.pack(
         MAGIC, SCHEMA_VERSION, Kind.MASTER, station_id, int(sample.state), sample.seq,
-        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a), _NO_TAG,
+        sample.t_send, epoch, *_vec3(sample.x), *_vec3(sample.v), *_vec3(sample.a),
+        float(sample.e_in), _NO_TAG,
     )  # fmt: skip
     return _signed(buf, key)
 
@@ -255,11 +257,12 @@ def encode_master(
 def encode_slave(
     sample: SlaveSample, station_id: int, epoch: int, key: auth.SenderKey | None = None
 ) -> bytes:
-    """SlaveSample -> 128 bytes (kind 2); `epoch` and `key` as for encode_master."""
+    """SlaveSample -> 136 bytes (kind 2); `epoch` and `key` as for encode_master."""
     _check_out(sample.seq, sample.t_send, station_id, epoch)
     buf = SLAVE.pack(
         MAGIC, SCHEMA_VERSION, Kind.SLAVE, station_id, int(sample.state), sample.seq,
-        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v), _NO_TAG,
+        sample.t_send, epoch, *_vec3(sample.f_env), *_vec3(sample.x), *_vec3(sample.v),
+        float(sample.e_in), _NO_TAG,
     )  # fmt: skip
     return _signed(buf, key)
 
@@ -353,6 +356,11 @@ def _version(version: int) -> WireError:
             f"schema version 1 (no per-run epoch) is no longer accepted; this receiver implements "
             f"version {SCHEMA_VERSION}: upgrade the sender"
         )
+    elif version == 2:
+        detail = (
+            f"schema version 2 (samples without the passivity energy E_in) is no longer accepted; "
+            f"this receiver implements version {SCHEMA_VERSION}: upgrade the sender"
+        )
     else:
         detail = f"schema version must be {SCHEMA_VERSION}, got {version}"
     return WireError("version", detail)
@@ -365,19 +373,28 @@ def _bounded(values: tuple, limit: float, reason: str) -> np.ndarray:
     return np.array(values)
 
 
+def _energy(e: float) -> float:
+    if not 0.0 <= e <= ENERGY_MAX_J:
+        raise WireError("energy", f"E_in {e:.6g} J must be in [0, {ENERGY_MAX_J:g}]")
+    return e
+
+
+ENERGY_MAX_J = 1e6  # [J] an E_in beyond this is a forgery or a corrupt message
+
+
 def decode_master(
     buf: bytes,
     station_id: int | None = None,
     bounds: Bounds = DEFAULT_BOUNDS,
     key: auth.SenderKey | None = None,
 ) -> MasterSample:
-    """128 bytes -> MasterSample; `station_id`, if given, is the only sender accepted; `key`, if
+    """136 bytes -> MasterSample; `station_id`, if given, is the only sender accepted; `key`, if
     given, the sender's key the tag must verify under (else the tag is not checked)."""
     state, seq, t, p = _header(buf, MASTER, Kind.MASTER, station_id, key)
     x = _bounded(p[0:3], bounds.position_m, "position")
     v = _bounded(p[3:6], bounds.velocity_m_s, "velocity")
     a = _bounded(p[6:9], bounds.acceleration_m_s2, "acceleration")
-    return MasterSample(seq, t, state, x, v, a)
+    return MasterSample(seq, t, state, x, v, a, _energy(p[9]))
 
 
 def decode_slave(
@@ -386,12 +403,12 @@ def decode_slave(
     bounds: Bounds = DEFAULT_BOUNDS,
     key: auth.SenderKey | None = None,
 ) -> SlaveSample:
-    """128 bytes -> SlaveSample; `station_id` and `key` as for decode_master."""
+    """136 bytes -> SlaveSample; `station_id` and `key` as for decode_master."""
     state, seq, t, p = _header(buf, SLAVE, Kind.SLAVE, station_id, key)
     f = _bounded(p[0:3], bounds.force_n, "force")
     x = _bounded(p[3:6], bounds.position_m, "position")
     v = _bounded(p[6:9], bounds.velocity_m_s, "velocity")
-    return SlaveSample(seq, t, state, f, x, v)
+    return SlaveSample(seq, t, state, f, x, v, _energy(p[9]))
 
 
 def decode_state(

@@ -26,6 +26,7 @@ from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
+from common.passivity import PortState, port_step
 from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
 from common.telemetry import Layout
 
@@ -57,8 +58,14 @@ LAYOUT = Layout(
         ("state", 1),  # OperatingState
         ("link_ok", 1),  # 1 while slave samples are fresh
         ("reflection", 1),  # ramp factor on k_f f_env in [0, 1]
+        ("tdpa_e_in", 1),  # energy into the link at the master port (common.passivity) [J]
+        ("tdpa_e_out", 1),  # energy out of the link at the master port, after the controller [J]
+        ("tdpa_w", 1),  # passivity observer W_m = E_in^S (received) - E_out^M [J]
+        ("tdpa_diss", 1),  # energy the master's passivity controller dissipated [J]
+        ("tdpa_alpha", 1),  # its damping alpha this tick [N s/m] (master frame)
     ]
 )
+TDPA_AXES = 2  # the link carries the x-y task (the slave's plane); z is the console's own hold
 
 
 class ConsoleStation:
@@ -76,9 +83,17 @@ class ConsoleStation:
         mode: str = "braic",
         plane_hold: Impedance = PLANE_HOLD,
         safety: SafetyConfig | None = None,
+        passivity: str = "none",
     ) -> None:
+        """passivity: "tdpa" puts common.passivity's master port on the reflected force."""
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
+        if passivity not in ("none", "tdpa"):
+            raise ValueError(f"passivity must be 'none' or 'tdpa', got {passivity!r}")
+        self.tdpa = passivity == "tdpa"
+        self.port = PortState()
+        self.alpha = 0.0
+        self._e_peer: float | None = None
         if dyn.k != 3:
             raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
@@ -152,6 +167,7 @@ class ConsoleStation:
             self._last_slave, self._t_rx, self._heard = slave, t, True
             self._latency = t - slave.t_send
             self.f_env = slave.f_env
+            self._e_peer = slave.e_in
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         if self.state == S.ENGAGED and not fresh and self._heard:
             self.state = S.PAUSED  # link lost: stop reflecting, wait for an explicit engage
@@ -170,6 +186,8 @@ class ConsoleStation:
         target = 1.0 if (self.state == S.ENGAGED and fresh) else 0.0
         self.reflection = ramp(self.reflection, target, 1.0 / self.safety.force_ramp_s, self.dt)
         f_reflect = self.reflection * self.f_env
+        if self.tdpa:
+            f_reflect = self._passivity(reading, f_reflect)
         self.imp_state, self.imp_out = self.impedance.step(self.imp_state, f_sur, f_reflect)
         self._workspace_wall()
         if self.mode == "braic":
@@ -192,9 +210,26 @@ class ConsoleStation:
         if not finite(tau):
             return self._fault(t, reading)
         self.seq += 1
-        sample = MasterSample(self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy())
+        sample = MasterSample(
+            self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy(), self.port.e_in
+        )
         self._telemetry(t, x - self.home, xd, f_sur, eps, tau, fresh)
         return tau, sample, self.row
+
+    def _passivity(self, reading: Reading, f_reflect: np.ndarray) -> np.ndarray:
+        """The master port of the TDPA two-port (common.passivity): effort -k_f f_reflect on the
+        master, flow its handle velocity (the one sent); the controller adds damping alpha v_m
+        to the reflected force when the observer would go negative."""
+        kf, n = self.cfg.scaling.k_f, TDPA_AXES
+        v = (self.dyn.jacobian(reading.q) @ reading.v).tolist()[:n]
+        effort = [-kf * f for f in f_reflect.tolist()[:n]]
+        self.port, out = port_step(self.port, effort, v, self._e_peer, self.dt, "effort")
+        self._e_peer, self.alpha = None, out.gain
+        if out.gain == 0.0:
+            return f_reflect
+        f = f_reflect.copy()
+        f[:n] = [-e / kf for e in out.effort]
+        return f
 
     def _workspace_wall(self) -> None:
         """Virtual wall: the reference model (9) stops at the workspace box about home.
@@ -225,7 +260,7 @@ class ConsoleStation:
         tau = np.zeros(self.dyn.n)
         self.seq += 1
         z = np.zeros(3)
-        sample = MasterSample(self.seq, t, self.state, z, z, z)
+        sample = MasterSample(self.seq, t, self.state, z, z, z, self.port.e_in)
         self._telemetry(t, np.full(3, np.nan), np.full(3, np.nan), z, z, tau, False)
         return tau, sample, self.row
 
@@ -263,4 +298,9 @@ class ConsoleStation:
             int(self.state),
             float(fresh),
             self.reflection,
+            self.port.e_in,
+            self.port.e_out,
+            self.port.observed,
+            self.port.e_diss,
+            self.alpha,
         ]

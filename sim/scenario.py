@@ -449,8 +449,9 @@ def build_station(role: str, cfg: ExperimentConfig, device) -> ConsoleStation | 
     if role == "console":
         return ConsoleStation(
             cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.master.plane_hold,
-            cfg.master.safety,
+            cfg.master.safety, cfg.teleop.passivity,
         )  # fmt: skip
     return SlaveStation(
-        cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.slave.safety
-    )
+        cfg.bilateral(), dyn, beta0, cfg.dt, home, cfg.teleop.mode, cfg.slave.safety,
+        cfg.teleop.passivity,
+    )  # fmt: skip

@@ -30,6 +30,7 @@ from common.dynamics import RobotDynamics
 from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
+from common.passivity import PortState, drift_flow, drift_step, port_step
 from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
 from common.telemetry import Layout
 
@@ -62,6 +63,12 @@ LAYOUT = Layout(
         ("hr_est", 1),  # heart rate estimated from f_env (common.heart_rate) [beats/min], NaN: none
         ("hr_valid", 1),  # 1 while there is an estimate (in steady contact with a periodic force)
         ("hr_band_warning", 1),  # 1 while the mean rate is out of the designed band (band_monitor)
+        ("tdpa_e_in", 1),  # energy into the link at the slave port (common.passivity) [J]
+        ("tdpa_e_out", 1),  # energy out of the link at the slave port, after the controller [J]
+        ("tdpa_w", 1),  # passivity observer W_s = E_in^M (received) - E_out^S [J]
+        ("tdpa_diss", 1),  # energy the slave's passivity controller dissipated [J]
+        ("tdpa_beta", 1),  # its admittance beta this tick [m/(N s)] (master frame)
+        ("tdpa_drift", 2),  # position drift delta: target minus k_p x_m, in the master frame [m]
     ]
 )
 
@@ -80,13 +87,24 @@ class SlaveStation:
         registration: np.ndarray,
         mode: str = "braic",
         safety: SafetyConfig | None = None,
+        passivity: str = "none",
     ) -> None:
-        """registration: world position (k,) the master's home maps to (x = registration + k_p x_m)."""
+        """registration: world position (k,) the master's home maps to (x = registration + k_p x_m);
+        passivity: "tdpa" puts common.passivity's slave port (with drift compensation) on the
+        master's motion."""
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
+        if passivity not in ("none", "tdpa"):
+            raise ValueError(f"passivity must be 'none' or 'tdpa', got {passivity!r}")
+        self.tdpa = passivity == "tdpa"
+        self.port = PortState()
+        self.beta = 0.0
+        self._e_peer: float | None = None
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
         self.safety = safety or SLAVE_SAFETY
         self.k = k = dyn.k
+        self.drift = [0.0] * k  # TDPA position drift, master frame [m]
+        self._flow = [0.0] * k  # the velocity the slave port let through this tick (master frame)
         self.home = np.asarray(registration, dtype=float).reshape(k).copy()
         self.registration = self.home.copy()
         self.impedance = ImpedanceModel(cfg.slave.impedance, k, dt)  # Eq. (8) in x~
@@ -146,6 +164,7 @@ class SlaveStation:
         if master is not None:
             self._master, self._t_rx = master, t
             self._latency = t - master.t_send
+            self._e_peer = master.e_in
         fresh = (t - self._t_rx) <= self.safety.link_timeout_s
         f_env = reading.force
         if self.state == S.FAULT or not plausible(reading.q, reading.v, f_env, self.safety):
@@ -155,6 +174,8 @@ class SlaveStation:
         hr = self.hr_state
         self.band_state = self.band_monitor.step(self.band_state, hr.bpm, hr.valid)
         self._supervise(t, fresh)
+        if self.tdpa:
+            self._passivity(f_env)
         target, v_t, a_t = self._reference(t)
         if self.mode == "braic":
             self.imp_state, o = self.impedance.step(self.imp_state, -f_env)  # Eq. (8)
@@ -189,8 +210,9 @@ class SlaveStation:
             self.link_losses += int(not fresh)
             self._armed = False
         elif self.state in (S.ENABLED, S.PAUSED) and peer_engaged and self._armed:
-            # re-index: the current reference is where the master is now
+            # re-index: the current reference is where the master is now (the drift with it)
             self.registration = self._target - self.cfg.scaling.k_p * m.x[: self.k]
+            self.drift = [0.0] * self.k
             self.state = S.ENGAGED
         if self.state == S.PAUSED and not fresh and not self._link_lost:
             # the link went (again) while holding: hold here and restart the retraction timer
@@ -204,7 +226,10 @@ class SlaveStation:
         sc, dt = self.safety, self.dt
         kp = self.cfg.scaling.k_p
         m = self._master
-        if self.state == S.ENGAGED and m is not None:
+        if self.state == S.ENGAGED and m is not None and self.tdpa:
+            raw = self.registration + kp * (m.x[: self.k] + np.array(self.drift))
+            v_raw, a_raw = kp * np.array(self._flow), kp * m.a[: self.k]
+        elif self.state == S.ENGAGED and m is not None:
             raw = self.registration + kp * m.x[: self.k]
             v_raw, a_raw = kp * m.v[: self.k], kp * m.a[: self.k]
         else:
@@ -223,6 +248,21 @@ class SlaveStation:
             v_raw, a_raw = (new - self._target) / dt, self._zero
         self._target = new
         return new, v_raw, a_raw
+
+    def _passivity(self, f_env: np.ndarray) -> None:
+        """The slave port of the TDPA two-port (common.passivity): effort k_f f_env (on the
+        tissue), flow the master's velocity plus the drift compensation while ENGAGED (else 0:
+        the slave holds); the controller lowers the velocity by beta k_f f_env when the observer
+        would go negative, and the drift keeps what it took away."""
+        m, kf = self._master, self.cfg.scaling.k_f
+        engaged = self.state == S.ENGAGED and m is not None
+        sent = m.v.tolist()[: self.k] if engaged and m is not None else [0.0] * self.k
+        flow = drift_flow(sent, self.drift) if engaged else sent
+        effort = [kf * f for f in f_env.tolist()]
+        self.port, out = port_step(self.port, effort, flow, self._e_peer, self.dt, "flow")
+        self._e_peer, self.beta, self._flow = None, out.gain, out.flow
+        if engaged:
+            self.drift = drift_step(self.drift, sent, out.flow, self.dt)
 
     def _update_alarm(self, f_env: np.ndarray) -> None:
         on = math.sqrt(sum(x * x for x in f_env.tolist())) > self.safety.f_env_alarm_n
@@ -244,7 +284,7 @@ class SlaveStation:
         self.seq += 1
         f3, x3, v3 = np.zeros(3), np.zeros(3), np.zeros(3)
         f3[: self.k], x3[: self.k], v3[: self.k] = f_env, x, xd
-        return SlaveSample(self.seq, t, self.state, f3, x3, v3)
+        return SlaveSample(self.seq, t, self.state, f3, x3, v3, self.port.e_in)
 
     def _telemetry(self, t, x, xd, ref_x, f_env, eps, tau, fresh) -> np.ndarray:
         """Fill the row in LAYOUT's field order with one assignment (cheaper than per-field slices).
@@ -271,5 +311,11 @@ class SlaveStation:
             self.hr_state.bpm,
             float(self.hr_state.valid),
             float(self.band_state.warning),
+            self.port.e_in,
+            self.port.e_out,
+            self.port.observed,
+            self.port.e_diss,
+            self.beta,
+            *self.drift,
         ]
         return row

@@ -347,7 +347,9 @@ def keyless_message(draw) -> bytes:
     epoch = draw(st.one_of(st.just(GENUINE_EPOCH), st.integers(0, 2**64 - 1)))
     x = draw(st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9))
     state = draw(st.integers(0, 4))
-    body = wire.MASTER.pack(b"BHTW", 2, 1, 1, state, seq, t_send, epoch, *x, bytes(16))[:-16]
+    body = wire.MASTER.pack(
+        b"BHTW", wire.SCHEMA_VERSION, 1, 1, state, seq, t_send, epoch, *x, 0.0, bytes(16)
+    )[:-16]
     key = draw(st.one_of(st.none(), st.sampled_from(WRONG_KEYS)))
     tag = key.tag(body) if key is not None else draw(st.binary(min_size=16, max_size=16))
     return body + tag
@@ -443,7 +445,9 @@ def forged_or_replayed_press(draw) -> bytes:
     epoch = draw(st.one_of(st.just(OP_EPOCH), st.integers(1, 2**64 - 1)))
     target = draw(st.one_of(st.just(STATION_EPOCH), st.integers(1, 2**64 - 1)))
     code = draw(st.integers(0, 255))
-    body = wire.OPERATOR.pack(b"BHTW", 2, 4, 1, 0, seq, T0 + 1, epoch, target, code, bytes(16))
+    body = wire.OPERATOR.pack(
+        b"BHTW", wire.SCHEMA_VERSION, 4, 1, 0, seq, T0 + 1, epoch, target, code, bytes(16)
+    )
     key = draw(st.one_of(st.none(), st.sampled_from([*WRONG_KEYS[:2], KEY])))
     tag = key.tag(body[:-16]) if key is not None else draw(st.binary(min_size=16, max_size=16))
     return body[:-16] + tag

@@ -37,14 +37,23 @@ def slave(seq=3, t=1.25, f=(1.0, -0.5, 0.0), x=(0.35, 0.01, 0.0), v=(0.01, 0.0, 
 
 
 def test_master_round_trip():
-    buf = wire.encode_master(master(), 1, EPOCH)
-    assert len(buf) == 128
+    buf = wire.encode_master(master()._replace(e_in=0.25), 1, EPOCH)
+    assert len(buf) == 136
     assert wire.epoch_of(buf) == EPOCH
     got = wire.decode_master(buf, 1)
     assert (got.seq, got.t_send, got.state) == (7, 12.5, OperatingState.ENGAGED)
     np.testing.assert_array_equal(got.x, X)
     np.testing.assert_array_equal(got.v, V)
     np.testing.assert_array_equal(got.a, A)
+    assert got.e_in == 0.25
+
+
+@pytest.mark.parametrize("e_in", [-1e-9, 2e6])
+def test_an_energy_out_of_range_is_rejected(e_in):
+    buf = wire.encode_slave(slave()._replace(e_in=e_in), 2, EPOCH)
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_slave(buf, 2)
+    assert e.value.reason == "energy"
 
 
 def test_slave_round_trip():
@@ -64,9 +73,9 @@ def test_state_round_trip():
 
 def test_layout_matches_the_documented_offsets():
     """Independent of the encoder's Struct: read fields at the offsets of docs/protocol.md."""
-    buf = wire.encode_master(master(), 513, EPOCH)
+    buf = wire.encode_master(master()._replace(e_in=0.5), 513, EPOCH)
     assert buf[0:4] == b"BHTW"
-    assert buf[4] == 2 and buf[5] == 1
+    assert buf[4] == 3 and buf[5] == 1
     assert int.from_bytes(buf[6:8], "little") == 513
     assert buf[8] == 2 and buf[9:16] == bytes(7)
     assert int.from_bytes(buf[16:24], "little") == 7
@@ -75,18 +84,19 @@ def test_layout_matches_the_documented_offsets():
     assert struct.unpack("<3d", buf[40:64]) == tuple(X)
     assert struct.unpack("<3d", buf[64:88]) == tuple(V)
     assert struct.unpack("<3d", buf[88:112]) == tuple(A)
-    assert buf[112:128] == bytes(16)  # no key: an all-zero tag
-    signed = wire.encode_master(master(), 513, EPOCH, KEY)
-    assert signed[:112] == buf[:112]
+    assert struct.unpack("<d", buf[112:120])[0] == 0.5
+    assert buf[120:136] == bytes(16)  # no key: an all-zero tag
+    signed = wire.encode_master(master()._replace(e_in=0.5), 513, EPOCH, KEY)
+    assert signed[:120] == buf[:120]
     raw = auth.sender_key(SESSION_KEY, "or1", "console")
-    assert signed[112:] == hmac.new(raw, buf[:112], hashlib.sha256).digest()[:16]
+    assert signed[120:] == hmac.new(raw, buf[:120], hashlib.sha256).digest()[:16]
 
 
 def test_documented_example_bytes():
     m = master(x=(0.01, -0.002, 0.0), v=(0, 0, 0), a=(0, 0, 0))
     buf = wire.encode_master(m, 1, EPOCH)
     assert buf[:40].hex(" ") == (
-        "42 48 54 57 02 01 01 00 02 00 00 00 00 00 00 00 "
+        "42 48 54 57 03 01 01 00 02 00 00 00 00 00 00 00 "
         "07 00 00 00 00 00 00 00 00 00 00 00 00 00 29 40 "
         "ef cd ab 89 67 45 23 01"
     )
@@ -100,7 +110,15 @@ def test_version_1_is_rejected_with_a_message_that_says_so():
         with pytest.raises(wire.WireError) as e:
             wire.decode_master(buf)
         assert e.value.reason == "version"
-        assert "version 1" in str(e.value) and "version 2" in str(e.value)
+        assert "version 1" in str(e.value) and "version 3" in str(e.value)
+
+
+def test_version_2_samples_are_rejected_by_version():
+    """A schema-2 sample (128 bytes, no E_in) is named by its version, not its length."""
+    v2 = wire.HEADER.pack(b"BHTW", 2, 1, 1, 2, 7, 12.5, EPOCH) + bytes(72 + 16)
+    with pytest.raises(wire.WireError) as e:
+        wire.decode_master(v2)
+    assert e.value.reason == "version" and "version 3" in str(e.value)
 
 
 def test_keys():
@@ -137,7 +155,8 @@ REJECTIONS = [
     ("length", lambda: wire.decode_master(GOOD_M + b"\0")),
     ("length", lambda: wire.decode_state(GOOD_M, "console")),
     ("magic", lambda: wire.decode_master(b"XHTW" + GOOD_M[4:])),
-    ("version", lambda: wire.decode_master(_patch(GOOD_M, 4, "<B", 3))),
+    ("version", lambda: wire.decode_master(_patch(GOOD_M, 4, "<B", 4))),
+    ("energy", lambda: wire.decode_master(_patch(GOOD_M, 112, "<d", -1.0))),
     ("kind", lambda: wire.decode_master(GOOD_S)),
     ("kind", lambda: wire.decode_slave(GOOD_M)),
     ("station", lambda: wire.decode_master(_patch(GOOD_M, 6, "<H", 0))),
@@ -259,7 +278,7 @@ def test_arbitrary_bytes_only_raise_wire_error(data):
 )
 def test_valid_header_random_payload(payload, kind, state, seq):
     """A valid header with random payload bytes: decoded values are always finite and bounded."""
-    buf = wire.HEADER.pack(b"BHTW", 2, kind, 1, state, seq, 1.0, 1) + payload
+    buf = wire.HEADER.pack(b"BHTW", wire.SCHEMA_VERSION, kind, 1, state, seq, 1.0, 1) + payload
     decode = wire.decode_master if kind == 1 else wire.decode_slave
     try:
         s = decode(buf)
@@ -326,10 +345,10 @@ def test_any_changed_byte_of_a_signed_message_is_rejected(pos, flip):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.binary(min_size=128, max_size=128), st.sampled_from([1, 2]))
+@given(st.binary(min_size=136, max_size=136), st.sampled_from([1, 2]))
 def test_no_message_made_without_the_key_decodes(data, kind):
     """Well-formed header, any payload and tag: a keyed receiver takes none of them."""
-    buf = wire.HEADER.pack(b"BHTW", 2, kind, 1, 2, 7, 1.0, EPOCH) + data[40:]
+    buf = wire.HEADER.pack(b"BHTW", wire.SCHEMA_VERSION, kind, 1, 2, 7, 1.0, EPOCH) + data[40:]
     decode = wire.decode_master if kind == 1 else wire.decode_slave
     with pytest.raises(wire.WireError) as e:
         decode(buf, key=KEY)
@@ -349,7 +368,7 @@ def test_sender_key_tags_equal_the_standard_librarys_hmac(key, body):
 def test_operator_command_layout_matches_the_documented_offsets():
     """Kind 4 read at the offsets of docs/protocol.md, independent of the encoder's Struct."""
     buf = op("clutch", seq=5, key=None)
-    assert len(buf) == 72 and buf[0:4] == b"BHTW" and buf[4] == 2 and buf[5] == 4
+    assert len(buf) == 72 and buf[0:4] == b"BHTW" and buf[4] == 3 and buf[5] == 4
     assert int.from_bytes(buf[6:8], "little") == 1 and buf[8:16] == bytes(8)
     assert int.from_bytes(buf[16:24], "little") == 5
     assert struct.unpack("<d", buf[24:32])[0] == 3.5
@@ -380,7 +399,9 @@ def test_the_old_ascii_operator_form_is_rejected_with_a_message_that_says_so():
 @given(st.binary(min_size=32, max_size=32), st.sampled_from(["console", "slave"]))
 def test_no_operator_command_made_without_the_key_decodes(data, role):
     """A well-formed command with any target and tag: a keyed station takes none of them."""
-    body = wire.OPERATOR.pack(b"BHTW", 2, 4, 1, 0, 1, 1.0, OP_EPOCH, 1, 3, bytes(16))[:40]
+    body = wire.OPERATOR.pack(
+        b"BHTW", wire.SCHEMA_VERSION, 4, 1, 0, 1, 1.0, OP_EPOCH, 1, 3, bytes(16)
+    )[:40]
     with pytest.raises(wire.WireError) as e:
         wire.decode_operator(body + data, role, key=KEY_OP)
     assert e.value.reason == "mac"

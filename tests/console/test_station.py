@@ -56,16 +56,20 @@ def test_console_step_is_total(q, v, f, fe, state):
 
 def test_console_row_fields_hold_what_they_name():
     home = MD.task_position(MASTER.home_qpos)
-    c = ConsoleStation(CFG, MD, MD.parameters(), DT, home)
+    c = ConsoleStation(CFG, MD, MD.parameters(), DT, home, passivity="tdpa")
     seen = capture(c.braic)
     q = np.array(MASTER.home_qpos) + np.array([0.02, -0.03, 0.015])
     v = np.array([0.11, -0.07, 0.05])
     f_sur = np.array([0.4, -0.25, 0.1])
     f_env = np.array([0.9, 0.35, 0.0])
     t, t_send = 0.010, 0.0093
-    slave = SlaveSample(7, t_send, OperatingState.ENGAGED, f_env, np.zeros(3), np.zeros(3))
+    slave = SlaveSample(7, t_send, OperatingState.ENGAGED, f_env, np.zeros(3), np.zeros(3), 0.01)
     tau, _, row = c.step(t, Reading(t, q, v, f_sur), slave)
     assert c.state == OperatingState.ENGAGED
+    # the master port's power out of the link: the reflected force on the master times its
+    # velocity, in x-y (common.passivity); 0.01 J received covers it, so nothing is corrected
+    refl = DT / c.safety.force_ramp_s
+    p_out = float(-CFG.scaling.k_f * refl * f_env[:2] @ (MD.jacobian(q) @ v)[:2])
 
     out = seen["out"]
     check_fields(
@@ -86,6 +90,11 @@ def test_console_row_fields_hold_what_they_name():
             "slave_age": 0.0,
             "state": int(OperatingState.ENGAGED),
             "link_ok": 1.0,
-            "reflection": DT / c.safety.force_ramp_s,  # one step of the ramp from 0
+            "reflection": refl,  # one step of the ramp from 0
+            "tdpa_e_in": max(-p_out, 0.0) * DT,
+            "tdpa_e_out": max(p_out, 0.0) * DT,
+            "tdpa_w": 0.01 - max(p_out, 0.0) * DT,
+            "tdpa_diss": 0.0,
+            "tdpa_alpha": 0.0,
         },
     )

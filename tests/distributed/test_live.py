@@ -71,7 +71,7 @@ class ThirdParty:
 
     @classmethod
     def decode(cls, buf: bytes) -> dict:
-        assert len(buf) == 128
+        assert len(buf) == 136
         magic, version, kind, station, state, seq, t_send, epoch = struct.unpack_from(
             cls.HEADER, buf, 0
         )
@@ -80,7 +80,7 @@ class ThirdParty:
         c = struct.unpack_from("<3d", buf, 88)
         return dict(magic=magic, version=version, kind=kind, station=station, state=state,
                     seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c,
-                    tag=buf[112:128])  # fmt: skip
+                    e_in=struct.unpack_from("<d", buf, 112)[0], tag=buf[120:136])  # fmt: skip
 
 
 DEMO_SETTINGS = (

@@ -75,7 +75,7 @@ def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.
             key: auth.SenderKey | None = None) -> bytes:  # fmt: skip
     """A master sample's wire bytes packed by hand (docs/protocol.md), any field settable, signed
     with `key` (a sender with the right key whose content is wrong: a glitch, not a forgery)."""
-    body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, *x, *v, *a,
+    body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, *x, *v, *a, 0.0,
                             bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
     return body + (key.tag(body) if key is not None else bytes(auth.TAG_SIZE))
 
@@ -91,7 +91,7 @@ def _command(p: Pair, word: str, seq: int, epoch: int = OP_EPOCH, key="console-o
     with p.keys[key] (None: a zero tag), for the console's run `target` (default: its own)."""
     target = p.cl.wire_epoch if target is None else target
     t_send = p.t_wire() if t_send is None else t_send
-    body = wire.OPERATOR.pack(wire.MAGIC, 2, 4, 1, 0, seq, t_send, epoch, target,
+    body = wire.OPERATOR.pack(wire.MAGIC, wire.SCHEMA_VERSION, 4, 1, 0, seq, t_send, epoch, target,
                               CODES[word] if code is None else code, bytes(16))[:56]  # fmt: skip
     return body + (p.keys[key].tag(body) if key is not None else bytes(16))
 
@@ -169,7 +169,7 @@ def test_a_bad_slave_force_is_rejected_by_the_console():
             s = pp.cl.filter.last + 1
             body = wire.SLAVE.pack(wire.MAGIC, wire.SCHEMA_VERSION, int(wire.Kind.SLAVE), 2,
                                    int(S.ENGAGED), s, pp.t_wire(), pp.sl.wire_epoch, 100.0,
-                                   *[0.0] * 8, bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
+                                   *[0.0] * 9, bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
             pp.tc.sample_in.put(body + pp.keys["slave"].tag(body), pp.t_wire())
 
     p.run_to(0.5 + 2 * DT, inject)

@@ -129,7 +129,7 @@ def _sub(session, key: str, seconds: float) -> None:
     time.sleep(seconds)
     sub.undeclare()
     per = Counter(
-        str(round(struct.unpack_from("<d", b, 56)[0] * 1e6)) if len(b) == 128 else "other"
+        str(round(struct.unpack_from("<d", b, 56)[0] * 1e6)) if len(b) == 136 else "other"
         for b in got
     )
     print(json.dumps({"received": len(got), "per_marker": dict(per)}), flush=True)

@@ -78,7 +78,7 @@ def test_reset_leaves_fault_and_requires_a_new_engage():
 @pytest.mark.parametrize("engaged", [True, False])
 def test_slave_row_fields_hold_what_they_name(engaged):
     registration = SD.task_position(SLAVE.home_qpos)
-    s = SlaveStation(CFG, SD, SD.parameters(), DT, registration)
+    s = SlaveStation(CFG, SD, SD.parameters(), DT, registration, passivity="tdpa")
     seen = capture(s.braic)
     q = np.array(SLAVE.home_qpos) + np.array([0.04, -0.06])
     v = np.array([0.13, -0.21])
@@ -86,8 +86,15 @@ def test_slave_row_fields_hold_what_they_name(engaged):
     state = OperatingState.ENGAGED if engaged else OperatingState.PAUSED
     x_m = np.array([0.003, -0.002, 0.001])
     t, t_send = 0.020, 0.0188
-    master = MasterSample(3, t_send, state, x_m, np.zeros(3), np.zeros(3))
+    v_m = np.array([0.01, -0.02, 0.0])
+    master = MasterSample(3, t_send, state, x_m, v_m, np.zeros(3))  # E_in^M = 0
     tau, _, row = s.step(t, Reading(t, q, v, f_env), master)
+    # the slave port (common.passivity) has no energy from the master, so while engaged its
+    # controller takes all of the power k_f f_env . v_m away: beta = P / |F|^2, and the drift
+    # is the velocity it removed, integrated over one tick
+    F = CFG.scaling.k_f * f_env
+    p_out = float(F @ v_m[:2]) if engaged else 0.0
+    beta = p_out / float(F @ F)
 
     out, ref = seen["out"], seen["ref"]
     check_fields(
@@ -111,5 +118,11 @@ def test_slave_row_fields_hold_what_they_name(engaged):
             "hr_est": float("nan"),  # one tick of contact: no estimate yet
             "hr_valid": 0.0,
             "hr_band_warning": 0.0,
+            "tdpa_e_in": 0.0,
+            "tdpa_e_out": 0.0,
+            "tdpa_w": 0.0,
+            "tdpa_diss": p_out * DT,
+            "tdpa_beta": beta,
+            "tdpa_drift": -DT * beta * F,
         },
     )
