@@ -147,22 +147,21 @@ def extra_metrics(result) -> dict[str, Any]:  # type: ignore[no-untyped-def]
 
 
 def _local(runs: list[dict], jobs: int, done: Callable[[dict], None]) -> None:
-    import concurrent.futures as cf
     import multiprocessing as mp
 
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
-    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, r) for r in runs]
-        try:
-            for f in cf.as_completed(futures):
-                row = f.result()
-                if row is not None:
-                    done(row)
-        except KeyboardInterrupt:
-            for f in futures:
-                f.cancel()
-            raise
+    pool = mp.get_context("spawn").Pool(min(jobs, len(runs)))
+    try:
+        for row in pool.imap_unordered(run_one, runs):
+            if row is not None:
+                done(row)
+    except BaseException:  # Ctrl-C: the runs under way are dropped, the finished ones are kept
+        pool.terminate()
+        raise
+    finally:
+        pool.close()
+        pool.join()
 
 
 def _dask(runs: list[dict], address: str, done: Callable[[dict], None]) -> None:

@@ -38,7 +38,7 @@ class LinkParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.delay_ms) and 0.0 <= self.jitter_ms <= self.delay_ms):
             raise ValueError(
-                f"link: need 0 <= jitter_ms <= delay_ms, got delay_ms {self.delay_ms:g}, "
+                f"need 0 <= jitter_ms <= delay_ms, got delay_ms {self.delay_ms:g}, "
                 f"jitter_ms {self.jitter_ms:g}"
             )
         if not 0.0 <= self.loss < 1.0:
@@ -49,7 +49,7 @@ class LinkParams:
             )
         if self.bursty and self.p_good_bad > 1.0:
             raise ValueError(
-                f"link: loss {self.loss:g} with bursts of {self.burst_len:g} needs a good->bad "
+                f"loss {self.loss:g} with bursts of {self.burst_len:g} needs a good->bad "
                 f"probability {self.p_good_bad:.3g} > 1; use burst_len >= "
                 f"{self.loss / (1.0 - self.loss):.3g}"
             )

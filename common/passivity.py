@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-TAU_DRIFT_S = 1.0  # [s] time constant of the drift compensation (guess: slower than the hand)
+TAU_DRIFT_S = 0.2  # [s] time constant of the drift compensation (docs/delay.md: 1 s left more)
 
 
 class PortState(NamedTuple):

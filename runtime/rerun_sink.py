@@ -332,7 +332,8 @@ def series_columns(path: str, vals: np.ndarray):
 
 
 def blueprint(session: str):
-    """The console's blueprint: positions, forces, sliding surfaces, robust gains, link, loop, 3-D.
+    """The console's blueprint: positions, forces, sliding surfaces, robust gains, link, loop,
+    the passivity layer's energies, 3-D.
 
     Slave positions are plotted relative to the slave's registration point (so k_p x_m, x_s and
     x_imp_s share one axis with the master's x_m and x_imp_m, in metres).
@@ -380,6 +381,12 @@ def blueprint(session: str):
                 f"{s}/loop/work_us",
             ],
         )  # fmt: skip
+    )
+    views.append(
+        series(
+            "passivity (TDPA): energies, observers, dissipation [J]",
+            [f"{r}/tdpa_{f}" for r in (c, s) for f in ("e_in", "e_out", "w", "diss")],
+        )
     )
     scene = rrb.Spatial3DView(
         name="master (drawn at +0.45 m y), slave, tissue",

@@ -26,12 +26,13 @@ from common.errors import BhtError
 # each section's module is imported when the section runs: `bht bench --only SECTION` loads only
 # what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
 
-SECTIONS = ("models", "step", "dof", "transport", "loop", "recording", "lockstep")
+SECTIONS = ("models", "step", "dof", "passivity", "transport", "loop", "recording", "lockstep")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
 SIZES = {
     "models": ((5000, 2), (20000, 5)),  # calls, runs
+    "passivity": ((5000, 2), (20000, 5)),  # ticks, runs
     "step": ((4.0, 2), (20.0, 5)),  # lockstep seconds of table1, runs
     "dof": ((2000, 2), (10000, 5)),  # steps, runs
     "lockstep": ((5.0, 2), (40.0, 3)),  # simulated seconds, runs
@@ -117,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
             res["control_step"] = compute.station_steps(*SIZES["step"][q], progress=say)
         elif name == "dof":
             res["dof_growth"] = compute.dof_growth(*SIZES["dof"][q], progress=say)
+        elif name == "passivity":
+            res["passivity"] = compute.passivity_cost(*SIZES["passivity"][q], progress=say)
         elif name == "transport":
             from bht.bench import transport
 
@@ -186,6 +189,12 @@ def format_table(res: dict) -> str:
                     _ok(cs[role]["p99_us"]["median"] <= 150),
                 )
             )
+    pc = res.get("passivity")
+    if pc:
+        rows.append(("TDPA layer (both ports), p50 µs/tick", _m(pc["layer"], "p50_us", digits=2),
+                     f"≤ {pc['target_us']:g}", _ok(pc["target_met"])))  # fmt: skip
+        rows.append(("TDPA layer / 2-DOF BRAIC step (p50, same run)",
+                     _m(pc, "ratio_layer_to_braic_p50", "×", 2), "", ""))  # fmt: skip
     dg = res.get("dof_growth")
     if dg:
         for k in ("2dof", "3dof", "6dof", "7dof"):

@@ -188,6 +188,57 @@ def dof_growth(steps: int, runs: int, progress: Progress = None) -> dict:
     return out
 
 
+# ---- 2b. the passivity layer, per tick -----------------------------------------------------------
+PASSIVITY_TARGET_US = 20.0  # both ports of common.passivity per tick: 2 % of the 1 ms period
+
+
+def passivity_cost(ticks: int, runs: int, progress: Progress = None) -> dict:
+    """µs per tick of the TDPA layer as the stations run it with teleop.passivity = "tdpa": the
+    console's handle velocity (J q') and master port, the slave's drift flow, port and drift
+    update, on forces and velocities that make both controllers act part of the time; beside
+    it, in the same run, the bare 2-DOF slave BRAIC step as the reference (ratio per run)."""
+    from common.passivity import PortState, drift_flow, drift_step, port_step
+    from sim.robots import MASTER, SLAVE
+
+    md = RobotDynamics.from_mjcf(MASTER.mjcf, MASTER.ee_site, MASTER.task_axes, damping=0.05)
+    sd = RobotDynamics.from_mjcf(SLAVE.mjcf, SLAVE.ee_site, SLAVE.task_axes, damping=0.05)
+    ctrl = Braic(sd, PRESETS["table1"].slave.gains, 1e-3, "slave")
+    q_m, q_s = np.array(MASTER.home_qpos), np.array(SLAVE.home_qpos)
+    dt, clock = 1e-3, time.perf_counter
+    per_run: dict[str, list[dict[str, float]]] = {"layer": [], "braic_slave": []}
+    ratios = []
+    for r in range(runs):
+        _say(progress, f"passivity layer: run {r + 1}/{runs} ({ticks} ticks)")
+        pm, ps, delta = PortState(), PortState(), [0.0, 0.0]
+        t_layer, t_ref = np.empty(ticks), np.empty(ticks)
+        st = ctrl.initial_state(sd.parameters())
+        ref = ImpedanceOutput(x=sd.task_position(q_s), v=np.zeros(2), a=np.zeros(2))
+        for i in range(ticks):
+            s = i * dt
+            qd = 0.05 * np.array([np.sin(3 * s), np.cos(2 * s), np.sin(s)])
+            f = [np.sin(7 * s), 0.5 * np.cos(5 * s)]  # k_f f_env [N], master frame
+            e_peer = 1e-4 * i if i % 4 == 0 else None  # energy arrives in lumps: PCs act at times
+            t0 = clock()
+            v = (md.jacobian(q_m) @ qd).tolist()[:2]
+            pm, om = port_step(pm, [-x for x in f], v, e_peer, dt, "effort")
+            flow = drift_flow(v, delta)
+            ps, os_ = port_step(ps, f, flow, e_peer, dt, "flow")
+            delta = drift_step(delta, v, os_.flow, dt)
+            t1 = clock()
+            st, _ = ctrl.step(st, q_s, qd[:2], ref, np.zeros(2))
+            t_ref[i], t_layer[i] = clock() - t1, t1 - t0
+        a, b = percentiles_us(t_layer[ticks // 10 :]), percentiles_us(t_ref[ticks // 10 :])
+        per_run["layer"].append(a)
+        per_run["braic_slave"].append(b)
+        ratios.append(a["p50_us"] / b["p50_us"])
+    out: dict[str, Any] = {k: over_runs(v, 2) for k, v in per_run.items()}
+    out["ratio_layer_to_braic_p50"] = spread(ratios)
+    out["target_us"] = PASSIVITY_TARGET_US
+    out["target_met"] = out["layer"]["p50_us"]["median"] <= PASSIVITY_TARGET_US
+    out["ticks_per_run"], out["runs"] = ticks, runs
+    return out
+
+
 # ---- 5. lockstep simulation --------------------------------------------------------------------
 def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> dict:
     """Realtime factor of sim.lockstep.run(table1) per run, and one split of its CPU per tick."""

@@ -90,7 +90,7 @@ def test_no_randomness_without_impairment():
 @pytest.mark.parametrize(
     ("kw", "word"),
     [({"delay_ms": 1.0, "jitter_ms": 2.0}, "jitter_ms"), ({"loss": 1.0}, "link.loss"),
-     ({"burst_len": 0.5, "loss": 0.1}, "burst_len"), ({"loss": 0.9, "burst_len": 2.0}, "burst_len")],
+     ({"burst_len": 0.5, "loss": 0.1}, "burst_len"), ({"loss": 0.9, "burst_len": 2.0}, "burst_len >=")],
 )  # fmt: skip
 def test_bad_figures_name_the_key(kw, word):
     with pytest.raises(ValueError, match=word):

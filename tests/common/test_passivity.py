@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.passivity import PortState, drift_flow, drift_step, port_step
+from common.passivity import TAU_DRIFT_S, PortState, drift_flow, drift_step, port_step
 
 DT = 0.001
 EPS = 1e-12
@@ -37,10 +37,10 @@ def test_master_port_by_hand():
 
 def test_drift_compensation_returns_the_drift():
     delta = [0.01]
-    for _ in range(3000):  # unhindered (the observer has energy): delta decays as exp(-t / tau)
+    for _ in range(3000):  # unhindered: delta decays geometrically, (1 - dt / tau) per tick
         v = drift_flow([0.0], delta)
         delta = drift_step(delta, [0.0], v, DT)
-    assert delta[0] == pytest.approx(0.01 * (1 - DT / 1.0) ** 3000, rel=1e-9)
+    assert delta[0] == pytest.approx(0.01 * (1 - DT / TAU_DRIFT_S) ** 3000, rel=1e-9)
 
 
 vec = st.floats(-3.0, 3.0, allow_nan=False)
