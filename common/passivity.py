@@ -37,6 +37,16 @@ from typing import NamedTuple
 TAU_DRIFT_S = 0.2  # [s] time constant of the drift compensation (docs/delay.md: 1 s left more)
 
 
+MODES = ("none", "tdpa")  # teleop.passivity
+
+
+def enabled(mode: str) -> bool:
+    """True for "tdpa", False for "none"; ValueError naming the accepted modes otherwise."""
+    if mode not in MODES:
+        raise ValueError(f"passivity must be one of {', '.join(MODES)}, got {mode!r}")
+    return mode == "tdpa"
+
+
 class PortState(NamedTuple):
     """Energies of one port [J, in the master's frame]."""
 

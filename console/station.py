@@ -27,6 +27,7 @@ from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput, MasterImpedance
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.passivity import PortState, port_step
+from common.passivity import enabled as passivity_enabled
 from common.safety import SafetyConfig, finite, plausible, ramp, saturate_torque
 from common.telemetry import Layout
 
@@ -88,11 +89,7 @@ class ConsoleStation:
         """passivity: "tdpa" puts common.passivity's master port on the reflected force."""
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
-        if passivity not in ("none", "tdpa"):
-            raise ValueError(f"passivity must be 'none' or 'tdpa', got {passivity!r}")
-        self.tdpa = passivity == "tdpa"
-        self.port = PortState()
-        self.alpha = 0.0
+        self.tdpa, self.port, self.alpha = passivity_enabled(passivity), PortState(), 0.0
         self._e_peer: float | None = None
         if dyn.k != 3:
             raise ValueError(f"the console expects a 3-D master task, got k={dyn.k}")

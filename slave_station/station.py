@@ -31,6 +31,7 @@ from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateStat
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.passivity import PortState, drift_flow, drift_step, port_step
+from common.passivity import enabled as passivity_enabled
 from common.safety import SafetyConfig, finite, plausible, rate_limit, saturate_torque
 from common.telemetry import Layout
 
@@ -94,11 +95,7 @@ class SlaveStation:
         master's motion."""
         if mode not in ("braic", "dfr"):
             raise ValueError(f"mode must be 'braic' or 'dfr', got {mode!r}")
-        if passivity not in ("none", "tdpa"):
-            raise ValueError(f"passivity must be 'none' or 'tdpa', got {passivity!r}")
-        self.tdpa = passivity == "tdpa"
-        self.port = PortState()
-        self.beta = 0.0
+        self.tdpa, self.port, self.beta = passivity_enabled(passivity), PortState(), 0.0
         self._e_peer: float | None = None
         self.cfg, self.dyn, self.dt, self.mode = cfg, dyn, dt, mode
         self.safety = safety or SLAVE_SAFETY

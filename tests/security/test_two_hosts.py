@@ -81,7 +81,8 @@ class Deployment:
         self.states: list[dict] = []
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, duration: float) -> None:
+    def start(self, duration: float, extra: tuple[str, ...] = WATCHDOG) -> None:
+        """Router, monitor and both stations; `extra`: the stations' further arguments."""
         chrt = ["chrt", "-f", "10"] if shutil.which("chrt") else []
         r = self.net.popen(
             "router", [*chrt, PY, "-m", "bht.cli", "router", "--zenoh-config",
@@ -103,7 +104,7 @@ class Deployment:
             p = self.procs[role] = self.net.popen(
                 role, [PY, "-m", "bht.cli", role, "--zenoh-config", str(self.cfg[role]),
                        "--session", self.session, "--duration", str(duration),
-                       "--out", str(self.out), "--wait-peer", "40", "--insecure", *WATCHDOG],
+                       "--out", str(self.out), "--wait-peer", "40", "--insecure", *extra],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
             threading.Thread(target=self._read_station, args=(role, p), daemon=True).start()
@@ -227,6 +228,36 @@ def test_one_percent_loss_meets_table1_bounds(backend, pki, tmp_path):
     assert m["f_env_peak_n"] <= 3.0
     for end in ("console", "slave"):
         assert 0.3 <= res["wire"][end]["loss_measured_pct"] <= 2.5, res["wire"]
+
+
+def test_100_ms_delay_with_tdpa_meets_table1_bounds(backend, pki, tmp_path):
+    """Issue 15: 100 +- 5 ms one way, 1 % loss (common.linkmodel's figures on both station
+    ends), teleop.passivity = "tdpa", 15 s of table1 through the router. A TCP retransmission
+    after a loss holds the stream for about one round trip (200 ms), so the watchdog is 0.5 s."""
+    duration = 15.0
+    imp = Impairment(delay_ms=100.0, jitter_ms=5.0, loss_pct=1.0)
+    extra = ("--set", "slave.safety.link_timeout_s=0.5", "--set",
+             "master.safety.link_timeout_s=0.5", "--set", 'teleop.passivity="tdpa"')  # fmt: skip
+    with TwoHosts(impairment=imp, workdir=tmp_path / "net", rto_min_ms=RTO_MIN_MS) as net:
+        dep = Deployment(net, pki, tmp_path, "tdpa1")
+        dep.start(duration, extra)
+        res = dep.finish(duration + 60)
+    m = metrics(tmp_path, res["info"])
+    s, c = np.load(tmp_path / "slave.npy"), np.load(tmp_path / "console.npy")
+    drift = 0.7 * 1e3 * np.linalg.norm(SL.get(s, "tdpa_drift"), axis=1).max()  # k_p = 0.7
+    w_min = min(SL.get(s, "tdpa_w").min(), CL.get(c, "tdpa_w").min())
+    print(f"\n100 ms + tdpa: {_link_report(res)}\n  metrics {json.dumps(m)}\n"
+          f"  drift max {drift:.2f} mm, W min {w_min:.3g} J")  # fmt: skip
+    skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
+    for i in res["info"].values():
+        assert i["loop"]["cycles"] == int(duration * 1000)
+        assert i["link"]["latency_p50_us"] / 1e3 >= imp.delay_ms - imp.jitter_ms, i["link"]
+    assert w_min >= -1e-9  # both observers stayed non-negative
+    assert m["tracking_error_master_max_mm"] < 2.0
+    assert m["tracking_error_slave_max_mm"] < 2.0
+    assert m["hf_attenuation_db"] >= 10.0
+    assert m["f_env_peak_n"] <= 3.0
+    assert m["contact_loss_fraction"] <= 0.02
 
 
 def test_five_percent_loss_keeps_running_and_reports_the_loss(backend, pki, tmp_path):
