@@ -50,7 +50,7 @@ def report(out: Path) -> str:
         rows = json.loads((out / name / "table.json").read_text())
         lines += [f"### {name}", "",
                   "| passivity | delay ms | " + " | ".join(m for m, _, _ in BOUNDS)
-                  + " | drift max mm | W min J |", "|---" * (len(BOUNDS) + 4) + "|"]  # fmt: skip
+                  + " | drift max / final mm | W min J |", "|---" * (len(BOUNDS) + 4) + "|"]  # fmt: skip
         for pas in ("none", "tdpa"):
             sel = sorted((r for r in rows if r["teleop.passivity"] == pas),
                          key=lambda r: float(r["link.delay_ms"]))  # fmt: skip
@@ -61,7 +61,8 @@ def report(out: Path) -> str:
                     s = "n/a" if v is None else f"{v:.3g}"
                     cells.append(f"**{s}**" if fails(v, b, mx) else s)
                 lines.append(f"| {pas} | {r['link.delay_ms']} | " + " | ".join(cells)
-                             + f" | {r.get('tdpa_drift_max_mm') or 0:.2f} | "
+                             + f" | {r.get('tdpa_drift_max_mm') or 0:.2f} / "
+                             f"{r.get('tdpa_drift_final_mm') or 0:.2f} | "
                              f"{r.get('tdpa_w_min_j') or 0:.2g} |")  # fmt: skip
             first = []
             for m, b, mx in BOUNDS:
