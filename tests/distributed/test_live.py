@@ -294,7 +294,7 @@ def test_third_party_subscriber_decodes_live_stream(live):
     cf = [ThirdParty.decode(b) for b in mon.raw["measured_cf"]]
     assert len(cp) > 0.5 * DURATION * 1000 and len(cf) > 0.5 * DURATION * 1000
     for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
-        assert all(m["magic"] == b"BHTW" and m["version"] == 2 for m in msgs)
+        assert all(m["magic"] == b"BHTW" and m["version"] == 3 for m in msgs)
         assert all(m["kind"] == kind and m["station"] == station for m in msgs)
         # one non-zero epoch per run of a station, the one it reports
         role = "console" if kind == 1 else "slave"

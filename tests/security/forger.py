@@ -47,9 +47,9 @@ from collections import Counter, deque
 import zenoh
 
 HEADER = "<4sBBHB7xQdQ"  # magic, version, kind, station id, state, reserved, seq, t_send, epoch
-MASTER = HEADER + "9d"  # + x(3) v(3) a(3), then the 16-byte tag
+MASTER = HEADER + "10d"  # + x(3) v(3) a(3) E_in, then the 16-byte tag (schema 3)
 TAG = 16
-ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 2
+ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 3
 OPERATOR = HEADER + "QB7x"  # + target epoch, command code (1 engage, 2 clutch, 3 reset), then tag
 KIND_OPERATOR, CLUTCH = 4, 2
 FORGED_X = (0.05, 0.05, 0.0)  # [m]
@@ -68,7 +68,7 @@ def sender_key(key_file: str, session: str, role: str) -> bytes:
 
 
 def forged(seq: int, t_send: float, epoch: int, key: bytes | None) -> bytes:
-    zeros = (0.0,) * 6
+    zeros = (0.0,) * 7  # v, a, E_in
     body = struct.pack(
         MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, epoch,
         *FORGED_X, *zeros,
