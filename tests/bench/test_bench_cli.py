@@ -32,6 +32,17 @@ def test_dof_growth_ratio_is_the_ratio_of_its_figures():
     assert r["target_met"] == (ratio <= 3.0)
 
 
+def test_passivity_cost_ratio_is_the_ratio_of_its_figures_and_is_tabled():
+    r = compute.passivity_cost(300, 1)
+    ratio = r["ratio_layer_to_braic_p50"]["median"]
+    assert ratio == pytest.approx(
+        r["layer"]["p50_us"]["median"] / r["braic_slave"]["p50_us"]["median"], rel=0.02
+    )
+    assert r["target_met"] == (r["layer"]["p50_us"]["median"] <= r["target_us"])
+    res = {"mode": "quick", "machine": cli.machine(), "passivity": r}
+    assert "TDPA layer (both ports)" in cli.format_table(res)
+
+
 def test_lockstep_speed_matches_the_wall_clock():
     t0 = time.perf_counter()
     r = compute.lockstep_speed(0.5, 1)
