@@ -3,6 +3,7 @@
     bht console (--key-file FILE | --insecure) [--config table1] [--set k=v ...] [--duration S]
                 [--session NAME] [--zenoh-config FILE] [--connect URL] [--save FILE.rrd]
                 [--recording-id ID] [--out DIR] [--device NAME]
+                [--record-input FILE] [--device replay --input FILE]   (console only)
     bht slave   (the same options)
 
 Every wire message is authenticated (common.auth) with keys derived from the session key file;
@@ -34,6 +35,7 @@ import gc
 import json
 import math
 import os
+import secrets
 import signal
 import sys
 import threading
@@ -171,7 +173,8 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "--device",
         default="sim",
         help="the device this station drives: a name registered under the entry points of group "
-        "bht.devices (built in: sim, the MuJoCo robot of sim/) or module:factory "
+        "bht.devices (built in: sim, the MuJoCo robot of sim/; for the console also replay, "
+        "viewer, spacemouse, spacemouse-position, geomagic, forcedimension) or module:factory "
         "(docs/devices.md; default sim)",
     )
     p.add_argument(
@@ -189,6 +192,22 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         "nor checked (any process that reaches the session can forge samples or press the "
         "pedal); logged as a warning",
     )
+    if role == "console":
+        p.add_argument(
+            "--record-input",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="save the surgeon force and presence the console received, once per period, "
+            "to FILE (.npz, sim.replay; replay it with --device replay --input FILE)",
+        )
+        p.add_argument(
+            "--input",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="with --device replay: the recorded surgeon input to replay",
+        )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -263,6 +282,10 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         check_output_dir(args.out, "--out")
     if args.save is not None:
         output_file(args.save, "--save")
+    record = getattr(args, "record_input", None)
+    if record is not None:
+        output_file(record, "--record-input")
+    overrides = [*args.overrides, *_replay_override(args)]
     keys = wire_keys(role, args)  # then the key, before anything is created
     if args.out is not None:
         output_dir(args.out, "--out")
@@ -274,10 +297,14 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     from sim.scenario import build_station, load_config
 
     make_device = resolve_device(args.device)
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, overrides)
     duration = cfg.duration_s if args.duration is None else args.duration
     check_duration(duration)
     device = make_device(role, cfg)
+    if record is not None:
+        from sim.replay import InputRecorder
+
+        device = InputRecorder(device, cfg.dt, cfg.scenario, cfg.seed)
     station = build_station(role, cfg, device)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     tag = f"bht {role}[{os.getpid()}]"
@@ -325,10 +352,27 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     finally:
         if sink is not None:
             result["rerun"] = sink.close()
+        if record is not None:
+            device.save(record)
+        close = getattr(device, "close", None)  # a device with a window or an SDK session
+        if callable(close):
+            close()
         if "loop" in result:
             _log(args, f"{tag}: {_one_line(result)}")
         if args.out is not None:
             _write_out(args.out, role, result, run)
+
+
+def _replay_override(args: argparse.Namespace) -> list[str]:
+    """--device replay --input FILE is the simulated master with surgeon.replay=FILE."""
+    given = getattr(args, "input", None)
+    if args.device != "replay":
+        if given is not None:
+            raise BhtError("--input FILE is for --device replay")
+        return []
+    if given is None:
+        raise BhtError("--device replay needs --input FILE (a file from --record-input)")
+    return [f"surgeon.replay={given}"]
 
 
 def _one_line(r: dict) -> str:
@@ -364,6 +408,9 @@ class _Run:
             sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
             warn=write_line, info=lambda m: _log(self.args, m),
         )  # fmt: skip
+        attach = getattr(self.device, "attach", None)  # a device with keys (--device viewer)
+        if callable(attach):
+            attach(loop, local_operator(self.tp, loop, self.keys[2], tk.clock))
         gc.collect()
         gc.freeze()  # setup objects leave the collector's view: collections stay short
         self.epoch = tk.start()
@@ -397,6 +444,21 @@ class _Run:
             "link_fields": LINK_LAYOUT.names(),
             **self.spec.summary_extras(self.station, self.device),
         }
+
+
+def local_operator(tp, loop: StationLoop, key: auth.SenderKey | None, clock):  # type: ignore[no-untyped-def]
+    """send(kind): an operator command from this process (a viewer's key) into the station's
+    command queue, as `bht operator` would send it (one sender epoch per press)."""
+
+    def send(kind: str) -> None:
+        t = clock()
+        epoch = secrets.randbits(64) or 1
+        cmd = wire.encode_operator(
+            kind, loop.role.name, 1, t, loop.station_id, epoch, loop.wire_epoch, key
+        )
+        tp.operator_in.put(cmd, t)
+
+    return send
 
 
 def _open_sink(role: str, args, station, device):

@@ -18,7 +18,15 @@ from common.errors import ConfigError
 
 GROUP = "bht.devices"
 # Found even when the project runs from a source tree whose entry points are not installed.
-BUILTIN = {"sim": "sim.devices:make_device"}
+BUILTIN = {
+    "sim": "sim.devices:make_device",
+    "replay": "sim.devices:make_replay",
+    "geomagic": "console.drivers.geomagic:make_device",
+    "forcedimension": "console.drivers.forcedimension:make_device",
+    "spacemouse": "sim.spacemouse:make_device",
+    "spacemouse-position": "sim.spacemouse:make_position_device",
+    "viewer": "sim.viewer:make_device",
+}
 
 Factory = Callable[[str, Any], Any]
 

@@ -34,7 +34,10 @@ def test_a_failing_slave_side_raises_and_leaves_no_child(monkeypatch):
     # the child's death is seen (that message), not the parent's stall timeout ("made no progress")
     with pytest.raises(RuntimeError, match="slave-side process"):
         parallel.run_parallel(load_config("table1", ["duration_s=2"]))
-    alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE]
+    # (multiprocessing's resource tracker, started by any earlier spawn in this process, e.g.
+    # tests/cli/test_sweep.py's pool, lives as long as the process: not a child of this run)
+    alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE
+             and "resource_tracker" not in " ".join(p.cmdline())]  # fmt: skip
     assert alive == []
 
 
