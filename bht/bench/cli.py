@@ -26,13 +26,14 @@ from common.errors import BhtError
 # each section's module is imported when the section runs: `bht bench --only SECTION` loads only
 # what that section needs (MuJoCo and Pinocchio, Zenoh, Rerun).
 
-SECTIONS = ("models", "step", "dof", "start", "transport", "loop", "recording", "lockstep")
-SECTIONS += ("viewer",)
+SECTIONS = ("models", "step", "dof", "passivity", "start", "transport", "loop", "recording")
+SECTIONS += ("lockstep", "viewer")
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 # (quick, full) sizes per section; quick keeps the whole command under a minute
 SIZES = {
     "models": ((5000, 2), (20000, 5)),  # calls, runs
+    "passivity": ((5000, 2), (20000, 5)),  # ticks, runs
     "step": ((4.0, 2), (20.0, 5)),  # lockstep seconds of table1, runs
     "dof": ((2000, 2), (10000, 5)),  # steps, runs
     "lockstep": ((5.0, 2), (40.0, 3)),  # simulated seconds, runs
@@ -119,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
             res["control_step"] = compute.station_steps(*SIZES["step"][q], progress=say)
         elif name == "dof":
             res["dof_growth"] = compute.dof_growth(*SIZES["dof"][q], progress=say)
+        elif name == "passivity":
+            res["passivity"] = compute.passivity_cost(*SIZES["passivity"][q], progress=say)
         elif name == "start":
             res["start_cost"] = compute.start_cost(*SIZES["start"][q], progress=say)
         elif name == "transport":
@@ -196,6 +199,12 @@ def format_table(res: dict) -> str:
                              f"{_m(ref, 'p50_us')} / {_m(ref, 'p99_us')}", "", ""))  # fmt: skip
                 rows.append(("  speed-up of the step, reference / compiled p50",
                              _m(cs["speedup_p50"], role, "×", 2), "", ""))  # fmt: skip
+    pc = res.get("passivity")
+    if pc:
+        rows.append(("TDPA layer (both ports), p50 µs/tick", _m(pc["layer"], "p50_us", digits=2),
+                     f"≤ {pc['target_us']:g}", _ok(pc["target_met"])))  # fmt: skip
+        rows.append(("TDPA layer / 2-DOF BRAIC step (p50, same run)",
+                     _m(pc, "ratio_layer_to_braic_p50", "×", 2), "", ""))  # fmt: skip
     dg = res.get("dof_growth")
     if dg:
         for k in ("2dof", "3dof", "6dof", "7dof"):

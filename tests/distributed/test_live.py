@@ -71,7 +71,7 @@ class ThirdParty:
 
     @classmethod
     def decode(cls, buf: bytes) -> dict:
-        assert len(buf) == 128
+        assert len(buf) == 136
         magic, version, kind, station, state, seq, t_send, epoch = struct.unpack_from(
             cls.HEADER, buf, 0
         )
@@ -80,7 +80,7 @@ class ThirdParty:
         c = struct.unpack_from("<3d", buf, 88)
         return dict(magic=magic, version=version, kind=kind, station=station, state=state,
                     seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c,
-                    tag=buf[112:128])  # fmt: skip
+                    e_in=struct.unpack_from("<d", buf, 112)[0], tag=buf[120:136])  # fmt: skip
 
 
 DEMO_SETTINGS = (
@@ -294,7 +294,7 @@ def test_third_party_subscriber_decodes_live_stream(live):
     cf = [ThirdParty.decode(b) for b in mon.raw["measured_cf"]]
     assert len(cp) > 0.5 * DURATION * 1000 and len(cf) > 0.5 * DURATION * 1000
     for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
-        assert all(m["magic"] == b"BHTW" and m["version"] == 2 for m in msgs)
+        assert all(m["magic"] == b"BHTW" and m["version"] == 3 for m in msgs)
         assert all(m["kind"] == kind and m["station"] == station for m in msgs)
         # one non-zero epoch per run of a station, the one it reports
         role = "console" if kind == 1 else "slave"

@@ -15,7 +15,7 @@ from sim.scenario import load_config
 pytestmark = pytest.mark.skipif(not parallel.available(), reason="needs x86-64, 2 cores, fork")
 
 
-@pytest.mark.parametrize("extra", [[], ["teleop.link_delay_ms=5"]])
+@pytest.mark.parametrize("extra", [[], ["link.delay_ms=5"]])
 def test_tables_are_bit_identical_to_the_one_process_runner(extra):
     cfg = load_config("table1", ["duration_s=2.5", *extra])
     a, b = lockstep.run(cfg), parallel.run_parallel(cfg)
@@ -34,7 +34,10 @@ def test_a_failing_slave_side_raises_and_leaves_no_child(monkeypatch):
     # the child's death is seen (that message), not the parent's stall timeout ("made no progress")
     with pytest.raises(RuntimeError, match="slave-side process"):
         parallel.run_parallel(load_config("table1", ["duration_s=2"]))
-    alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE]
+    # (multiprocessing's resource tracker, started by any earlier spawn in this process, e.g.
+    # tests/cli/test_sweep.py's pool, lives as long as the process: not a child of this run)
+    alive = [p for p in psutil.Process().children() if p.status() != psutil.STATUS_ZOMBIE
+             and "resource_tracker" not in " ".join(p.cmdline())]  # fmt: skip
     assert alive == []
 
 
