@@ -52,7 +52,14 @@ from sim.scenario import (
 )
 
 ROLES = {"console": (MASTER, master_device), "slave": (SLAVE, slave_device)}
-CASES = [(s, p, r) for s in SCENARIOS for p in ("ideal", "lab") for r in ROLES]
+LAB_ONLY = {"trocar"}  # its trocar is part of the lab slave (sim.trocar)
+CASES = [
+    (s, p, r)
+    for s in SCENARIOS
+    for p in ("ideal", "lab")
+    for r in ROLES
+    if not (p == "ideal" and s in LAB_ONLY)
+]
 
 
 def _setup(scenario: str, profile: str, role: str):
