@@ -326,9 +326,6 @@ class ConsoleStation:
         tests/console/test_station.py checks that each field holds what it names.
         """
         kf_f = self.cfg.scaling.k_f  # k_f f_env as measured, before the ramp
-        f_env = self.f_env.tolist()
-        # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
-        x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
         h, port = self.heart, self.port
         tail = [
@@ -346,6 +343,9 @@ class ConsoleStation:
                         float(fresh), self.reflection)  # fmt: skip
             self.row[_TAIL:] = tail
             return
+        f_env = self.f_env.tolist()
+        # DFR has no master reference model: the slot holds NaN so no metric pretends otherwise
+        x_imp = self.imp_out.x.tolist() if self.mode == "braic" else [np.nan] * 3
         self.row[:] = [
             t,
             *x.tolist(),
