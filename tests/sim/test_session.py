@@ -46,12 +46,17 @@ def session():
     return r, samples, boxes
 
 
+def _complete_holds(r):
+    """The (start, end) windows of the holds that ended within the run."""
+    return [w for w in r.hold_windows if w[1] <= r.simulated_s]
+
+
 def test_the_session_runs_ten_minutes_of_repeated_tasks_without_a_fault(session):
     r, _, _ = session
     assert r.simulated_s == pytest.approx(600.0)
     assert not np.any(CL.get(r.console, "state")[:, 0] == S.FAULT)
     assert not np.any(SL.get(r.slave, "state")[:, 0] == S.FAULT)
-    holds = [w for w in r.hold_windows if w[1] <= r.simulated_s]
+    holds = _complete_holds(r)
     assert len(holds) >= 8, r.hold_windows  # ~60 s a cycle
 
 
@@ -65,7 +70,7 @@ def test_every_hold_keeps_the_papers_bounds(session):
     es = np.linalg.norm(SL.get(r.slave, "x_s") - SL.get(r.slave, "x_imp_s"), axis=1)
     f_env, f_sur = SL.get(r.slave, "f_env"), CL.get(r.console, "f_sur")
     f_cut = 0.5 * cfg.heart.rate_bpm / 60.0
-    for a, b in (w for w in r.hold_windows if w[1] <= r.simulated_s):
+    for a, b in _complete_holds(r):
         hc, hs = (tc >= a) & (tc < b), (ts >= a) & (ts < b)
         att = attenuation_db(cfg.scaling.k_f, f_env[hs, 0], f_sur[hc, 0], cfg.dt, f_cut)
         summary = (a, em[hc].max(), es[hs].max(), att, np.linalg.norm(f_env[hs], axis=1).max())
@@ -154,7 +159,7 @@ def _cycle_trend(r, samples, box, k, cycles=5):
     what accumulates from cycle to cycle is the drift, and the fit over several cycles keeps the
     cycle-to-cycle wander (a few 1e-2 of a scale, either sign) from reading as one."""
     t = np.array([s[0] for s in samples])
-    starts = [w[0] for w in r.hold_windows if w[1] <= r.simulated_s][-cycles:]
+    starts = [a for a, _ in _complete_holds(r)][-cycles:]
     idx = [int(np.searchsorted(t, x)) for x in starts]
     lo, hi = box
     slope = np.polyfit(t[idx] - t[idx[0]], np.array([samples[i][k] for i in idx]), 1)[0]
