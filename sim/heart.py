@@ -94,6 +94,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.special import ive
 
+from common import jit
+
 __all__ = ["HeartConfig", "HeartMotion", "mitral_annulus_coefficients", "MITRAL_PULSES"]
 
 TWO_PI = 2.0 * math.pi
@@ -246,6 +248,10 @@ class HeartMotion:
         self._kb = [k * float(x) for k, x in zip(ks, self._b, strict=True)]
         self._kka = [k * k * float(x) for k, x in zip(ks, self._a, strict=True)]
         self._kkb = [k * k * float(x) for k, x in zip(ks, self._b, strict=True)]
+        self._table = np.array([self._ca, self._cb, self._ka, self._kb, self._kka, self._kkb])
+        self._compiled = jit.enabled()  # BHT_KERNELS (common.jit)
+        if self._compiled:  # load (or compile) the kernel now, not on the first call
+            _harmonics_kernel(self._table, 0.0)
         self._resp_amp = 0.5e-3 * config.respiration_mm
         self._resp_w = TWO_PI * config.respiration_hz
         # Beat sequence (only used when hrv_fraction > 0).
@@ -390,6 +396,9 @@ class HeartMotion:
         """(x [m], v [m/s], a [m/s^2]) at time t [s]; exact derivatives within a beat."""
         u, rate = self._phase(t)
         w = TWO_PI * u
+        if self._compiled:  # the loop below, compiled
+            x, v, a = _harmonics_kernel(self._table, w)
+            return self._finish(t, rate, x, v, a)
         c1, s1 = math.cos(w), math.sin(w)
         ck, sk = c1, s1
         x = v = a = 0.0
@@ -400,6 +409,13 @@ class HeartMotion:
             v += kb * ck - ka * sk
             a -= kka * ck + kkb * sk
             ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+        return self._finish(t, rate, x, v, a)
+
+    def _finish(
+        self, t: float, rate: float, x: float, v: float, a: float
+    ) -> tuple[float, float, float]:
+        """state(t) from the harmonic sums at the beat phase: the phase rate's chain rule, then
+        respiration."""
         g = TWO_PI * rate
         v *= g
         a *= g * g
@@ -450,3 +466,18 @@ class HeartMotion:
             v = v + self._resp_amp * wr * np.cos(wr * flat)
             a = a - self._resp_amp * wr * wr * np.sin(wr * flat)
         return x.reshape(t.shape), v.reshape(t.shape), a.reshape(t.shape)
+
+
+@jit.kernel
+def _harmonics_kernel(table, w):  # type: ignore[no-untyped-def]
+    """The harmonic sums of ``HeartMotion.state`` at beat angle w (its reference loop): table
+    rows (a, b, k a, k b, k² a, k² b) per harmonic k; returns (x, v, a) before the phase rate."""
+    c1, s1 = math.cos(w), math.sin(w)
+    ck, sk = c1, s1
+    x = v = a = 0.0
+    for i in range(table.shape[1]):
+        x += table[0, i] * ck + table[1, i] * sk
+        v += table[3, i] * ck - table[2, i] * sk
+        a -= table[4, i] * ck + table[5, i] * sk
+        ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+    return x, v, a

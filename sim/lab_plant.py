@@ -82,6 +82,9 @@ class LabMaster(_StribeckJoints, SimMaster):
         adr = m.joint(self.HAND_JOINTS[0]).dofadr[0]
         self._hand_q, self._hand_v = d.qpos[adr : adr + 3], d.qvel[adr : adr + 3]  # views
         self._hand_home = np.array(m.body(self.HAND).pos)
+        if self._compiled:  # load (or compile) the kernel now, not on the first period
+            z = np.zeros(3)
+            _grip_kernel(z, z, z, z, z, 0.0, 0.0, z, z.copy(), z.copy())
         mujoco.mj_step1(m, d)
         self._update_force()
 
@@ -113,17 +116,36 @@ class LabMaster(_StribeckJoints, SimMaster):
         ph, vh = self.hand()
         # The hand feels the stylus pulling on it: -f_grip; its muscle force acts on the hand.
         muscle = self.surgeon.step(self.t, ph, vh, -self._f_sur)
-        h = self.dt / self.substeps
+        h, m, d = self.dt / self.substeps, self.model, self.data
+        push = muscle + self.hand_weight  # the hand's force besides the grip's
+        g, site, jac = self.grip, d.site_xpos[self._ee_id], self._jac
         for _ in range(self.substeps):
-            f_grip = self._grip_force()
-            self._stylus_xfrc[:] = f_grip
-            self._hand_xfrc[:] = muscle + self.hand_weight - f_grip
+            if self._compiled:  # the three lines below, compiled around the Jacobian's product
+                mujoco.mj_jacSite(m, d, jac, None, self._ee_id)
+                _grip_kernel(site, jac @ d.qvel, self._hand_home, self._hand_q, self._hand_v,
+                             g.stiffness, g.damping, push, self._stylus_xfrc,
+                             self._hand_xfrc)  # fmt: skip
+            else:
+                f_grip = self._grip_force()
+                self._stylus_xfrc[:] = f_grip
+                self._hand_xfrc[:] = push - f_grip
             self._apply_torque(tau)
-            mujoco.mj_step2(self.model, self.data)
+            mujoco.mj_step2(m, d)
             self.t += h
-            mujoco.mj_step1(self.model, self.data)
+            mujoco.mj_step1(m, d)
         self.t = round(self.t / self.dt) * self.dt  # no drift of the substep sum
         self._update_force()
+
+
+@jit.kernel
+def _grip_kernel(p, v, home, hand_q, hand_v, k, c, push, stylus_xfrc, hand_xfrc):  # type: ignore[no-untyped-def]
+    """``LabMaster.write``'s grip forces in place, given the handle's position p and velocity v
+    (3,): f_grip = k (home + hand_q - p) + c (hand_v - v) on the stylus, push - f_grip on the
+    hand (the reference is ``_grip_force`` and the two assignments after it)."""
+    for i in range(3):
+        f = k * (home[i] + hand_q[i] - p[i]) + c * (hand_v[i] - v[i])
+        stylus_xfrc[i] = f
+        hand_xfrc[i] = push[i] - f
 
 
 class LabSlave(_StribeckJoints, SimSlave):
@@ -137,14 +159,21 @@ class LabSlave(_StribeckJoints, SimSlave):
         self._warm_kernel()
 
     def write(self, tau: np.ndarray) -> None:
-        h = self.dt / self.substeps
+        m, d, h = self.model, self.data, self.dt / self.substeps
         for _ in range(self.substeps):
             self._apply_torque(tau)
-            mujoco.mj_step2(self.model, self.data)
+            mujoco.mj_step2(m, d)
             self.t += h
             self._drive_stage()
-            self._refresh()
+            # SimSlave._refresh's state, one position stage cheaper: mj_step1 runs the position
+            # and velocity stages the tissue force needs (site, Jacobian), and the next mj_step2
+            # the acceleration stage, which is the first to read xfrc_applied.
+            mujoco.mj_step1(m, d)
+            self._contact = self._tissue_force()
+            self._tip_xfrc[0] = -self._contact[0]
         self.t = round(self.t / self.dt) * self.dt
+        # The acceleration stage at the final state, for the force sensor (_update_force).
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
         self._update_force()
 
 

@@ -108,12 +108,13 @@ phase. Exactly in band, deterministic for a seed, and with an exact analytic vel
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from operator import mul
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from common import jit
 from common.errors import ConfigError
 
 __all__ = [
@@ -333,14 +334,20 @@ class Tremor:
                 self._w.tolist(), self.phases.tolist(), self._aw.tolist(), strict=True
             )
         ]
+        self._compiled = jit.enabled()  # BHT_KERNELS (common.jit)
+        if self._compiled:  # load (or compile) the kernel now, not on the first step
+            _tremor_kernel(self._w, self.phases, self._aw, self.amplitude_m, 0.0)
 
     def offset(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,) [m], velocity (3,) [m/s]) of the tremor at time t [s]."""
         arg = self._w * t + self.phases
         return self.amplitude_m * np.sin(arg).sum(axis=1), (self._aw * np.cos(arg)).sum(axis=1)
 
-    def offset_floats(self, t: float) -> tuple[list[float], list[float]]:
-        """``offset(t)`` as two lists of 3 Python floats (the surgeon's per-step form)."""
+    def offset_floats(self, t: float) -> tuple[Sequence[float], Sequence[float]]:
+        """``offset(t)`` as two sequences of 3 Python floats (the surgeon's per-step form)."""
+        if self._compiled:  # the loop below, compiled
+            pv = _tremor_kernel(self._w, self.phases, self._aw, self.amplitude_m, t)
+            return pv[:3], pv[3:]
         pos, vel = [], []
         for comps in self._axes:
             sp = sv = 0.0
@@ -602,3 +609,18 @@ class Surgeon:
             creep = cfg.creep_speed_m_s * extra
             self._base = [b + creep * a for b, a in zip(self._base, self._axis, strict=True)]
             self._base_vel = [cfg.creep_speed_m_s * a for a in self._axis]
+
+
+@jit.kernel
+def _tremor_kernel(w, phases, aw, amplitude, t):  # type: ignore[no-untyped-def]
+    """``Tremor.offset_floats`` (its reference loop): (3, n) tables -> (x, y, z, vx, vy, vz)."""
+    out = np.empty(6)
+    for j in range(3):
+        sp = sv = 0.0
+        for i in range(w.shape[1]):
+            arg = w[j, i] * t + phases[j, i]
+            sp += math.sin(arg)
+            sv += aw[j, i] * math.cos(arg)
+        out[j] = amplitude * sp
+        out[3 + j] = sv
+    return (out[0], out[1], out[2], out[3], out[4], out[5])

@@ -1,6 +1,7 @@
 """The lab plant's compiled kernels (sim.lab, sim.lab_plant; common.jit) against their references
 on random inputs: encoder quantisation (half steps included), the driver's velocity filter, the
-force sensor's chain (the same noise drawn), and the Stribeck joints with the disturbance."""
+force sensor's chain (the same noise drawn), the Stribeck joints with the disturbance, the grip,
+the heart's harmonic sums and the surgeon's tremor."""
 
 from __future__ import annotations
 
@@ -65,6 +66,52 @@ def test_stribeck_joints_kernel_equals_reference(qvel, t, seed):
     lab.stribeck_joints_kernel(qvel, dist.phases, wt, dist.amplitude, f.coulomb, f.static,
                                f.stribeck_velocity, f.exponent, f.viscous, f.v_eps, out)  # fmt: skip
     assert out.tolist() == ref
+
+
+@SETTINGS
+@given(t=st.floats(0.0, 600.0), rate=st.floats(40.0, 180.0), resp=st.floats(0.0, 5.0),
+       seed=st.integers(0, 99))  # fmt: skip
+def test_heart_state_compiled_equals_reference(t, rate, resp, seed):
+    from sim.heart import HeartConfig, HeartMotion
+
+    cfg = HeartConfig(rate_bpm=rate, respiration_mm=resp)
+    with jit.using("reference"):
+        ref = HeartMotion(cfg, seed)
+    with jit.using("compiled"):
+        fast = HeartMotion(cfg, seed)
+    assert fast._compiled and not ref._compiled
+    assert fast.state(t) == ref.state(t)
+
+
+@SETTINGS
+@given(t=st.floats(0.0, 600.0), seed=st.integers(0, 99))
+def test_tremor_compiled_equals_reference(t, seed):
+    from sim.surgeon import SurgeonConfig, Tremor
+
+    with jit.using("reference"):
+        ref = Tremor(SurgeonConfig(), np.random.default_rng(seed))
+    with jit.using("compiled"):
+        fast = Tremor(SurgeonConfig(), np.random.default_rng(seed))
+    pos, vel = fast.offset_floats(t)
+    assert (list(pos), list(vel)) == ref.offset_floats(t)
+    p_np, v_np = ref.offset(t)  # the vectorised form, a second algorithm: equal to rounding
+    np.testing.assert_allclose(pos, p_np, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(vel, v_np, rtol=0, atol=1e-9)
+
+
+@SETTINGS
+@given(p=vec(3, st.floats(-1.0, 1.0)), v=vec(3, st.floats(-2.0, 2.0)),
+       hq=vec(3, st.floats(-0.1, 0.1)), hv=vec(3, st.floats(-2.0, 2.0)),
+       push=vec(3, st.floats(-20.0, 20.0)))  # fmt: skip
+def test_grip_kernel_equals_reference(p, v, hq, hv, push):
+    from sim.lab_plant import _grip_kernel
+
+    home, k, c = np.array([0.1, -0.05, 0.2]), 400.0, 4.0
+    f_ref = k * (home + hq - p) + c * (hv - v)  # LabMaster._grip_force with these kinematics
+    stylus, hand = np.empty(3), np.empty(3)
+    _grip_kernel(p, v, home, hq, hv, k, c, push, stylus, hand)
+    assert stylus.tolist() == f_ref.tolist()
+    assert hand.tolist() == (push - f_ref).tolist()
 
 
 @pytest.mark.parametrize("scenario", ["table1", "dfr"])
