@@ -34,6 +34,8 @@ from sim.lab import (
 from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER
 
+_ZERO3 = np.zeros(3)
+
 
 class _StribeckJoints:
     """The lab plants' joint torque: the command, Stribeck friction of `self.lab.friction` (in place
@@ -82,6 +84,7 @@ class LabMaster(_StribeckJoints, SimMaster):
         adr = m.joint(self.HAND_JOINTS[0]).dofadr[0]
         self._hand_q, self._hand_v = d.qpos[adr : adr + 3], d.qvel[adr : adr + 3]  # views
         self._hand_home = np.array(m.body(self.HAND).pos)
+        self._scratch3 = np.empty(3)  # the kernel's hand output, unused by _update_force
         if self._compiled:  # load (or compile) the kernel now, not on the first period
             z = np.zeros(3)
             _grip_kernel(z, z, z, z, z, 0.0, 0.0, z, z.copy(), z.copy())
@@ -109,8 +112,19 @@ class LabMaster(_StribeckJoints, SimMaster):
         return self.grip.stiffness * (ph - p) + self.grip.damping * (vh - v)
 
     def _update_force(self) -> None:
-        if hasattr(self, "_hand_q"):  # SimMaster's constructor calls this before the hand exists
+        if not hasattr(
+            self, "_hand_q"
+        ):  # SimMaster's constructor calls this before the hand exists
+            return
+        if not self._compiled:
             self._f_sur = self._grip_force()
+            return
+        m, d, f = self.model, self.data, np.empty(3)  # _grip_force by the kernel: f = f_grip
+        mujoco.mj_jacSite(m, d, self._jac, None, self._ee_id)
+        _grip_kernel(d.site_xpos[self._ee_id], self._jac @ d.qvel, self._hand_home, self._hand_q,
+                     self._hand_v, self.grip.stiffness, self.grip.damping, _ZERO3, f,
+                     self._scratch3)  # fmt: skip
+        self._f_sur = f
 
     def write(self, tau: np.ndarray) -> None:
         ph, vh = self.hand()

@@ -109,7 +109,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from operator import mul
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
@@ -458,7 +457,9 @@ class Surgeon:
         on the hand (see module doc for the sign of the felt scalar).
         """
         cfg = self.config
-        f_felt = -sum(map(mul, np.asarray(felt_force, dtype=float).tolist(), self._axis))
+        fx, fy, fz = np.asarray(felt_force, dtype=float).tolist()
+        ax, ay, az = self._axis
+        f_felt = -(0 + fx * ax + fy * ay + fz * az)  # = -sum(map(mul, ...)), the same order
         f_delayed = self._delay_push(f_felt)
         f_p = self._lpf.update(f_delayed)
         self.felt_n, self.perceived_n = f_felt, f_p
