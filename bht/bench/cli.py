@@ -199,6 +199,14 @@ def format_table(res: dict) -> str:
                              f"{_m(ref, 'p50_us')} / {_m(ref, 'p99_us')}", "", ""))  # fmt: skip
                 rows.append(("  speed-up of the step, reference / compiled p50",
                              _m(cs["speedup_p50"], role, "×", 2), "", ""))  # fmt: skip
+        gcr = cs.get("gc")
+        for role in ("console", "slave") if gcr else ():
+            d, f = gcr["default"][role], gcr["frozen"][role]
+            rows.append((f"  {role} step with the collector as a script has it / frozen after "
+                         "start-up (as the stations), p99 µs",
+                         f"{_m(d, 'p99_us')} / {_m(f, 'p99_us')}", "", ""))  # fmt: skip
+            rows.append(("  the same, the longest step µs", f"{_m(d, 'p100_us')} / "
+                         f"{_m(f, 'p100_us')}", "", ""))  # fmt: skip
     pc = res.get("passivity")
     if pc:
         rows.append(("TDPA layer (both ports), p50 µs/tick", _m(pc["layer"], "p50_us", digits=2),

@@ -178,12 +178,43 @@ def station_steps(duration_s: float, runs: int, progress: Progress = None) -> di
             role: _speedup({p: [x["p50_us"] for x in per_run[p][role]] for p in paths})
             for role in ("console", "slave")
         }
+    out["gc"] = _gc_effect(cfg, n, skip, runs, progress)
     out["target_p50_us"], out["target_p99_us"] = STEP_TARGET_P50_US, STEP_TARGET_P99_US
     out["target_met"] = all(
         out[r]["p50_us"]["median"] <= STEP_TARGET_P50_US
         and out[r]["p99_us"]["median"] <= STEP_TARGET_P99_US
         for r in ("console", "slave")
     )
+    return out
+
+
+def _gc_effect(cfg, n: int, skip: int, runs: int, progress: Progress) -> dict:  # type: ignore[no-untyped-def]
+    """The step's p99 and maximum [µs] on the default path with the collector as a script has it
+    against frozen after start-up as the station processes do (bht.stations: gc.collect() then
+    gc.freeze()), the two alternated run by run; the collections of generation 2 counted."""
+    import gc
+
+    modes = ("default", "frozen")
+    res: dict[str, dict[str, list]] = {m: {"console": [], "slave": [], "gen2": []} for m in modes}
+    for r in range(runs):
+        for mode in modes:
+            _say(progress, f"control step and gc: run {r + 1}/{runs}, collector {mode}")
+            if mode == "frozen":
+                gc.collect()
+                gc.freeze()
+            before = gc.get_stats()[2]["collections"]
+            try:
+                tc, ts = _one_station_run(cfg, n)
+            finally:
+                gen2 = gc.get_stats()[2]["collections"] - before
+                gc.unfreeze()
+            res[mode]["gen2"].append(gen2)
+            for role, times in (("console", tc), ("slave", ts)):
+                res[mode][role].append(percentiles_us(times[skip:], (50, 99, 100)))
+    out: dict[str, Any] = {}
+    for mode in modes:
+        out[mode] = {role: over_runs(res[mode][role], 1) for role in ("console", "slave")}
+        out[mode]["gen2_collections"] = spread(res[mode]["gen2"], 1)
     return out
 
 

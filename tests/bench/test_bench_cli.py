@@ -22,6 +22,11 @@ def test_station_steps_report_both_stations_with_ordered_percentiles():
         assert _spread_ok(r[role]["p50_us"]) and _spread_ok(r[role]["p99_us"])
         assert 0 < r[role]["p50_us"]["median"] <= r[role]["p99_us"]["median"]
     assert r["steps_per_run"] == 600 - 60
+    for mode in ("default", "frozen"):  # the collector comparison: ordered, counted
+        for role in ("console", "slave"):
+            g = r["gc"][mode][role]
+            assert g["p50_us"]["median"] <= g["p99_us"]["median"] <= g["p100_us"]["median"]
+        assert r["gc"][mode]["gen2_collections"]["min"] >= 0
 
 
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not importable")
