@@ -347,6 +347,13 @@ def format_table(res: dict) -> str:
                 _ok(ls["target_met"]),
             )
         )
+        if "lab_floor" in ls:
+            rows.append((f"  the same on the {ls['plant']} plant against issue 12's floor "
+                         "(the ideal plant's 4.6× before the lab plant, less 25 %)",
+                         _m(ls, "realtime_factor", "×", 2), f"≥ {ls['lab_floor']:.2f}×",
+                         _ok(ls["lab_floor_met"])))  # fmt: skip
+            rows.append(("  the ideal plant, same path, same run",
+                         _m(ls, "ideal_realtime_factor", "×", 2), "", ""))  # fmt: skip
         rows.append(("lockstep µs per 1 ms tick", _m(ls, "us_per_tick"), "", ""))
         if ls.get("two_process_realtime_factor"):
             rows.append(

@@ -328,18 +328,24 @@ def passivity_cost(ticks: int, runs: int, progress: Progress = None) -> dict:
 
 # ---- 5. lockstep simulation --------------------------------------------------------------------
 LOCKSTEP_TARGET, PARALLEL_TARGET = 12.0, 20.0  # realtime factors, issue 17
+# issue 12: on the lab plant, one process, no more than 25 % below the 4.6x the ideal plant had
+# before the lab plant (docs/benchmarks.md)
+LAB_LOCKSTEP_FLOOR = 0.75 * 4.6
 
 
 def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> dict:
     """Realtime factor of sim.lockstep.run(table1) per run, in one process and with --parallel,
     on the compiled path (top level) and the reference path (``reference``), the runs taking
-    turns so that load drifts hit all; one split of the compiled path's CPU per tick."""
+    turns so that load drifts hit all, and the ideal plant's one-process figure beside the lab
+    plant's (the default; issue 12's floor); one split of the compiled path's CPU per tick."""
     from sim import lockstep, parallel
     from sim.scenario import load_config
 
     cfg = load_config("table1", [f"duration_s={duration_s}"])
+    ideal = load_config("table1", [f"duration_s={duration_s}", "plant.profile=ideal"])
     paths = _paths()
     rtf: dict[str, list[float]] = {p: [] for p in paths}
+    rtf_ideal: list[float] = []
     rtf2: dict[str, list[float]] = {p: [] for p in paths}
     two = parallel.available()
     for r in range(runs):
@@ -349,6 +355,9 @@ def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> d
                 rtf[path].append(lockstep.run(cfg).realtime_factor)
                 if two:
                     rtf2[path].append(parallel.run_parallel(cfg).realtime_factor)
+        _say(progress, f"lockstep: run {r + 1}/{runs}, {paths[0]}, ideal plant")
+        with jit.using(paths[0]):
+            rtf_ideal.append(lockstep.run(ideal).realtime_factor)
     ticks = round(cfg.duration_s / cfg.dt)
     top = paths[0]
     med = spread(rtf[top])
@@ -364,6 +373,10 @@ def lockstep_speed(duration_s: float, runs: int, progress: Progress = None) -> d
         "target": LOCKSTEP_TARGET,
         "two_process_target": PARALLEL_TARGET,
         "target_met": med["median"] >= LOCKSTEP_TARGET,
+        "plant": cfg.plant.profile,
+        "ideal_realtime_factor": spread(rtf_ideal),
+        "lab_floor": LAB_LOCKSTEP_FLOOR,
+        "lab_floor_met": med["median"] >= LAB_LOCKSTEP_FLOOR,
     }
     if "compiled" in rtf:
         out["reference"] = {

@@ -84,6 +84,8 @@ def test_lockstep_speed_matches_the_wall_clock():
     r = compute.lockstep_speed(0.5, 1)
     wall = time.perf_counter() - t0  # includes the split run and the set-up: an upper bound
     assert 0.5 / wall <= r["realtime_factor"]["median"]
+    assert r["plant"] == "lab" and r["ideal_realtime_factor"]["median"] > 0  # issue 12's pair
+    assert r["lab_floor_met"] == (r["realtime_factor"]["median"] >= r["lab_floor"])
     split = r["split_cpu_us_per_tick"]
     parts = (
         "console.step",
@@ -103,6 +105,7 @@ def test_table_and_docs_regeneration(tmp_path):
     res["machine"]["loadavg_end"] = [1.0, 1.0, 1.0]
     text = cli.format_table(res)
     assert "lockstep realtime factor" in text and res["machine"]["date"] in text
+    assert "the ideal plant, same path, same run" in text
     doc = tmp_path / "b.md"
     doc.write_text(f"intro\n{cli.BEGIN}\nold\n{cli.END}\nkeys\n")
     cli.write_docs(doc, res, text)
