@@ -9,216 +9,198 @@ the scripted surgeon's arm stiffness k_h (135 N/m). The force acts on the hand b
 the stylus through the grip, so the handle's force sensor reads it as f_sur. Releasing the mouse
 is letting go: the presence (dead-man) switch opens and the console pauses.
 
-Threads. The viewer renders its own copy of the state (`view`, an MjData of the same model): a
-render thread, at `fps`, copies the plant's joint state into it, runs mj_forward, draws the
-overlays and calls `sync()`. The passive viewer's sync() rewrites xfrc_applied of the data it
-shows; on the copy that touches nothing the plant uses. The control thread only reads the
-perturbation's fields (`grab`, once per period) and never waits on the viewer. Overlays: the
-reflected force as an arrow at the handle (-k_f f_env: what the handle pushes the hand with), the slave tool's position (from its
-samples, scaled by 1/k_p) as a marker beside the master, and text: the operating state, the
-heart rate estimated from the received f_env (common.heart_rate), the key help. Keys (the
-viewer binds every letter): 7 clutch, 8 engage, 9 reset, sent to the station as operator
-commands (bht.stations attaches the station's command queue).
+Processes. The window is a process of its own (sim.viewer_window), fed through shared memory
+(sim.viewer_link): the control thread never waits on rendering, and the renderer shares neither
+its GIL nor, at SCHED_IDLE, its claim on a core. Once per control period the hand calls `grab`,
+which writes the master's joint positions and the overlays' values (the last telemetry row's
+k_f f_env and state, the f_env of the period, the slave's last sample), hands the keys pressed
+since the last period to the station as operator commands (7 clutch, 8 engage, 9 reset;
+bht.stations attaches the station's command queue), and reads the perturbation back: three
+stores and a copy, no lock. `close` asks the window to close and waits for its process; the
+console's process holds no GL context, so nothing of the viewer is left to tear down at exit.
 """
 
 from __future__ import annotations
 
-import math
+import json
 import os
-import threading
+import subprocess
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from common.errors import ConfigError, DeviceError
-from common.heart_rate import HeartRateEstimator, HeartRateParams
-from common.messages import OperatingState
 from console.station import LAYOUT
 from sim.hand_input import PerturbationHand
+from sim.robots import SLAVE
 from sim.scenario import master_device
+from sim.viewer_link import DOWN, ViewerLink
+from sim.viewer_window import KEYS
 
-KEYS = {ord("7"): "clutch", ord("8"): "engage", ord("9"): "reset"}
-ARROW_M_PER_N = 0.02  # drawn length of the reflected force [m/N]
-MIRROR_OFFSET = np.array([0.0, 0.0, -0.08])  # the slave tool's marker, below the handle [m]
 _TRANSLATE = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
-CAMERA = ((0.14, 0.0, 0.06), 0.6, 90.0, -15.0)  # lookat [m], distance [m], azimuth, elevation
+READY_S = 60.0  # the window's process: import, GL context, first frame (seconds on a loaded VM)
+CLOSE_S = 10.0  # its exit after the stop flag, before it is terminated
+Spawn = Callable[[str, bytes], Any]  # (shared block's name, stdin payload) -> a Popen-like
+
+
+def spawn_window(name: str, payload: bytes) -> subprocess.Popen:
+    """The viewer process (sim.viewer_window) on this Python, its stdin a pipe."""
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.Popen(
+        [sys.executable, "-m", "sim.viewer_window", name], stdin=subprocess.PIPE, env=env
+    )
+    assert p.stdin is not None
+    p.stdin.write(payload)
+    p.stdin.flush()
+    return p
 
 
 class MasterViewer:
-    """The viewer of a simulated master plant (module docstring); `launch` is
-    mujoco.viewer.launch_passive (or a stand-in with its signature)."""
+    """The console's side of the viewer (module docstring): the shared block and the window's
+    process, started by `spawn`."""
 
-    def __init__(self, plant: Any, launch: Callable[..., Any], fps: float = 60.0) -> None:
+    def __init__(self, plant: Any, spawn: Spawn, params: dict[str, Any]) -> None:
         self.model, self.data = plant.model, plant.data
-        self.view = mujoco.MjData(self.model)
-        self._copy_state()
-        self.handle = launch(
-            self.model, self.view, key_callback=self._key, show_left_ui=False, show_right_ui=False
-        )
-        self._pert = self.handle.perturb
-        self._site = self.model.site("handle").id
-        self.period = 1.0 / fps
-        self.send: Callable[[str], None] | None = None  # the station's operator commands
+        self.link = ViewerLink(self.model.nq)
+        self._f = self.link.fields.slices
+        base = self._f["down_seq"].start + 1
+        self._down = np.zeros(self.link.down.size - 1)
+        self._at = {k: slice(self._f[k].start - base, self._f[k].stop - base) for k in DOWN}
         self.loop: Any = None  # the station loop (telemetry rows), once attached
+        self.send: Callable[[str], None] | None = None  # the station's operator commands
         self.keys_pressed: list[str] = []
-        self.frames = 0
-        self.frame_work_s: list[float] = []
-        self._hr = HeartRateEstimator(HeartRateParams(dt=plant.dt))
-        self._hr_state = self._hr.initial_state()
-        self._seen = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="viewer", daemon=True)
+        self._keys_seen = self._rows_seen = 0
+        self.returncode: int | None = None
+        self.pert = np.zeros(8)  # the perturbation as the last period used it
+        self.process = spawn(self.link.name, _payload(self.model, params))
+        self._wait_ready()
 
-    def start(self) -> MasterViewer:
-        self._thread.start()
-        return self
+    def _wait_ready(self) -> None:
+        t_end = time.monotonic() + READY_S
+        while self.link.get("ready") == 0.0 and time.monotonic() < t_end:
+            if self.process.poll() is not None:
+                break
+            time.sleep(0.01)
+        if self.link.get("ready") != 1.0:
+            self.close()
+            raise DeviceError(
+                f"--device viewer: the viewer's window did not open (its process: rc "
+                f"{self.returncode}; its error, if any, is above)"
+            )
 
     # ---- the control thread ------------------------------------------------------------
     def grab(self) -> np.ndarray | None:
-        """The drag Δ (3,) [m] of the grabbed point, from the plant's own state; None if
-        nothing of the master is held."""
-        p = self._pert
-        sel = int(p.select)
-        if not (int(p.active) & _TRANSLATE) or sel <= 0:
+        """Once per control period (the hand's step): the exchange with the window (module
+        docstring); the drag Δ (3,) [m] of the grabbed point, from the plant's own state; None
+        if nothing of the master is held."""
+        self._publish()
+        self._take_keys()
+        self.pert = pert = self.link.perturbation()  # select, active, localpos, refselpos
+        sel = int(pert[0])
+        if not (int(pert[1]) & _TRANSLATE) or sel <= 0:
             return None
         d = self.data
-        point = d.xpos[sel] + d.xmat[sel].reshape(3, 3) @ np.asarray(p.localpos)
-        return np.asarray(p.refselpos) - point
+        point = d.xpos[sel] + d.xmat[sel].reshape(3, 3) @ pert[2:5]
+        return pert[5:8] - point
 
-    # ---- the viewer's threads ----------------------------------------------------------
-    def _key(self, keycode: int) -> None:
-        kind = KEYS.get(keycode)
-        if kind is None:
-            return
-        self.keys_pressed.append(kind)
-        if self.send is not None:
-            self.send(kind)
+    def _publish(self) -> None:
+        v, at, loop = self._down, self._at, self.loop
+        v[at["qpos"]] = self.data.qpos
+        if loop is not None and loop.done > 0:
+            done = loop.done
+            rows = loop.table[self._rows_seen : done]
+            for f in rows[:, self._f_env].tolist():
+                self.link.push_f_env(f)
+            self._rows_seen = done
+            last = loop.table[done - 1]
+            v[at["kf_f_env"]] = last[self._kf]
+            v[at["state"]] = last[self._state]
+            slave = getattr(loop.station, "_last_slave", None)
+            if slave is not None:
+                v[at["has_slave"]] = 1.0
+                v[at["x_s"]], v[at["f_s"]] = slave.x, slave.f_env
+        self.link.write(self.link.down, v)
 
-    def _copy_state(self) -> None:
-        np.copyto(self.view.qpos, self.data.qpos)
-        np.copyto(self.view.qvel, self.data.qvel)
-        mujoco.mj_forward(self.model, self.view)
-
-    def _run(self) -> None:
-        t_next = time.monotonic()
-        while not self._stop.is_set() and self.handle.is_running():
-            t0 = time.perf_counter()
-            self._copy_state()
-            self._draw()
-            self.handle.sync()
-            self.frame_work_s.append(time.perf_counter() - t0)
-            self.frames += 1
-            if self.frames == 2:  # once the viewer has set up its own camera
-                with self.handle.lock():  # the arm from its side: the approach axis x across
-                    cam = self.handle.cam
-                    cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = CAMERA
-            t_next = max(t_next + self.period, time.monotonic())
-            self._stop.wait(t_next - time.monotonic())
-
-    def _station_view(self) -> tuple[np.ndarray, str, str, np.ndarray | None]:
-        """(k_f f_env (3,) [N], state, heart rate text, slave tool offset (3,) or None)."""
-        loop = self.loop
-        if loop is None or loop.done == 0:
-            return np.zeros(3), "waiting for the station", "heart rate --", None
-        done = loop.done
-        rows = loop.table[self._seen : done]
-        for f in LAYOUT.get(rows, "f_env")[:, 0].tolist():
-            self._hr_state = self._hr.step(self._hr_state, f)
-        self._seen = done
-        last = loop.table[done - 1]
-        kf = LAYOUT.get(last[None, :], "kf_f_env")[0]
-        state = OperatingState(int(LAYOUT.get(last[None, :], "state")[0, 0])).name
-        bpm = self._hr_state.bpm
-        hr = f"heart rate {bpm:.0f} bpm" if math.isfinite(bpm) else "heart rate --"
-        station = loop.station
-        slave = getattr(station, "_last_slave", None)
-        tool = None
-        if slave is not None:
-            if not hasattr(self, "_x_s0"):
-                self._x_s0 = np.asarray(slave.x, dtype=float).copy()
-            tool = (np.asarray(slave.x, dtype=float) - self._x_s0) / station.cfg.scaling.k_p
-        return kf, state, hr, tool
-
-    def _draw(self) -> None:
-        kf, state, hr, tool = self._station_view()
-        at = self.view.site_xpos[self._site].copy()
-        scn = self.handle.user_scn
-        with self.handle.lock():
-            scn.ngeom = 0
-            if np.linalg.norm(kf) > 1e-3:
-                _geom(scn, mujoco.mjtGeom.mjGEOM_ARROW, [0.2, 0.6, 1.0, 0.9])
-                mujoco.mjv_connector(
-                    scn.geoms[scn.ngeom - 1], mujoco.mjtGeom.mjGEOM_ARROW, 0.006, at,
-                    at - ARROW_M_PER_N * kf,
-                )  # fmt: skip
-            if tool is not None:
-                at_tool = self._home + MIRROR_OFFSET + tool
-                _geom(scn, mujoco.mjtGeom.mjGEOM_SPHERE, [0.2, 0.9, 0.3, 0.9], 0.008, at_tool)
-        self.handle.set_texts(
-            [
-                (
-                    None,
-                    None,
-                    f"{state}\n{hr}",
-                    "drag the hand: Ctrl+right\n7 clutch  8 engage  9 reset",
-                )
-            ]
-        )
+    def _take_keys(self) -> None:
+        codes, self._keys_seen = self.link.keys_since(self._keys_seen)
+        for code in codes:
+            kind = KEYS[code]
+            self.keys_pressed.append(kind)
+            if self.send is not None:
+                self.send(kind)
 
     # ---- the station's side ------------------------------------------------------------
     def attach(self, loop: Any, send: Callable[[str], None]) -> None:
         """The station loop whose rows the overlays show, and where key presses go."""
         self.loop, self.send = loop, send
-        self._home = np.asarray(loop.station.home, dtype=float)
+        s = LAYOUT.slices
+        self._f_env, self._kf, self._state = s["f_env"].start, s["kf_f_env"], s["state"].start
+
+    def act(self, line: str) -> None:
+        """A script line for the window, as the mouse or a key would act (sim.viewer_window)."""
+        assert self.process.stdin is not None
+        self.process.stdin.write(line.encode() + b"\n")
+        self.process.stdin.flush()
+
+    @property
+    def frames(self) -> int:
+        return int(self.link.get("frames")) if self.returncode is None else self._frames
 
     def close(self) -> None:
-        """Stop rendering and close the window; waits for the viewer's thread to end (a process
-        that exits while it still runs may crash on the way out)."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=10.0)  # a frame takes up to ~0.3 s on a loaded machine
-        self.handle.close()
-        t_end = time.monotonic() + 2.0
-        while self.handle.is_running() and time.monotonic() < t_end:
-            time.sleep(0.01)
-        time.sleep(0.2)
+        """Ask the window to close, wait for its process (terminate it after CLOSE_S), then
+        remove the shared block. Idempotent."""
+        if self.returncode is not None:
+            return
+        self.link.set("stop", 1.0)
+        try:
+            if self.process.stdin is not None:
+                self.process.stdin.close()
+        except OSError:  # the process is gone
+            pass
+        try:
+            self.returncode = self.process.wait(CLOSE_S)
+        except subprocess.TimeoutExpired:
+            self.process.terminate()
+            self.returncode = self.process.wait(CLOSE_S)
+        self._frames = int(self.link.get("frames"))
+        self.link.close()
 
     def summary(self) -> dict:
-        w = np.array(self.frame_work_s) * 1e3
         return {
             "viewer_frames": self.frames,
-            "viewer_frame_work_ms_p50": float(np.median(w)) if len(w) else None,
+            "viewer_returncode": self.returncode,
             "viewer_keys": list(self.keys_pressed),
         }
 
 
-def _geom(scn: Any, kind: Any, rgba: list[float], size: float = 0.01, pos=(0.0, 0.0, 0.0)) -> Any:  # type: ignore[no-untyped-def]
-    g = scn.geoms[scn.ngeom]
-    mujoco.mjv_initGeom(
-        g, kind, np.array([size, size, size]), np.asarray(pos, dtype=float), np.eye(3).ravel(),
-        np.array(rgba, dtype=np.float32),
-    )  # fmt: skip
-    scn.ngeom += 1
-    return g
+def _payload(model: Any, params: dict[str, Any]) -> bytes:
+    """The window's stdin: the JSON line of sim.viewer_window.Params, then the model as MJB."""
+    buf = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return json.dumps({**params, "mjb_bytes": buf.size}).encode() + b"\n" + buf.tobytes()
 
 
-def make_device(role: str, cfg: Any, launch: Callable[..., Any] | None = None, fps: float = 60.0):  # type: ignore[no-untyped-def]
-    """The `bht.devices` factory: the simulated master of `cfg` in the viewer."""
+def _tip_radius() -> float:
+    return float(mujoco.MjSpec.from_file(str(SLAVE.mjcf)).geom("tip").size[0])
+
+
+def make_device(  # type: ignore[no-untyped-def]
+    role: str, cfg: Any, spawn: Spawn | None = None, fps: float = 60.0, priority: str = "idle"
+):
+    """The `bht.devices` factory: the simulated master of `cfg` in the viewer. `priority`:
+    the window process's, "idle" (SCHED_IDLE) or "normal" (the benchmark's comparison)."""
     if role != "console":
         raise ConfigError("--device viewer is a console device (the master in the viewer)")
-    if launch is None:
+    if spawn is None:
         if not os.environ.get("DISPLAY"):
             raise DeviceError("--device viewer needs a display: set DISPLAY, or run under xvfb-run")
-        try:
-            import mujoco.viewer
-        except ImportError as exc:
-            raise ConfigError(
-                f"--device viewer: mujoco.viewer cannot be imported ({exc})"
-            ) from None
-        launch = mujoco.viewer.launch_passive
+        spawn = spawn_window
     s = cfg.surgeon
     holder: dict[str, MasterViewer] = {}
     hand = lambda home: PerturbationHand(  # noqa: E731
@@ -229,11 +211,14 @@ def make_device(role: str, cfg: Any, launch: Callable[..., Any] | None = None, f
     vis = plant.model.vis  # display settings only: the plant's physics does not read them
     vis.map.stiffness = s.hand_stiffness_n_per_m / s.hand_mass_kg
     vis.headlight.ambient[:], vis.headlight.diffuse[:] = (0.35,) * 3, (0.7,) * 3
-    try:
-        viewer = MasterViewer(plant, launch, fps)
-    except Exception as exc:  # no display, no GL
-        raise DeviceError(f"--device viewer: the viewer did not open ({exc})") from None
+    home = plant.data.site("handle").xpos
+    params = dict(
+        dt=cfg.dt, fps=fps, home=[float(x) for x in home], k_p=cfg.scaling.k_p,
+        tissue_k=cfg.tissue.stiffness, tissue_offset_m=cfg.tissue.surface_offset_m,
+        tip_r=_tip_radius(), priority=priority,
+    )  # fmt: skip
+    viewer = MasterViewer(plant, spawn, params)
     holder["viewer"] = viewer
-    device.viewer = viewer.start()
+    device.viewer = viewer
     device.attach, device.close, device.summary = viewer.attach, viewer.close, viewer.summary
     return device

@@ -35,7 +35,10 @@ def session(tmp_path_factory):
     assert r.returncode == 0, r.stderr[-3000:]
     z = np.load(out / "session.npz")
     info = json.loads((out / "events.json").read_text())
-    print(f"console loop under the viewer: {info['loop']}; viewer: {info['viewer']}")
+    print(
+        f"console loop under the viewer: {info['loop']}; viewer: {info['viewer']}; "
+        f"ticks from an action sent to its use: {info['latency_ticks']}"
+    )
     return z["console"], z["x_s"], z["f_true"], info, out
 
 

@@ -4,10 +4,12 @@
 
 Starts `bht slave` as a child process, runs the console station in this process on the viewer
 device at 1 kHz over Zenoh (the loop of bht.stations: runtime.realtime.Ticker ticking
-runtime.loop.StationLoop), and between ticks acts through the viewer handle's API as a mouse
-would: grab the hand (mjvPerturb select / localpos / refselpos / active, what mjv_initPerturb
-sets on a Ctrl+right click), drag it 20 mm along +x, let go; press the engage and clutch keys
-(the key callback the viewer calls). Writes OUT/session.npz (the console's table, the slave
+runtime.loop.StationLoop), and between ticks acts through the viewer process's script lines
+(sim.viewer_window) as a mouse would: grab the hand (mjvPerturb select / localpos / refselpos /
+active, what mjv_initPerturb sets on a Ctrl+right click), drag it 20 mm along +x, let go; press
+the engage and clutch keys (the key callback the viewer calls). An action's event is the tick
+whose period first used it on the console's side (the window's frame carries it over, so it
+arrives up to a frame or so after it was sent: `latency_ticks`). Writes OUT/session.npz (the console's table, the slave
 tool's position from its samples, the plant's true f_sur per tick), OUT/events.json, the
 screenshots OUT/viewer.png (arm shown) and OUT/viewer_hidden.png (geom group 0 hidden).
 """
@@ -22,7 +24,6 @@ import threading
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
 from PIL import ImageGrab
 
@@ -68,10 +69,11 @@ def run_console(out: Path, port_c: int, port_s: int) -> None:
     v, plant = device.viewer, device.plant
     station = build_station("console", cfg, device)
     n = int(DURATION_S / cfg.dt)
-    hand = plant.model.body("hand").id
     zcfg = make_config("console", None, [f"tcp/127.0.0.1:{port_c}"], [f"tcp/127.0.0.1:{port_s}"])
     x_s, f_true = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
     events: dict[str, int] = {}
+    latency: dict[str, int] = {}
+    pending: list[tuple[str, int, object]] = []  # (action, tick sent, its check)
     with StationTransport("console", SESSION, zcfg) as tp:
         if not tp.wait_for_peer(30.0):
             raise SystemExit("no slave within 30 s")
@@ -83,52 +85,63 @@ def run_console(out: Path, port_c: int, port_s: int) -> None:
         for k in range(n):
             while script and script[0][0] == k:
                 what = script.pop(0)[1]
-                act(what, v, plant, hand, out)
-                events.setdefault(what, k)
-                events[f"{what}@{k}"] = k
+                pending.append((what, k, act(what, v, out)))
             now = tk.wait()
             loop.tick(k, now, tk.last_lateness)
             tk.done()
+            for item in [x for x in pending if x[2]()]:  # seen by this tick's period
+                pending.remove(item)
+                what, sent = item[:2]
+                events.setdefault(what, k)
+                events[f"{what}@{sent}"] = k
+                latency[f"{what}@{sent}"] = k - sent
+            if pending and k - pending[0][1] > 2000:
+                raise SystemExit(f"the console did not see {pending[0][0]!r} within 2 s")
             f_true[k] = plant.true_force()
             last = station._last_slave
             if last is not None:
                 x_s[k] = last.x
-        summary = {"loop": tk.stats().to_dict(), "viewer": v.summary(), "events": events}
+        summary = {"loop": tk.stats().to_dict(), "events": events, "latency_ticks": latency}
     for shooter in SHOOTERS:
         shooter.join()
     device.close()
+    summary["viewer"] = v.summary()
     np.savez(out / "session.npz", console=loop.table, x_s=x_s, f_true=f_true)
     (out / "events.json").write_text(json.dumps(summary, indent=2))
 
 
-def act(what: str, v, plant, hand: int, out: Path) -> None:
-    p = v.handle.perturb
+def act(what: str, v, out: Path):  # type: ignore[no-untyped-def]
+    """Send the action to the window; return the check that the console's period has it."""
     if what == "grab":  # what mjv_initPerturb sets when the hand is clicked at its centre
-        p.select, p.localpos[:] = hand, 0.0
-        p.refselpos[:] = plant.data.xpos[hand]
-        p.active = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
-    elif what == "drag":
-        p.refselpos[:] = np.asarray(p.refselpos) + DRAG
-    elif what == "release":
-        p.active = 0
-    elif what in ("engage", "clutch"):
-        v._key(ord({"engage": "8", "clutch": "7"}[what]))  # the viewer's key callback
-    elif what == "screenshot":  # off the control thread, as a person's screen capture is
-        shooter = threading.Thread(target=screenshot, args=(v, out))
-        shooter.start()
-        SHOOTERS.append(shooter)
+        v.act("grab hand")
+        return lambda: v.pert[1] != 0
+    if what == "drag":
+        target = v.pert[5:8] + DRAG
+        v.act("drag " + " ".join(map(str, DRAG)))
+        return lambda: np.abs(v.pert[5:8] - target).max() < 1e-9
+    if what == "release":
+        v.act("release")
+        return lambda: v.pert[1] == 0
+    if what in ("engage", "clutch"):
+        n = len(v.keys_pressed)
+        v.act(f"key {ord({'engage': '8', 'clutch': '7'}[what])}")  # the viewer's key callback
+        return lambda: len(v.keys_pressed) > n
+    assert what == "screenshot"  # off the control thread, as a person's screen capture is
+    shooter = threading.Thread(target=screenshot, args=(v, out))
+    shooter.start()
+    SHOOTERS.append(shooter)
+    return lambda: True
 
 
-def screenshot(v, out: Path) -> None:
+def screenshot(v, out: Path) -> None:  # type: ignore[no-untyped-def]
     display = os.environ["DISPLAY"]
-    time.sleep(0.3)  # a few frames at 60 Hz
-    ImageGrab.grab(xdisplay=display).save(out / "viewer.png")
-    with v.handle.lock():
-        v.handle.opt.geomgroup[0] = 0
-    time.sleep(0.3)
-    ImageGrab.grab(xdisplay=display).save(out / "viewer_hidden.png")
-    with v.handle.lock():
-        v.handle.opt.geomgroup[0] = 1
+    for group, name in ((1, "viewer.png"), (0, "viewer_hidden.png")):
+        v.act(f"geomgroup 0 {group}")
+        frames = v.frames
+        while v.frames < frames + 5:  # the change drawn, a few frames on
+            time.sleep(0.02)
+        ImageGrab.grab(xdisplay=display).save(out / name)
+    v.act("geomgroup 0 1")
 
 
 if __name__ == "__main__":
