@@ -49,12 +49,14 @@ Spawn = Callable[[str, bytes], Any]  # (shared block's name, stdin payload) -> a
 
 
 def spawn_window(name: str, payload: bytes) -> subprocess.Popen:
-    """The viewer process (sim.viewer_window) on this Python, its stdin a pipe."""
+    """The viewer process (sim.viewer_window) on this Python, its stdin a pipe, in a process
+    group of its own: Ctrl+C stops the console, which then closes the window."""
     root = str(Path(__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     p = subprocess.Popen(
-        [sys.executable, "-m", "sim.viewer_window", name], stdin=subprocess.PIPE, env=env
-    )
+        [sys.executable, "-m", "sim.viewer_window", name],
+        stdin=subprocess.PIPE, env=env, process_group=0,
+    )  # fmt: skip
     assert p.stdin is not None
     p.stdin.write(payload)
     p.stdin.flush()
@@ -154,7 +156,8 @@ class MasterViewer:
 
     def close(self) -> None:
         """Ask the window to close, wait for its process (terminate it after CLOSE_S), then
-        remove the shared block. Idempotent."""
+        remove the shared block; one line on stderr if that process did not exit with 0.
+        Idempotent."""
         if self.returncode is not None:
             return
         self.link.set("stop", 1.0)
@@ -170,6 +173,9 @@ class MasterViewer:
             self.returncode = self.process.wait(CLOSE_S)
         self._frames = int(self.link.get("frames"))
         self.link.close()
+        if self.returncode != 0:
+            print(f"--device viewer: the window's process exited with rc {self.returncode}",
+                  file=sys.stderr)  # fmt: skip
 
     def summary(self) -> dict:
         return {

@@ -6,7 +6,8 @@ viewer`): one block of float64 fields, each with one writer, so neither side tak
   ring of the received f_env x, one entry per period, for the viewer's heart-rate estimate;
 - up (the viewer process writes, once per frame): the mouse perturbation (mjvPerturb select,
   active, localpos, refselpos) and a ring of the keys pressed;
-- flags: stop (the control side asks the viewer to close), ready and the frame count (viewer).
+- flags, first: nq (the creator's), stop (the control side asks the viewer to close), ready and
+  the frame count (the viewer).
 
 The two state blocks are seqlocks: the writer makes the block's counter odd, writes, makes it
 even again; a reader copies the block and keeps the copy only if the counter was even and did
@@ -34,12 +35,12 @@ def layout(nq: int) -> Layout:
     """The block's fields for a master with nq joint positions."""
     return Layout(
         [
+            ("nq", 1), ("stop", 1), ("ready", 1), ("frames", 1),
             ("down_seq", 1), ("qpos", nq), ("kf_f_env", 3), ("state", 1), ("has_slave", 1),
             ("x_s", 3), ("f_s", 3),
             ("ring_n", 1), ("ring", RING),
             ("up_seq", 1), ("select", 1), ("active", 1), ("localpos", 3), ("refselpos", 3),
             ("key_n", 1), ("keys", KEY_RING),
-            ("stop", 1), ("ready", 1), ("frames", 1),
         ]
     )  # fmt: skip
 
@@ -49,17 +50,21 @@ UP = ("select", "active", "localpos", "refselpos")  # after up_seq, contiguous
 
 
 class ViewerLink:
-    """The shared block (module docstring); `name=None` creates it, a name attaches to it."""
+    """The shared block (module docstring): `ViewerLink(nq)` creates it for a master with nq
+    joint positions, `ViewerLink(name=NAME)` attaches to it."""
 
-    def __init__(self, nq: int, name: str | None = None) -> None:
-        self.nq, self.fields = nq, layout(nq)
-        size = 8 * self.fields.width
+    def __init__(self, nq: int = 0, name: str | None = None) -> None:
         self.owner = name is None
-        self._shm = shared_memory.SharedMemory(name=name, create=self.owner, size=size)
-        self.name = self._shm.name
+        if self.owner:
+            self._shm = shared_memory.SharedMemory(create=True, size=8 * layout(nq).width)
+        else:
+            self._shm = shared_memory.SharedMemory(name=name)
+            nq = int(np.ndarray((1,), dtype=np.float64, buffer=self._shm.buf)[0])
+        self.nq, self.fields, self.name = nq, layout(nq), self._shm.name
         self.a = np.ndarray((self.fields.width,), dtype=np.float64, buffer=self._shm.buf)
         if self.owner:
             self.a[:] = 0.0
+            self.a[0] = nq
         s = self.fields.slices
         self.down = self.a[s["down_seq"].start : s["f_s"].stop]  # seq, then the DOWN fields
         self.up = self.a[s["up_seq"].start : s["refselpos"].stop]

@@ -251,7 +251,7 @@ def read_start(stdin: IO[bytes]) -> tuple[Params, Any]:
 def main(name: str, stdin: IO[bytes]) -> int:
     params, model = read_start(stdin)
     _lower_priority(params.priority)
-    link = ViewerLink(model.nq, name)
+    link = ViewerLink(name=name)
     link.untrack()
     try:
         import mujoco.viewer

@@ -53,7 +53,7 @@ class InProcess:
 
     def __init__(self, name: str, payload: bytes) -> None:
         self.params, model = viewer_window.read_start(io.BytesIO(payload))
-        self.link = ViewerLink(model.nq, name)
+        self.link = ViewerLink(name=name)
         launch = lambda m, d, key_callback=None, **kw: FakeHandle(m)  # noqa: E731
         self.window = viewer_window.ViewerWindow(model, self.link, self.params, launch)
         self.handle, self.stdin = self.window.handle, io.BytesIO()
