@@ -17,8 +17,6 @@ import threading
 import time
 from pathlib import Path
 
-import mujoco
-import numpy as np
 from PIL import Image, ImageGrab
 
 from sim import viewer
@@ -33,12 +31,12 @@ FRAME_S, SHOT_AT_S, CROP = 0.15, 7.5, (0, 0, 960, 600)  # shot at simulated 7.5 
 def main(out: Path) -> None:
     cfg = load_config("table1", [f"duration_s={DURATION_S}"])
     device = viewer.make_device("console", cfg)
-    v, plant = device.viewer, device.plant
-    hand = plant.model.body("hand").id
-    p = v.handle.perturb
-    p.select, p.localpos[:], p.refselpos[:] = hand, 0.0, plant.data.xpos[hand]
-    p.active = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)  # held from the start
-    start = np.array(p.refselpos)
+    v = device.viewer
+    v.act("grab hand")  # held from the start: wait for the window to have drawn it
+    f0 = v.frames
+    while v.frames < f0 + 3:
+        time.sleep(0.01)
+    sent = [0.0]  # the drag sent so far [m]
     frames: list[Image.Image] = []
     done, shot = threading.Event(), threading.Event()
     (out / "viewer.png").unlink(missing_ok=True)
@@ -50,11 +48,14 @@ def main(out: Path) -> None:
         if i == 2:  # the hand is on the handle (the first reading had none): engage, key 8
             console_loop.station.engage()
         t = i * cfg.dt
-        s = min(1.0, t / DRAG_S)
-        p.refselpos[:] = start + [DRAG_M * (3 * s * s - 2 * s**3), 0.0, 0.0]  # smooth drag
         if i == round(SHOT_AT_S / cfg.dt):
             shot.set()
         if i % 10 == 0:  # real time: the viewer shows what a person would see
+            s = min(1.0, t / DRAG_S)
+            x = DRAG_M * (3 * s * s - 2 * s**3)  # a smooth drag, in steps as a mouse moves
+            if x > sent[0]:
+                v.act(f"drag {x - sent[0]} 0 0")
+                sent[0] = x
             time.sleep(max(0.0, t0 + t - time.monotonic()))
 
     def shoot() -> None:

@@ -232,12 +232,15 @@ def _geom(
 
 
 def _lower_priority(priority: str) -> None:
-    """SCHED_IDLE for this process and the threads it starts (the renderer's), best effort."""
-    if priority == "idle" and hasattr(os, "SCHED_IDLE"):
+    """SCHED_IDLE for every thread of this process (some, e.g. a BLAS pool, start at import)
+    and so for those it starts later (the renderer's), best effort."""
+    if priority != "idle" or not hasattr(os, "SCHED_IDLE"):
+        return
+    for tid in os.listdir("/proc/self/task"):
         try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
         except OSError:
-            os.nice(19)
+            os.setpriority(os.PRIO_PROCESS, int(tid), 19)
 
 
 def read_start(stdin: IO[bytes]) -> tuple[Params, Any]:
