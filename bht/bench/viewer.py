@@ -34,6 +34,7 @@ MISS_TARGET = 0.005  # deadline-miss fraction the viewer may add (the loop bench
 WORK_RATIO_TARGET = 1.5  # tick work p99 with the viewer / without
 ARMS = {"without": None, "in_process": "in-process", "with": "idle", "with_normal": "normal"}
 VIEWER_ARMS = ("in_process", "with", "with_normal")
+SATURATED = 0.02  # misses without the viewer above which the machine, not the viewer, is measured
 
 
 def run(quick: bool, progress: Callable[[str], None]) -> dict[str, Any]:
@@ -151,6 +152,7 @@ def measure(n: int) -> dict[str, Any]:
         and w["work_p99_ratio"] is not None
         and w["work_p99_ratio"] <= WORK_RATIO_TARGET
     )
+    res["judged"] = res["without"]["miss_fraction"] <= SATURATED
     res["loadavg"] = [round(x, 2) for x in os.getloadavg()]
     return res
 
@@ -165,6 +167,8 @@ def table_rows(vw: dict[str, Any]) -> list[tuple[str, str, str, str]]:
         return [("viewer open vs without", "an earlier layout: rerun the bench", "", "")]
     w, wo, nm, ip = vw["with"], vw["without"], vw["with_normal"], vw["in_process"]
     ok = "met" if vw["target_met"] else "**not met**"
+    if not vw.get("judged", True):
+        ok = f"not judged: {100 * wo['miss_fraction']:.1f} % missed without the viewer"
 
     def miss(a: dict[str, Any]) -> str:
         return f"{100 * a['miss_fraction']:.2f}"
