@@ -15,8 +15,9 @@ its GIL nor, at SCHED_IDLE, its claim on a core. Once per control period the han
 which writes the master's joint positions and the overlays' values (the last telemetry row's
 k_f f_env and state, the f_env of the period, the slave's last sample), hands the keys pressed
 since the last period to the station as operator commands (7 clutch, 8 engage, 9 reset;
-bht.stations attaches the station's command queue), and reads the perturbation back: three
-stores and a copy, no lock. `close` asks the window to close and waits for its process; the
+bht.stations attaches the station's command queue), and reads the perturbation back: a few
+stores and a copy, no lock. A window that has drawn no frame for STALE_S holds nothing: the
+hand lets go and the console pauses, as when the mouse is released. `close` asks the window to close and waits for its process; the
 console's process holds no GL context, so nothing of the viewer is left to tear down at exit.
 """
 
@@ -45,6 +46,7 @@ from sim.viewer_window import KEYS
 _TRANSLATE = int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
 READY_S = 60.0  # the window's process: import, GL context, first frame (seconds on a loaded VM)
 CLOSE_S = 10.0  # its exit after the stop flag, before it is terminated
+STALE_S = 2.0  # a window that has drawn no frame for this long holds nothing (crashed, hung)
 Spawn = Callable[[str, bytes], Any]  # (shared block's name, stdin payload) -> a Popen-like
 
 
@@ -80,6 +82,8 @@ class MasterViewer:
         self._keys_seen = self._rows_seen = 0
         self.returncode: int | None = None
         self.pert = np.zeros(8)  # the perturbation as the last period used it
+        self._stale_after = round(STALE_S / plant.dt)  # periods
+        self._frame_seen, self._periods_since_frame = -1.0, 0
         self.process = spawn(self.link.name, _payload(self.model, params))
         self._wait_ready()
 
@@ -105,11 +109,20 @@ class MasterViewer:
         self._take_keys()
         self.pert = pert = self.link.perturbation()  # select, active, localpos, refselpos
         sel = int(pert[0])
-        if not (int(pert[1]) & _TRANSLATE) or sel <= 0:
+        if not (int(pert[1]) & _TRANSLATE) or sel <= 0 or self._stale():
             return None
         d = self.data
         point = d.xpos[sel] + d.xmat[sel].reshape(3, 3) @ pert[2:5]
         return pert[5:8] - point
+
+    def _stale(self) -> bool:
+        """No frame for STALE_S: the window's process is gone or hung, and with it the hand."""
+        frames = self.link.get("frames")
+        if frames != self._frame_seen:
+            self._frame_seen, self._periods_since_frame = frames, 0
+        else:
+            self._periods_since_frame += 1
+        return self._periods_since_frame > self._stale_after
 
     def _publish(self) -> None:
         v, at, loop = self._down, self._at, self.loop

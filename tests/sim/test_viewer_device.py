@@ -98,6 +98,17 @@ def test_the_drag_is_the_grabbed_points_target_minus_where_it_is(device):
     assert v.grab() is None
 
 
+def test_a_window_that_stops_drawing_lets_go(device):
+    dev, w = device
+    w.window._act(["grab", "hand"])
+    w.window.frame()
+    periods = round(viewer.STALE_S / dev.plant.dt)
+    held = [dev.viewer.grab() is not None for _ in range(periods + 2)]  # no frame meanwhile
+    assert all(held[:periods]) and not any(held[periods + 1 :])
+    w.window.frame()
+    assert dev.viewer.grab() is not None
+
+
 def test_a_block_being_written_is_not_read():
     link = ViewerLink(3)
     try:
