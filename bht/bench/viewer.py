@@ -131,12 +131,14 @@ def _pool(blocks: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def measure(n: int) -> dict[str, Any]:
-    """All arms, n ticks each, in alternating blocks (module docstring)."""
+def measure(n: int, block: Callable[[str | None, int], dict[str, Any]] | None = None):  # type: ignore[no-untyped-def]
+    """All arms, n ticks each, in alternating blocks (module docstring); `block(priority,
+    ticks)` runs one block (default `_block`)."""
+    block = block or _block
     blocks: dict[str, list[dict[str, Any]]] = {arm: [] for arm in ARMS}
     for _ in range(2):
         for arm, priority in ARMS.items():
-            blocks[arm].append(_block(priority, n // 2))
+            blocks[arm].append(block(priority, n // 2))
     res: dict[str, Any] = {"ticks_per_arm": n, **{arm: _pool(b) for arm, b in blocks.items()}}
     p99 = res["without"]["work_p99_us"]
     for arm in VIEWER_ARMS:
