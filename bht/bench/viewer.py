@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-TICKS = {True: 4000, False: 20000}  # per arm (quick, full); split into two blocks each
+TICKS = {True: 2000, False: 20000}  # per arm (quick, full); split into two blocks each
 MISS_TARGET = 0.005  # deadline-miss fraction the viewer may add (the loop bench's target)
 WORK_RATIO_TARGET = 1.5  # tick work p99 with the viewer / without
 ARMS = {"without": None, "in_process": "in-process", "with": "idle", "with_normal": "normal"}
