@@ -254,9 +254,9 @@ class TrocarCompensation(Frozen):
         default=2e4, le=1e6, description="sigma0 of the LuGre observer, not identified [N/m]"
     )
     bristle_damping: NonNegFloat = Field(
-        default=0.0,
+        default=50.0,
         le=1e3,
-        description="sigma1 of the observer (0: no noise on v passed on) [N s/m]",
+        description="sigma1 of the observer, not identified [N s/m] (0 chatters: common.trocar)",
     )
     cutoff_hz: PositiveFloat = Field(
         default=20.0, le=500.0, description="low-pass on v and f for the identification [Hz]"

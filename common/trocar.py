@@ -34,10 +34,15 @@ where the force leaves what the identified friction allows: |f - f_fric(v)| whil
 |f| beyond the break-away level F_c + (F_s - F_c) at rest (``prior_max_n`` before ``warmup_s``
 of identified motion), above ``contact_residual_n`` for ``contact_s``. From then on the
 identification stops and the compensation is the LuGre observer: z advanced every tick with the
-unfiltered v (no filter lag at the heart's reversals) and the identified g, f_fric from it. The
-bristle stiffness sigma0 is not identified (it needs pre-sliding data a force sensor with the
-tissue on it cannot give apart): it is a configured value. A static curve in its place would
-switch sign with the encoder noise at rest and at each reversal (+/- F_s of chatter). Free motion must visit both directions and a range of
+driver's v (not the identification's low-passed one) and the identified g, f_fric from it with
+the bristle damping sigma1 z'. The bristle stiffness sigma0 and damping sigma1 are not identified
+(they need pre-sliding data a force sensor with the tissue on it cannot give apart): they are
+configured values. sigma1 matters: at the heart's reversals the tool is in pre-sliding, where
+the port's force is sigma0 z + sigma1 z' with z' ~ v; an observer without sigma1 leaves a
+damping-like residual ~sigma1 v in f_env - f_fric, which Eq. (8) answers by moving the
+reference, and the loop through BRAIC and the bristle spring chatters (~150 Hz, docs/trocar.md).
+A static curve in place of the observer would switch sign with the encoder noise at rest and at
+each reversal (+/- F_s of chatter). Free motion must visit both directions and a range of
 speeds (the scenario ``trocar`` has the surgeon work the tool in and out before the approach,
 as at insertion). Limitation: a tissue force below the break-away level, touched before any
 motion, would count as friction until the tool moves.

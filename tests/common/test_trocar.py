@@ -93,6 +93,28 @@ def test_contact_stops_the_identification_and_keeps_the_estimate(free):
     np.testing.assert_array_equal(later.theta, touched.theta)
 
 
+@pytest.mark.parametrize("sigma1", [0.0, 50.0])
+def test_observer_in_presliding_is_the_bristle_spring_and_damper(sigma1):
+    """A 150 Hz vibration of 1 um (the chatter's frequency, deflections far below g / sigma0 =
+    50 um): LuGre's pre-sliding limit is the linear spring-damper sigma0 x + (sigma1 + b) v, so
+    the observer must carry sigma1; without it the residual is the damper sigma1 v that drove
+    the chatter at the heart's reversals (docs/trocar.md)."""
+    h = DT / 10
+    ident = TrocarIdentifier(CFG.model_copy(update={"bristle_damping": sigma1}), h)
+    state = ident.initial_state(TRUTH)._replace(identifying=False)
+    w, amp = 2 * math.pi * 150.0, 1e-6
+    t = np.arange(1, 2001) * h
+    x = amp * np.sin(w * t)
+    v = amp * w * np.cos(w * (t - h / 2))  # held over (t - h, t]: its integral is x(t) - x(t - h)
+    got = np.empty(t.size)
+    for i, vi in enumerate(v.tolist()):
+        state = ident.step(state, vi, 0.0)
+        got[i] = ident.observed(state, vi)
+    linear = 2e4 * x + (sigma1 + TRUTH[2]) * v
+    late = t > 0.1 * t[-1]
+    assert np.max(np.abs(got - linear)[late]) < 0.05 * np.max(np.abs(linear))
+
+
 # ---- the slave station -----------------------------------------------------------------------
 def _station(enabled: bool) -> SlaveStation:
     cfg = PRESETS["table1"].model_copy(
@@ -129,10 +151,11 @@ def test_compensated_force_enters_both_impedance_models_and_braic_keeps_the_sens
     master = MasterSample(1, 0.0, OperatingState.ENGAGED, x_m, np.zeros(3), np.zeros(3))
     _, sample, row = s.step(0.001, Reading(0.001, q, v, f_sensed), master)
     v_x = float((s.dyn.jacobian(q) @ v)[0])  # approach axis: world x
-    # the LuGre observer from z = 0 over one tick at v_x: z = (g / sigma0)(1 - e^(-sigma0 |v| dt / g))
+    # the LuGre observer from z = 0 over one tick at v_x: z = (g / sigma0)(1 - e^(-sigma0 |v| dt / g)),
+    # f_fric = sigma0 z + sigma1 z' + b v with z' = v - sigma0 |v| z / g
     g = theta[0] + theta[1] * math.exp(-((abs(v_x) / 0.01) ** 2))
     z = math.copysign(g / 2e4 * (1.0 - math.exp(-2e4 * abs(v_x) * DT / g)), v_x)
-    f_fric = 2e4 * z + theta[2] * v_x
+    f_fric = 2e4 * z + 50.0 * (v_x - 2e4 * abs(v_x) * z / g) + theta[2] * v_x
     expected = f_sensed - np.array([f_fric if enabled else 0.0, 0.0])
     np.testing.assert_allclose(seen["u"], -expected, rtol=1e-12)
     np.testing.assert_allclose(sample.f_env[:2], expected, rtol=1e-12)
