@@ -1,4 +1,4 @@
-"""Trocar friction with and without compensation (issue 16 part 4; docs/heart.md, Trocar).
+"""Trocar friction with and without compensation (issue 16 part 4; docs/trocar.md).
 
 Runs the `trocar` scenario on the lab plant three ways: no trocar, the trocar uncompensated
 (f_env with the friction in Eqs. (8), (9)), and compensated (f_env - f_fric, common.trocar), and

@@ -1,4 +1,4 @@
-"""The trocar comparison's figures (issue 16 part 4; docs/heart.md, Trocar): bounds of a lockstep
+"""The trocar comparison's figures (issue 16 part 4; docs/trocar.md): bounds of a lockstep
 run from the plant's true forces, since with the wrist sensor the sensed f_env holds the
 friction, and the three cases scripts/trocar_compare.py and tests/sim/test_trocar_bounds.py run.
 """
@@ -13,6 +13,7 @@ from sim.metrics import hf_part, rms
 from sim.scenario import load_config
 from slave_station.station import LAYOUT as SL
 
+CHATTER_CUT_HZ = 80.0  # above the heart's harmonics, below the chatter in the port (~150 Hz)
 CASES = {
     "no trocar": ["trocar.enabled=false"],
     "trocar, uncompensated": [],
@@ -40,6 +41,8 @@ def trocar_report(result: RunResult, trocar_state=None) -> dict[str, object]:  #
     felt_error_eq9_n: the same of f_sur - k_f f_tissue - (m_m x'' + c_m x' + k_m x) of x_imp_m,
     the felt force's error against Eq. (9) driven by the true tissue force.
     model_force_error_n: RMS over the hold of (f_env the impedance models got - f_tissue) along x.
+    slave_velocity_hf_rms_mm_s: RMS over the hold of the part at or above 80 Hz of the slave's
+    sensed velocity along x: the chatter in the port (~150 Hz) shows there.
     With ``trocar_state`` (common.trocar.TrocarState): the identified F_c, F_s, b and their
     relative errors against the plant's.
     """
@@ -72,6 +75,8 @@ def trocar_report(result: RunResult, trocar_state=None) -> dict[str, object]:  #
         eq9 = result.f_sur_true[hc, 0] - cfg.scaling.k_f * tissue[h] - rendered
         out["felt_error_eq9_n"] = rms(eq9 - hf_part(eq9, cfg.dt, f_cut))
         out["model_force_error_n"] = rms(SL.get(result.slave, "f_env")[h, 0] - tissue[h])
+        v = SL.get(result.slave, "v_s")[h, 0]
+        out["slave_velocity_hf_rms_mm_s"] = 1e3 * rms(hf_part(v, cfg.dt, CHATTER_CUT_HZ))
     if trocar_state is not None:
         tr = cfg.trocar
         est = trocar_state.theta
