@@ -30,6 +30,13 @@ with absolute certificate paths. The templates in deploy/secure/*.json5 are the 
 output with the placeholders `${BHT_CERTS}`, `${BHT_ROUTER}` and `${BHT_SESSION}`
 (tests/security checks they do not drift): substitute them by hand or with `envsubst`, or let
 `bht certs --zenoh-configs` write concrete ones.
+
+`sample_link="udp"` (`bht certs --sample-link udp`) adds a datagram path for the 1 kHz samples
+only: the router also listens on UDP (the router's port + 1) and the stations get a second,
+UDP-only config (`samples_config`, `--zenoh-samples-config`) for their sample session. UDP has no
+TLS: its transports carry no certificate, so the access control allows them (`link_protocols`
+udp) the two sample keys of the session and nothing else, and the samples' own tag
+(docs/protocol.md, Authentication) is what authenticates them (docs/deploy.md, Samples over UDP).
 """
 
 from __future__ import annotations
@@ -62,6 +69,8 @@ CA_NAME = "bht development CA"
 # TCP send buffer of TLS links [bytes]: a cut link holds at most ~0.1 s of 1 kHz samples
 # there (the kernel's autotuned buffer held seconds, delivered stale when the link came back)
 SNDBUF = 16384
+SAMPLE_LINKS = ("tls", "udp")  # how the 1 kHz samples travel (bht certs --sample-link)
+UDP_PORT_OFFSET = 1  # the router's UDP sample port: its TLS port + 1
 PLACEHOLDER_CERTS = "${BHT_CERTS}"
 PLACEHOLDER_ROUTER = "${BHT_ROUTER}"
 PLACEHOLDER_SESSION = "${BHT_SESSION}"
@@ -328,7 +337,23 @@ def station_keys(role: str, session: str = "*") -> dict[str, list[str]]:
     }  # fmt: skip
 
 
-def access_control(session: str = "*") -> dict:
+def _udp_sample_rules(session: str) -> tuple[list[dict], dict, dict]:
+    """Rules, policy and subject of the UDP sample sessions: any UDP transport (it has no
+    certificate to tell the console from the slave) may put and be sent the two sample keys of
+    `session`, and learn their subscribers; nothing else (no state, operator key or token)."""
+    keys = [f"bht/{session}/{r}/{_SAMPLE_KEY[r]}" for r in ("console", "slave")]
+    rules = [
+        _rule("udp-put-samples", _PUB, ["ingress"], keys),
+        _rule("udp-learn-subscribers", ["declare_subscriber"], ["egress"], keys),
+        _rule("udp-subscribe-samples", ["declare_subscriber"], ["ingress"], keys),
+        _rule("udp-receive-samples", _PUB, ["egress"], keys),
+    ]
+    policy = {"id": "udp-samples-policy", "rules": [r["id"] for r in rules],
+              "subjects": ["udp-samples"]}  # fmt: skip
+    return rules, policy, {"id": "udp-samples", "link_protocols": ["udp"]}
+
+
+def access_control(session: str = "*", udp_samples: bool = False) -> dict:
     """The router's access control: default deny, one policy per certificate CN, exact keys of
     `session` (default "*": any session; a name ties every identity to that session).
 
@@ -382,6 +407,11 @@ def access_control(session: str = "*") -> dict:
         {"id": "viewer-policy", "rules": [x["id"] for x in viewer], "subjects": ["viewer"]}
     )
     subjects = [{"id": n, "cert_common_names": [n]} for n in ("console", "slave", "viewer")]
+    if udp_samples:
+        udp_rules, udp_policy, udp_subject = _udp_sample_rules(session)
+        rules += udp_rules
+        policies.append(udp_policy)
+        subjects.append(udp_subject)
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -391,7 +421,7 @@ def access_control(session: str = "*") -> dict:
     }
 
 
-def _transport(tls: dict) -> dict:
+def _transport(tls: dict | None, protocols: Sequence[str] = ("tls",)) -> dict:
     """Transport settings shared by every secure config (router and clients must agree).
 
     Not `lowlatency`: in that mode a put writes straight into the TCP socket, and with the link
@@ -402,17 +432,44 @@ def _transport(tls: dict) -> dict:
     default 1 ms) and never blocks the control loop; its extra latency (~0.1 ms on loopback,
     FACTS.md) is small next to a network's. QoS stays on so keep-alives do not queue behind data.
     """
-    return {
-        "unicast": {"lowlatency": False, "qos": {"enabled": True}},
-        "link": {
-            "protocols": ["tls"],  # nothing but TLS is opened or accepted
-            "tx": {
-                "lease": 1000,  # a silent peer is declared gone after ~1 s
-                "keep_alive": 4,
-                "queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}},
-            },
-            "tls": tls,
+    link: dict = {
+        "protocols": list(protocols),  # nothing else is opened or accepted
+        "tx": {
+            "lease": 1000,  # a silent peer is declared gone after ~1 s
+            "keep_alive": 4,
+            "queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}},
         },
+    }
+    if tls is not None:
+        link["tls"] = tls
+    return {"unicast": {"lowlatency": False, "qos": {"enabled": True}}, "link": link}
+
+
+def _udp_endpoints(router: Sequence[str]) -> list[str]:
+    """udp/<host>:<port + UDP_PORT_OFFSET> for each router host:port."""
+    out = []
+    for hp in router:
+        host, _, port = hp.rpartition(":")
+        if not host or not port.isdigit():
+            raise ConfigError(f"router address must be host:port, got {hp!r}")
+        out.append(f"udp/{host}:{int(port) + UDP_PORT_OFFSET}")
+    return out
+
+
+def samples_config(
+    role: str, router: Sequence[str] = (f"{PLACEHOLDER_ROUTER}:{ROUTER_PORT}",)
+) -> dict:
+    """The UDP-only client config of a station's sample session (sample_link "udp"): it connects
+    to the router's UDP port and opens nothing else; no TLS, no certificate (see the module
+    docstring for what protects these samples)."""
+    if role not in _SAMPLE_KEY:
+        raise ConfigError(f"role must be console or slave for a samples config; got {role!r}")
+    return {
+        "mode": "client",
+        "connect": {"endpoints": _udp_endpoints(router)},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": _transport(None, ["udp"]),
     }
 
 
@@ -421,15 +478,22 @@ def zenoh_config(
     certs: str | Path = PLACEHOLDER_CERTS,
     router: Sequence[str] = (f"{PLACEHOLDER_ROUTER}:{ROUTER_PORT}",),
     session: str = "*",
+    sample_link: str = "tls",
 ) -> dict:
     """The secure Zenoh config of `role` (router, console, slave or viewer) as a dict.
 
     certs: the folder of `bht certs` (absolute path, or the placeholder). router: host:port of
     the router; the router listens on all of them, a client connects to them (Zenoh tries each).
-    session: the one session the router's access control allows ("*": any).
+    session: the one session the router's access control allows ("*": any). sample_link "udp":
+    the router also listens for the stations' UDP sample sessions (module docstring).
     """
     if role not in IDENTITIES:
         raise ConfigError(f"role must be one of {', '.join(IDENTITIES)}; got {role!r}")
+    if sample_link not in SAMPLE_LINKS:
+        raise ConfigError(
+            f"sample link must be one of {', '.join(SAMPLE_LINKS)}; got {sample_link!r}"
+        )
+    udp = sample_link == "udp"
     if not router:
         raise ConfigError("at least one router address (host:port) is needed")
     d = str(certs).rstrip("/")
@@ -451,11 +515,11 @@ def zenoh_config(
         }
         return {
             "mode": "router",
-            "listen": {"endpoints": endpoints},
+            "listen": {"endpoints": endpoints + (_udp_endpoints(router) if udp else [])},
             "connect": {"endpoints": []},
             "scouting": scouting,
-            "transport": _transport(tls),
-            "access_control": access_control(session),
+            "transport": _transport(tls, ["tls", "udp"] if udp else ["tls"]),
+            "access_control": access_control(session, udp),
         }
     tls = {
         "root_ca_certificate": ca,
@@ -480,6 +544,8 @@ _HEADER = {
     "console": "Surgeon console, TLS client of the router (certificate CN = console).",
     "slave": "Slave station, TLS client of the router (certificate CN = slave).",
     "viewer": "Monitor / viewer, TLS client of the router (CN = viewer): may only subscribe.",
+    "console-samples": "Console's sample session: UDP client of the router, samples only, no TLS.",
+    "slave-samples": "Slave's sample session: UDP client of the router, samples only, no TLS.",
 }
 
 
@@ -514,20 +580,30 @@ def _dump(v, level: int) -> str:
 
 
 def write_zenoh_configs(
-    out: Path, certs: Path, router: Sequence[str], force: bool = False, session: str = "*"
+    out: Path,
+    certs: Path,
+    router: Sequence[str],
+    force: bool = False,
+    session: str = "*",
+    sample_link: str = "tls",
 ) -> dict[str, Path]:
     """Write router/console/slave/viewer.json5 into `out` with absolute certificate paths (the
-    router's access control for `session`, "*": any)."""
+    router's access control for `session`, "*": any); with sample_link "udp" also
+    console-samples.json5 and slave-samples.json5 (the stations' --zenoh-samples-config)."""
     out = Path(out)
     files = {r: out / f"{r}.json5" for r in IDENTITIES}
-    existing = [p for p in files.values() if p.exists()]
+    udp = {r: out / f"{r}-samples.json5" for r in _SAMPLE_KEY} if sample_link == "udp" else {}
+    existing = [p for p in [*files.values(), *udp.values()] if p.exists()]
     if existing and not force:
         raise CertError(f"{existing[0]} exists; pass --force to overwrite")
     out.mkdir(parents=True, exist_ok=True)
     certs = Path(certs).resolve()
     for role, path in files.items():
-        path.write_text(render_json5(role, zenoh_config(role, certs, router, session)))
-    return files
+        cfg = zenoh_config(role, certs, router, session, sample_link)
+        path.write_text(render_json5(role, cfg))
+    for role, path in udp.items():
+        path.write_text(render_json5(f"{role}-samples", samples_config(role, router)))
+    return {**files, **{f"{r}-samples": p for r, p in udp.items()}}
 
 
 def write_templates(folder: Path) -> dict[str, Path]:
@@ -590,6 +666,13 @@ def add_arguments(p: argparse.ArgumentParser):
         help=f"comma-separated identities to issue (default {','.join(IDENTITIES)})",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    p.add_argument(
+        "--sample-link",
+        choices=SAMPLE_LINKS,
+        default="tls",
+        help="how the 1 kHz samples travel: tls (default, on the stations' TLS sessions) or udp "
+        "(a second, UDP-only session per station through the router; docs/deploy.md)",
+    )
     p.add_argument(
         "--zenoh-configs",
         type=Path,
@@ -660,6 +743,8 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.zenoh_configs is not None:
         router = args.router or [f"127.0.0.1:{ROUTER_PORT}"]
-        files = write_zenoh_configs(args.zenoh_configs, args.out, router, args.force, session)
+        files = write_zenoh_configs(
+            args.zenoh_configs, args.out, router, args.force, session, args.sample_link
+        )
         print(f"bht certs: Zenoh configs {', '.join(str(p) for p in files.values())}")
     return 0

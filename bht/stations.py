@@ -96,6 +96,14 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
         help="Zenoh JSON5 config (default: built-in peer on loopback, see deploy/zenoh)",
     )
     p.add_argument(
+        "--zenoh-samples-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a second Zenoh config for the 1 kHz sample keys only, e.g. a UDP link through the "
+        "router (`bht certs --sample-link udp`, docs/deploy.md); default: the one session",
+    )
+    p.add_argument(
         "--zenoh-listen",
         action="append",
         default=None,
@@ -307,6 +315,8 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         device = InputRecorder(device, cfg.dt, cfg.scenario, cfg.seed)
     station = build_station(role, cfg, device)
     zcfg = make_config(role, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
+    samples = args.zenoh_samples_config
+    scfg = None if samples is None else make_config(role, samples)
     tag = f"bht {role}[{os.getpid()}]"
     result: dict = {
         "role": role,
@@ -328,7 +338,7 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     # threads (they must): a receive thread holding the GIL must not be preempted by other load.
     result["rt_policy"] = raise_thread_priority(args.rt_priority)
     try:
-        with StationTransport(role, args.session, zcfg) as tp:
+        with StationTransport(role, args.session, zcfg, scfg) as tp:
             _log(args, f"{tag}: session {args.session!r} open; waiting for the peer")
             if args.wait_peer > 0 and not tp.wait_for_peer(args.wait_peer, stop.event):
                 if stop.event.is_set():

@@ -11,6 +11,12 @@ sets ``ZENOH_RUNTIME``): with two, a received sample woke the idle sibling worke
 cost latency (the comparison is in docs/benchmarks.md); a killed peer is seen gone at once
 either way.
 
+The 1 kHz samples (measured_cp, measured_cf) are published best effort with congestion control
+DROP: the newest sample supersedes a lost one, so none is worth a retransmission or a wait. With
+`samples_config` they travel on a second session of their own (a datagram link through the router,
+docs/deploy.md "Samples over UDP"): over TCP a lost segment holds every later sample behind it, and
+at a 200 ms round trip with 1 % loss the TLS stream carried ~19 % of them, 2.5 s late.
+
 A subscriber's callback runs on Zenoh's receive thread: it only stores the raw payload with its
 receive time (`Mailbox`); the control thread takes the latest one each tick and decodes it there.
 A newer sample overwrites an unread older one (latest value wins; the overwritten ones are
@@ -37,6 +43,11 @@ DEFAULT_PORTS = {"console": 7450, "slave": 7451}
 # Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
 ZENOH_RUNTIME_DEFAULT = "(rx: (worker_threads: 1))"
 PEER_OF = {"console": "slave", "slave": "console"}
+# [s] pause before each declaration on a datagram sample session: Zenoh sends a declaration once
+# and drops a frame that arrives behind a newer one, so two declarations sent within the link's
+# jitter can reorder and one is lost for good (measured in the two-host harness at 100 ms ± 5 ms:
+# declared back to back, no sample ever arrived; 0.5 s apart, both streams ran)
+SAMPLES_SETTLE_S = 0.5
 
 
 def default_config_dict(role: str, ports: dict[str, int] | None = None) -> dict:
@@ -154,11 +165,18 @@ class StationTransport:
     subscribers whose session is never closed does not exit).
     """
 
-    def __init__(self, role: str, session: str, config: zenoh.Config) -> None:
+    def __init__(
+        self,
+        role: str,
+        session: str,
+        config: zenoh.Config,
+        samples_config: zenoh.Config | None = None,
+    ) -> None:
+        """samples_config: a second session for the sample keys only (None: the one session)."""
         if role not in PEER_OF:
             raise ConfigError(f"role must be 'console' or 'slave', got {role!r}")
         self.role, self.peer, self.name = role, PEER_OF[role], wire.validate_session(session)
-        self.config = config
+        self.config, self.samples_config = config, samples_config
         self.sample_in = Mailbox()
         self.state_in = Mailbox()
         self.operator_in = CommandQueue()
@@ -166,21 +184,34 @@ class StationTransport:
         self.watch = PeerWatch()
         self.sent = 0
         self._session: zenoh.Session | None = None
+        self._samples: zenoh.Session | None = None
         self._keep: list = []
 
     def open(self) -> StationTransport:
         os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)  # before Zenoh's runtimes
-        s = self._session = open_session(self.config, f"{self.role} {self.name!r}")
+        what = f"{self.role} {self.name!r}"
+        s = self._session = open_session(self.config, what)
+        d = s
+        if self.samples_config is not None:
+            d = self._samples = open_session(self.samples_config, f"{what} samples")
         own, peer = self.role, self.peer
         sample_key = {"console": wire.key_master, "slave": wire.key_slave}
-        self._pub = s.declare_publisher(sample_key[own](self.name), express=True)
+        settle = SAMPLES_SETTLE_S if d is not s else 0.0
+        time.sleep(settle)
+        sub = d.declare_subscriber(
+            sample_key[peer](self.name),
+            zenoh.handlers.Callback(self.sample_in.callback, indirect=False),
+        )
+        time.sleep(settle)
+        self._pub = d.declare_publisher(
+            sample_key[own](self.name), express=True, reliability=zenoh.Reliability.BEST_EFFORT,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )  # fmt: skip
         self._state_pub = s.declare_publisher(wire.key_state(self.name, own), express=True)
         self._heart_pub = s.declare_publisher(wire.key_heart(self.name)) if own == "slave" else None
         cb = zenoh.handlers.Callback
         self._keep = [
-            s.declare_subscriber(
-                sample_key[peer](self.name), cb(self.sample_in.callback, indirect=False)
-            ),
+            sub,
             s.declare_subscriber(
                 wire.key_state(self.name, peer), cb(self.state_in.callback, indirect=False)
             ),
@@ -225,10 +256,12 @@ class StationTransport:
         return True
 
     def close(self) -> None:
-        s, self._session = self._session, None
-        if s is not None and not s.is_closed():
-            self._keep.clear()
-            s.close()
+        self._keep.clear()
+        for attr in ("_samples", "_session"):
+            s = getattr(self, attr)
+            setattr(self, attr, None)
+            if s is not None and not s.is_closed():
+                s.close()
 
     def __enter__(self) -> StationTransport:
         return self.open()

@@ -64,18 +64,28 @@ def pki(tmp_path_factory):
 class Deployment:
     """Router, console and slave (and a viewer-identity monitor) in the three namespaces."""
 
-    def __init__(self, net: TwoHosts, pki: Path, out: Path, session: str) -> None:
+    def __init__(
+        self, net: TwoHosts, pki: Path, out: Path, session: str, sample_link: str = "tls"
+    ) -> None:
+        """sample_link "udp": the stations' samples on a UDP session of their own (bht certs
+        --sample-link udp), everything else on TLS as with "tls"."""
         self.net, self.out, self.session = net, out, session
         zdir = out / "zenoh"
         zdir.mkdir(parents=True, exist_ok=True)
         router = [f"{ADDR['router-console']}:{PORT}", f"{ADDR['router-slave']}:{PORT}"]
         self.cfg = {"router": zdir / "router.json5"}
-        self.cfg["router"].write_text(json.dumps(certs.zenoh_config("router", pki, router)))
+        rcfg = certs.zenoh_config("router", pki, router, sample_link=sample_link)
+        self.cfg["router"].write_text(json.dumps(rcfg))
         near = {"console": "router-console", "viewer": "router-console", "slave": "router-slave"}
+        self.samples: dict[str, tuple[str, ...]] = {"console": (), "slave": ()}
         for role, end in near.items():
             cfg = certs.zenoh_config(role, pki, [f"{ADDR[end]}:{PORT}"])
             self.cfg[role] = zdir / f"{role}.json5"
             self.cfg[role].write_text(json.dumps(cfg))
+            if sample_link == "udp" and role in self.samples:
+                f = zdir / f"{role}-samples.json5"
+                f.write_text(json.dumps(certs.samples_config(role, [f"{ADDR[end]}:{PORT}"])))
+                self.samples[role] = ("--zenoh-samples-config", str(f))
         self.stderr: dict[str, list[str]] = {"console": [], "slave": []}
         self.running: dict[str, float] = {}
         self.states: list[dict] = []
@@ -104,7 +114,8 @@ class Deployment:
             p = self.procs[role] = self.net.popen(
                 role, [PY, "-m", "bht.cli", role, "--zenoh-config", str(self.cfg[role]),
                        "--session", self.session, "--duration", str(duration),
-                       "--out", str(self.out), "--wait-peer", "40", "--insecure", *extra],
+                       "--out", str(self.out), "--wait-peer", "40", "--insecure",
+                       *self.samples[role], *extra],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
             threading.Thread(target=self._read_station, args=(role, p), daemon=True).start()
@@ -230,34 +241,42 @@ def test_one_percent_loss_meets_table1_bounds(backend, pki, tmp_path):
         assert 0.3 <= res["wire"][end]["loss_measured_pct"] <= 2.5, res["wire"]
 
 
-def test_100_ms_delay_with_tdpa_keeps_both_observers_passive(backend, pki, tmp_path):
+@pytest.mark.parametrize("sample_link", ["udp", "tls"])
+def test_100_ms_delay_with_tdpa_keeps_both_observers_passive(backend, pki, tmp_path, sample_link):
     """Issue 15: 100 +- 5 ms one way, 1 % loss (common.linkmodel's figures on both station
-    ends), teleop.passivity = "tdpa", 15 s of table1 through the router (watchdog 0.5 s: a TCP
-    retransmission holds the stream for about one round trip).
+    ends), teleop.passivity = "tdpa", 15 s of table1 through the router (watchdog 0.5 s).
 
-    What holds live: both passivity observers >= 0, no FAULT, f_env <= 3 N, tracking < 2 mm.
-    The task bounds (attenuation, contact loss) are printed, not asserted: measured here, the
-    TLS/TCP link cannot carry the 1 kHz stream at a 200 ms round trip with 1 % loss (a standing
-    queue of ~2.4 s, the stations PAUSED ~92 % of the run; docs/delay.md)."""
+    udp: the samples on the stations' UDP sample sessions (bht certs --sample-link udp), the
+    rest on TLS; tls: everything on TLS, where a lost segment holds every later sample (measured:
+    a standing queue of ~2.5 s, the stations PAUSED ~92 % of the run; docs/delay.md). Asserted,
+    as they hold on any machine: both passivity observers >= 0, no FAULT, f_env <= 3 N, tracking
+    < 2 mm, and no sample rejected but for lateness or order. The engaged fraction, latency and
+    the attenuation and contact loss of the hold window are printed (they depend on this
+    machine's load; docs/delay.md has the figures)."""
     duration = 15.0
     imp = Impairment(delay_ms=100.0, jitter_ms=5.0, loss_pct=1.0)
     extra = ("--set", "slave.safety.link_timeout_s=0.5", "--set",
              "master.safety.link_timeout_s=0.5", "--set", 'teleop.passivity="tdpa"')  # fmt: skip
     with TwoHosts(impairment=imp, workdir=tmp_path / "net", rto_min_ms=RTO_MIN_MS) as net:
-        dep = Deployment(net, pki, tmp_path, "tdpa1")
+        dep = Deployment(net, pki, tmp_path, "tdpa1", sample_link)
         dep.start(duration, extra)
         res = dep.finish(duration + 60)
     m = metrics(tmp_path, res["info"])
     s, c = np.load(tmp_path / "slave.npy"), np.load(tmp_path / "console.npy")
     drift = 0.7 * 1e3 * np.linalg.norm(SL.get(s, "tdpa_drift"), axis=1).max()  # k_p = 0.7
     w_min = min(SL.get(s, "tdpa_w").min(), CL.get(c, "tdpa_w").min())
-    print(f"\n100 ms + tdpa: {_link_report(res)}\n  metrics {json.dumps(m)}\n"
-          f"  drift max {drift:.2f} mm, W min {w_min:.3g} J")  # fmt: skip
+    rejected = {r: i["link"].get("rejected") for r, i in res["info"].items()}
+    print(f"\n100 ms + tdpa, samples over {sample_link}: {_link_report(res)}\n"
+          f"  metrics {json.dumps(m)}\n  drift max {drift:.2f} mm, W min {w_min:.3g} J, "
+          f"rejected {rejected}")  # fmt: skip
     skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
     for i in res["info"].values():
         assert i["loop"]["cycles"] == int(duration * 1000)
         assert i["station"]["final_state"] != "FAULT"
         assert "FAULT" not in i["station"]["state_fraction"]
+        late = {k for k, n in i["link"]["rejected"].items() if n}
+        assert late <= {"stale", "out_of_order"}, late  # late, or reordered by the jitter
+        assert i["link"]["messages_accepted"] > 0
     assert w_min >= -1e-9  # both observers stayed non-negative
     assert np.linalg.norm(SL.get(s, "f_env"), axis=1).max() <= 3.0
     assert m["tracking_error_master_max_mm"] < 2.0
