@@ -16,7 +16,11 @@ power after the controller). E_in travels to the other side in the samples; the 
     W(n) = E_in,peer(n - D) - E_out(n)                       (energy the channel may still give)
 
 must stay >= 0 for the channel to be passive whatever the delay D (the peer's E_in as last
-received: a lost or late sample only makes it smaller, which is safe). When this tick's output
+received: a lost or late sample only makes it smaller, which is safe). A port may also *keep*
+energy that enters at its own port instead of sending it: it is then credited to its own
+observer, W = E_in,peer(n - D) + E_kept - E_out, and never reported to the peer, so each joule
+that entered is spent at most once and the two-port stays passive (the sum of the two outputs is
+at most the sum of the two inputs). When this tick's output
 P dt would make W negative, the controller lowers the output power to P' = W(n-1) / dt:
 
     impedance type (master, modifies the force):   F' = F - alpha v,   alpha = (P - P') / |v|^2
@@ -25,7 +29,13 @@ P dt would make W negative, the controller lowers the output power to P' = W(n-1
 so that W >= 0 after the controller acts, and |F' - F| <= |F| (resp. |v' - v| <= |v|). The
 slave's velocity change moves its target away from the master's position (position drift);
 `drift_flow` adds back -delta / tau_drift to the velocity before the controller, so the drift
-is returned only with energy the observer has (Artigas et al. 2010; Coelho et al. 2019).
+is returned only with energy the observer has (Artigas et al. 2010; Coelho et al. 2019). The
+drift always points out of the tissue: pressing in, the slave meets the force of D later than
+the master paid for at D earlier, which with the tissue's stiffness is the larger one, and
+retreating the same mismatch puts the surplus into the slave's *own* port (sent to the master,
+which rarely needs it). So while the drift is above `DRIFT_KEEP_M` the slave keeps the energy
+entering at its port (`keep=True`) and spends it on the correction (energy recycling; a
+passivity-preserving drift compensation that spends only energy the channel took in).
 
 Pure: floats in, floats out; the state is returned, never kept.
 """
@@ -34,7 +44,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-TAU_DRIFT_S = 0.2  # [s] time constant of the drift compensation (docs/delay.md: 1 s left more)
+TAU_DRIFT_S = 0.05  # [s] time constant of the drift compensation (docs/delay.md: 0.2 s left more)
+DRIFT_KEEP_M = 1e-5  # [m] (master frame) above this drift the slave keeps its port's input energy
 
 
 MODES = ("none", "tdpa")  # teleop.passivity
@@ -54,11 +65,12 @@ class PortState(NamedTuple):
     e_out: float = 0.0  # energy out of the channel at this port, after the controller
     e_peer: float = 0.0  # the peer port's e_in, the latest received
     e_diss: float = 0.0  # energy the controller dissipated here
+    e_kept: float = 0.0  # energy that entered at this port and was kept here (never sent)
 
     @property
     def observed(self) -> float:
-        """W: the passivity observer, e_peer - e_out [J]."""
-        return self.e_peer - self.e_out
+        """W: the passivity observer, e_peer + e_kept - e_out [J]."""
+        return self.e_peer + self.e_kept - self.e_out
 
 
 class PortOutput(NamedTuple):
@@ -74,19 +86,26 @@ def port_step(
     e_peer: float | None,
     dt: float,
     modify: str,
+    keep: bool = False,
 ) -> tuple[PortState, PortOutput]:
     """One tick of one port's observer and controller.
 
     effort, flow: this tick's force [N] and velocity [m/s] (k,), P = effort . flow out of the
       channel; e_peer: the peer's E_in just received (None: nothing new); modify: "effort"
-      (impedance type, the master's) or "flow" (admittance type, the slave's).
+      (impedance type, the master's) or "flow" (admittance type, the slave's); keep: energy that
+      enters at this port this tick goes to e_kept (this port's own budget) instead of e_in.
     """
     if e_peer is not None and e_peer > state.e_peer:
         state = state._replace(e_peer=e_peer)
     p = sum(e * f for e, f in zip(effort, flow, strict=True))
     if p <= 0.0:
-        return state._replace(e_in=state.e_in - p * dt), PortOutput(list(effort), list(flow), 0.0)
-    avail = max(0.0, state.e_peer - state.e_out)
+        into = (
+            state._replace(e_kept=state.e_kept - p * dt)
+            if keep
+            else state._replace(e_in=state.e_in - p * dt)
+        )
+        return into, PortOutput(list(effort), list(flow), 0.0)
+    avail = max(0.0, state.observed)
     if p * dt <= avail:
         return state._replace(e_out=state.e_out + p * dt), PortOutput(list(effort), list(flow), 0.0)
     p_new = avail / dt
@@ -117,6 +136,11 @@ def drift_flow(flow: list[float], delta: list[float], tau_s: float = TAU_DRIFT_S
     """The slave port's velocity with the drift compensation -delta / tau added (before the
     controller, which passes it only as far as the observer's energy allows)."""
     return [v - d / tau_s for v, d in zip(flow, delta, strict=True)]
+
+
+def keeps(delta: list[float], threshold_m: float = DRIFT_KEEP_M) -> bool:
+    """Whether the slave port keeps its input energy: while the drift |delta| exceeds threshold."""
+    return sum(d * d for d in delta) > threshold_m * threshold_m
 
 
 def drift_step(delta: list[float], flow_sent: list[float], flow_out: list[float], dt: float):

@@ -44,7 +44,7 @@ from common.dynamics import RobotDynamics
 from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
 from common.impedance import ImpedanceModel, ImpedanceOutput
 from common.messages import MasterSample, OperatingState, SlaveSample
-from common.passivity import PortState, drift_flow, drift_step, port_step
+from common.passivity import PortState, drift_flow, drift_step, keeps, port_step
 from common.passivity import enabled as passivity_enabled
 from common.safety import (
     SafetyConfig,
@@ -336,13 +336,15 @@ class SlaveStation:
         """The slave port of the TDPA two-port (common.passivity): effort k_f f_env (on the
         tissue), flow the master's velocity plus the drift compensation while ENGAGED (else 0:
         the slave holds); the controller lowers the velocity by beta k_f f_env when the observer
-        would go negative, and the drift keeps what it took away."""
+        would go negative, and the drift keeps what it took away. While there is drift the port
+        keeps the energy entering it for the correction instead of sending it."""
         m, kf = self._master, self.cfg.scaling.k_f
         engaged = self.state == S.ENGAGED and m is not None
         sent = m.v.tolist()[: self.k] if engaged and m is not None else [0.0] * self.k
         flow = drift_flow(sent, self.drift) if engaged else sent
         effort = [kf * f for f in f_env.tolist()]
-        self.port, out = port_step(self.port, effort, flow, self._e_peer, self.dt, "flow")
+        keep = engaged and keeps(self.drift)  # recycle own-port energy into the correction
+        self.port, out = port_step(self.port, effort, flow, self._e_peer, self.dt, "flow", keep)
         self._e_peer, self.beta, self._flow = None, out.gain, out.flow
         if engaged:
             self.drift = drift_step(self.drift, sent, out.flow, self.dt)

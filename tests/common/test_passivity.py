@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.passivity import TAU_DRIFT_S, PortState, drift_flow, drift_step, port_step
+from common.passivity import (
+    DRIFT_KEEP_M,
+    TAU_DRIFT_S,
+    PortState,
+    drift_flow,
+    drift_step,
+    keeps,
+    port_step,
+)
 
 DT = 0.001
 EPS = 1e-12
@@ -48,10 +56,12 @@ tick = st.tuples(vec, vec, vec, vec, st.booleans(), st.booleans())  # v_m(2), f_
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(tick, min_size=1, max_size=300), st.integers(1, 80), st.floats(0.1, 5.0))
-def test_both_observers_stay_nonnegative_and_the_channel_is_passive(ticks, d, kf):
+@given(st.lists(tick, min_size=1, max_size=300), st.integers(1, 80), st.floats(0.1, 5.0),
+       st.sampled_from([DRIFT_KEEP_M, 1e-3, float("inf")]))  # fmt: skip
+def test_both_observers_stay_nonnegative_and_the_channel_is_passive(ticks, d, kf, keep_m):
     """Master velocity and tissue force at random; the channel delays both by d ticks and loses
-    samples at random; the energies are recomputed from the corrected outputs alone."""
+    samples at random; the slave keeps its input energy while it drifts more than keep_m (inf:
+    never); the energies are recomputed from the corrected outputs alone."""
     sm, ss = PortState(), PortState()
     to_s: list[tuple[list[float], float] | None] = [None] * d  # (v_m, E_in^M) in flight
     to_m: list[tuple[list[float], float] | None] = [None] * d  # (f_env, E_in^S)
@@ -71,7 +81,8 @@ def test_both_observers_stay_nonnegative_and_the_channel_is_passive(ticks, d, kf
             v_last = got[0]
         f_s = [kf * fx, kf * fy]
         flow = drift_flow(v_last, delta)
-        ss, os_ = port_step(ss, f_s, flow, None if got is None else got[1], DT, "flow")
+        e_got = None if got is None else got[1]
+        ss, os_ = port_step(ss, f_s, flow, e_got, DT, "flow", keeps(delta, keep_m))
         delta = drift_step(delta, v_last, os_.flow, DT)
         p_s.append(sum(a * b for a, b in zip(os_.effort, os_.flow, strict=True)))
         to_m.append(None if lost_s else ([fx, fy], ss.e_in))
@@ -80,7 +91,7 @@ def test_both_observers_stay_nonnegative_and_the_channel_is_passive(ticks, d, kf
     e_in = DT * sum(max(-p, 0.0) for p in p_m + p_s)
     assert e_out <= e_in + EPS  # the delayed two-port gave out no more than it took in
     assert sm.e_out + ss.e_out == pytest.approx(e_out, abs=1e-9)
-    assert sm.e_in + ss.e_in == pytest.approx(e_in, abs=1e-9)
+    assert sm.e_in + ss.e_in + ss.e_kept == pytest.approx(e_in, abs=1e-9)
 
 
 @settings(max_examples=200, deadline=None)
@@ -96,3 +107,20 @@ def test_one_port_never_outputs_more_than_it_received(ticks, modify):
         changed = o.flow if modify == "flow" else o.effort
         orig = f if modify == "flow" else e
         assert abs(changed[0] - orig) <= abs(orig) + EPS  # the correction never reverses more
+
+
+def test_a_keeping_port_credits_its_own_input_and_reports_none_of_it():
+    # the slave pulled back against 2 N at 0.5 m/s: 1 mJ enters at its port; kept, it is not sent
+    s, o = port_step(PortState(), [2.0], [-0.5], None, DT, "flow", keep=True)
+    assert s.e_kept == pytest.approx(0.001) and s.e_in == 0.0 and s.observed == pytest.approx(0.001)
+    # then pressing in at 1 W: 1 mJ wanted, 1 mJ held, so it passes uncorrected
+    s, o = port_step(s, [2.0], [0.5], None, DT, "flow")
+    assert o.gain == 0.0 and s.e_out == pytest.approx(0.001) and s.observed == pytest.approx(0.0)
+    # not keeping, the same input is reported to the peer and not credited here
+    s, _ = port_step(PortState(), [2.0], [-0.5], None, DT, "flow")
+    assert s.e_in == pytest.approx(0.001) and s.observed == 0.0
+
+
+def test_the_slave_keeps_only_while_it_drifts():
+    assert not keeps([0.0, 0.0]) and not keeps([DRIFT_KEEP_M * 0.99, 0.0])
+    assert keeps([DRIFT_KEEP_M * 0.8, DRIFT_KEEP_M * 0.8])  # |delta| = 1.13 threshold
