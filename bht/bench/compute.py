@@ -250,10 +250,10 @@ PASSIVITY_TARGET_US = 20.0  # both ports of common.passivity per tick: 2 % of th
 
 def passivity_cost(ticks: int, runs: int, progress: Progress = None) -> dict:
     """µs per tick of the TDPA layer as the stations run it with teleop.passivity = "tdpa": the
-    console's handle velocity (J q') and master port, the slave's drift flow, port and drift
-    update, on forces and velocities that make both controllers act part of the time; beside
+    console's handle velocity (J q') and master port, the slave's drift flow, port (keeping its
+    input while it drifts) and drift update, on forces and velocities that make both controllers act part of the time; beside
     it, in the same run, the bare 2-DOF slave BRAIC step as the reference (ratio per run)."""
-    from common.passivity import PortState, drift_flow, drift_step, port_step
+    from common.passivity import PortState, drift_flow, drift_step, keeps, port_step
     from sim.robots import MASTER, SLAVE
 
     md = RobotDynamics.from_mjcf(MASTER.mjcf, MASTER.ee_site, MASTER.task_axes, damping=0.05)
@@ -278,7 +278,7 @@ def passivity_cost(ticks: int, runs: int, progress: Progress = None) -> dict:
             v = (md.jacobian(q_m) @ qd).tolist()[:2]
             pm, om = port_step(pm, [-x for x in f], v, e_peer, dt, "effort")
             flow = drift_flow(v, delta)
-            ps, os_ = port_step(ps, f, flow, e_peer, dt, "flow")
+            ps, os_ = port_step(ps, f, flow, e_peer, dt, "flow", keeps(delta))
             delta = drift_step(delta, v, os_.flow, dt)
             t1 = clock()
             st, _ = ctrl.step(st, q_s, qd[:2], ref, np.zeros(2))
