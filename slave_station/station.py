@@ -93,7 +93,7 @@ LAYOUT = Layout(
         ("f_fric", 2),  # trocar friction taken out of the sensed force (common.trocar), world [N]
         ("tdpa_e_in", 1),  # energy into the link at the slave port (common.passivity) [J]
         ("tdpa_e_out", 1),  # energy out of the link at the slave port, after the controller [J]
-        ("tdpa_w", 1),  # passivity observer W_s = E_in^M (received) - E_out^S [J]
+        ("tdpa_w", 1),  # passivity observer W_s = E_in^M (received) + E_kept^S - E_out^S [J]
         ("tdpa_diss", 1),  # energy the slave's passivity controller dissipated [J]
         ("tdpa_beta", 1),  # its admittance beta this tick [m/(N s)] (master frame)
         ("tdpa_drift", 2),  # position drift delta: target minus k_p x_m, in the master frame [m]
