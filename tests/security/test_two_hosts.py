@@ -275,7 +275,8 @@ def test_100_ms_delay_with_tdpa_keeps_both_observers_passive(backend, pki, tmp_p
         assert i["station"]["final_state"] != "FAULT"
         assert "FAULT" not in i["station"]["state_fraction"]
         late = {k for k, n in i["link"]["rejected"].items() if n}
-        assert late <= {"stale", "out_of_order"}, late  # late, or reordered by the jitter
+        # late, reordered by the jitter, or (over TLS) more than 1000 behind after a stall
+        assert late <= {"stale", "out_of_order", "seq_jump"}, late
         assert i["link"]["messages_accepted"] > 0
     assert w_min >= -1e-9  # both observers stayed non-negative
     assert np.linalg.norm(SL.get(s, "f_env"), axis=1).max() <= 3.0
