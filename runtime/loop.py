@@ -194,7 +194,7 @@ class StationLoop:
         reading = self.device.read()
         tau, out, srow = self.station.step(now, reading, sample)
         if self.wire_offset_s:
-            out = out._replace(t_send=out.t_send + self.wire_offset_s)
+            out = _with_t_send(out, out.t_send + self.wire_offset_s)
         self.tp.publish(self.role.encode(out, self.station_id, self.wire_epoch, self.key))
         if k % STATE_PERIOD_TICKS == 0:
             self.state_seq += 1
@@ -242,7 +242,7 @@ class StationLoop:
         self.counters.accepted += 1
         lat = t_recv - sample.t_send
         if self.wire_offset_s:
-            sample = sample._replace(t_send=sample.t_send - self.wire_offset_s)
+            sample = _with_t_send(sample, sample.t_send - self.wire_offset_s)
         return sample, lat
 
     def _reject(self, exc: wire.WireError, now: float, n: int = 1) -> None:
@@ -361,3 +361,9 @@ class StationLoop:
                 OperatingState(int(v)).name: float(np.mean(states == v)) for v in np.unique(states)
             }
         return out
+
+
+def _with_t_send(msg: Any, t_send: float) -> Any:
+    """``msg._replace(t_send=t_send)`` for the samples (seq, t_send, ...), without _replace's
+    keyword machinery (a third of its cost, twice per tick and station)."""
+    return type(msg)(msg[0], t_send, *msg[2:])

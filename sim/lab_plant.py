@@ -42,26 +42,33 @@ class _StribeckJoints:
     of the ideal plant's viscous + Coulomb) and the bounded disturbance."""
 
     def _warm_kernel(self) -> None:
-        """Load (or compile) the kernel now, not on the first control period."""
+        """Pack the kernel's constants and load (or compile) it now, not on the first period."""
         if self._compiled:
-            z = np.zeros_like(self._qvel_n)
-            stribeck_joints_kernel(z, self.dist.phases.astype(float), 0.0, 0.0, 1.0, 1.0, 1.0,
-                                   2.0, 0.0, 1.0, z.copy())  # fmt: skip
+            f, d = self.lab.friction, self.dist
+            self._w_dist = 2 * math.pi * d.freq_hz  # the same product as the reference's, first
+            self._fric = np.array([d.amplitude, f.coulomb, f.static, f.stribeck_velocity,
+                                   f.exponent, f.viscous, f.v_eps])  # fmt: skip
+            self._phases = np.asarray(d.phases, dtype=float)
+            _stribeck_packed(self._qvel_n, self._phases, 0.0, self._fric, self._qfrc_n.copy())
 
     def _apply_torque(self, tau: np.ndarray) -> None:
-        f, qfrc = self.lab.friction, []
         self._ctrl_n[:] = tau
         if self._compiled:  # the kernel (common.jit); the loop below is its reference
-            d = self.dist
-            wt = 2 * math.pi * d.freq_hz * self.t
-            stribeck_joints_kernel(self._qvel_n, d.phases, wt, d.amplitude, f.coulomb, f.static,
-                                   f.stribeck_velocity, f.exponent, f.viscous, f.v_eps,
-                                   self._qfrc_n)  # fmt: skip
+            _stribeck_packed(self._qvel_n, self._phases, self._w_dist * self.t, self._fric,
+                             self._qfrc_n)  # fmt: skip
             return
+        f, qfrc = self.lab.friction, []
         dist = self.dist.values(self.t)
         for v, dq in zip(self._qvel_n.tolist(), dist, strict=True):
             qfrc.append(-stribeck(v, f) + dq)
         self._qfrc_n[:] = qfrc
+
+
+@jit.kernel
+def _stribeck_packed(qvel, phases, wt, p, out):  # type: ignore[no-untyped-def]
+    """``stribeck_joints_kernel`` with its constants in one array p = (amplitude, coulomb, static,
+    stribeck_velocity, exponent, viscous, v_eps): five arguments to dispatch in place of eleven."""
+    stribeck_joints_kernel(qvel, phases, wt, p[0], p[1], p[2], p[3], p[4], p[5], p[6], out)
 
 
 class LabMaster(_StribeckJoints, SimMaster):
