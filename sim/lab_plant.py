@@ -118,20 +118,24 @@ class LabMaster(_StribeckJoints, SimMaster):
         ph, vh = self.hand()
         return self.grip.stiffness * (ph - p) + self.grip.damping * (vh - v)
 
-    def _update_force(self) -> None:
-        if not hasattr(
-            self, "_hand_q"
-        ):  # SimMaster's constructor calls this before the hand exists
-            return
-        if not self._compiled:
-            self._f_sur = self._grip_force()
-            return
-        m, d, f = self.model, self.data, np.empty(3)  # _grip_force by the kernel: f = f_grip
+    def _grip_compiled(self, push: np.ndarray, stylus: np.ndarray, hand: np.ndarray) -> None:
+        """f_grip into stylus and push - f_grip into hand, by the kernel (current kinematics)."""
+        m, d = self.model, self.data
         mujoco.mj_jacSite(m, d, self._jac, None, self._ee_id)
         _grip_kernel(d.site_xpos[self._ee_id], self._jac @ d.qvel, self._hand_home, self._hand_q,
-                     self._hand_v, self.grip.stiffness, self.grip.damping, _ZERO3, f,
-                     self._scratch3)  # fmt: skip
-        self._f_sur = f
+                     self._hand_v, self.grip.stiffness, self.grip.damping, push, stylus,
+                     hand)  # fmt: skip
+
+    def _update_force(self) -> None:
+        # SimMaster's constructor calls this before the hand exists
+        if not hasattr(self, "_hand_q"):
+            return
+        if self._compiled:
+            f = np.empty(3)
+            self._grip_compiled(_ZERO3, f, self._scratch3)
+            self._f_sur = f
+        else:
+            self._f_sur = self._grip_force()
 
     def write(self, tau: np.ndarray) -> None:
         ph, vh = self.hand()
@@ -139,13 +143,9 @@ class LabMaster(_StribeckJoints, SimMaster):
         muscle = self.surgeon.step(self.t, ph, vh, -self._f_sur)
         h, m, d = self.dt / self.substeps, self.model, self.data
         push = muscle + self.hand_weight  # the hand's force besides the grip's
-        g, site, jac = self.grip, d.site_xpos[self._ee_id], self._jac
         for _ in range(self.substeps):
             if self._compiled:  # the three lines below, compiled around the Jacobian's product
-                mujoco.mj_jacSite(m, d, jac, None, self._ee_id)
-                _grip_kernel(site, jac @ d.qvel, self._hand_home, self._hand_q, self._hand_v,
-                             g.stiffness, g.damping, push, self._stylus_xfrc,
-                             self._hand_xfrc)  # fmt: skip
+                self._grip_compiled(push, self._stylus_xfrc, self._hand_xfrc)
             else:
                 f_grip = self._grip_force()
                 self._stylus_xfrc[:] = f_grip
@@ -190,8 +190,7 @@ class LabSlave(_StribeckJoints, SimSlave):
             # and velocity stages the tissue force needs (site, Jacobian), and the next mj_step2
             # the acceleration stage, which is the first to read xfrc_applied.
             mujoco.mj_step1(m, d)
-            self._contact = self._tissue_force()
-            self._tip_xfrc[0] = -self._contact[0]
+            self._push_tissue()
         self.t = round(self.t / self.dt) * self.dt
         # The acceleration stage at the final state, for the force sensor (_update_force).
         mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)

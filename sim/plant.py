@@ -302,9 +302,13 @@ class SimSlave(_Plant):
         """Forward kinematics, tissue force for this state, then sensors consistent with both."""
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
+        self._push_tissue()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _push_tissue(self) -> None:
+        """The tissue force of the current kinematics (site and Jacobian stages done), applied."""
         self._contact = self._tissue_force()
         self._tip_xfrc[0] = -self._contact[0]  # the tissue pushes back along world x only
-        mujoco.mj_forward(self.model, self.data)
 
     def _update_force(self) -> None:
         self._f_env = self._sensor_world(SLAVE.force_sensor, "ft_site")[:2]
