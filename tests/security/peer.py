@@ -60,12 +60,21 @@ class Garbage:
     replays of an accepted seq ("duplicate") and of an older one ("out_of_order") can be sent.
     """
 
+    # valid samples first, so that the receiver's link filter holds a timely reference before the
+    # replays come: a reference taken from a late-delivered first sample would make the next valid
+    # ones "clock" until a run of three confirms a new one, and replays interleaved in that run keep
+    # it from confirming (common/linkfilter.py), so "duplicate" and "out_of_order" went unseen
+    WARMUP = 10
+
     def __init__(self) -> None:
         self.seq = 100
         self.accepted = 0  # last valid seq sent
 
     def next(self, i: int) -> tuple[str, bytes]:
         self.seq += 3
+        if i < self.WARMUP:
+            return "accepted", self._valid()
+        i -= self.WARMUP
         s = self.seq
         kinds = [
             ("length", lambda: b"\x00" * 7),

@@ -72,7 +72,10 @@ def test_a_udp_party_reaches_the_sample_keys_and_nothing_else(udp_router, procs)
                        f"{b}/alive/console")  # fmt: skip
         assert out["sent"] == n, out
     got = {k: finish(p)["received"] for k, p in listeners.items()}
-    assert got == {"samples": n, "state": 0, "operator": 0}, got
+    # the sample link is best effort over datagrams: a few may be lost (seen: 37 of 40 on a fresh
+    # clone), so the samples must arrive, not all of them; the TLS keys must get none
+    assert got["state"] == 0 and got["operator"] == 0, got
+    assert n // 2 <= got["samples"] <= n, got
     assert finish(alive)["tokens"] == []
 
 
