@@ -20,6 +20,7 @@ import numpy as np
 
 from common import jit
 from common.devices import Reading
+from sim import mjc
 from sim.lab import (
     ForceSensor,
     GripConfig,
@@ -35,6 +36,17 @@ from sim.plant import SimMaster, SimSlave
 from sim.robots import MASTER
 
 _ZERO3 = np.zeros(3)
+
+
+def _unchanged(plant: object, base: type, methods: tuple[str, ...]) -> bool:
+    """True when plant's class takes each of these methods from `base` (no subclass overrides
+    it): the condition for a compiled substep loop that reproduces them."""
+    return all(getattr(type(plant), name) is getattr(base, name) for name in methods)
+
+
+# the methods a substep of each plant runs, which its compiled loop reproduces
+_MASTER_SUBSTEP = ("_apply_torque", "_grip_compiled", "_grip_force")
+_SLAVE_SUBSTEP = ("_apply_torque", "_drive_stage", "_push_tissue", "_tissue_force", "_substeps")
 
 
 class _StribeckJoints:
@@ -95,6 +107,20 @@ class LabMaster(_StribeckJoints, SimMaster):
         if self._compiled:  # load (or compile) the kernel now, not on the first period
             z = np.zeros(3)
             _grip_kernel(z, z, z, z, z, 0.0, 0.0, z, z.copy(), z.copy())
+        # the whole substep loop as one kernel calling MuJoCo itself (sim.mjc), where it can:
+        # a subclass that changes a piece of the substep keeps the Python loop
+        self._round = (
+            self._compiled and mjc.AVAILABLE and _unchanged(self, LabMaster, _MASTER_SUBSTEP)
+        )
+        if self._round:
+            self._mj = (mjc.address(m), mjc.address(d))
+            self._arrays = (d.qpos, d.qvel, d.site_xpos, d.xfrc_applied)  # views, fixed memory
+            self._ids = np.array([self._ee_id, m.body("stylus").id, self.hand_id, adr])
+            # load (or compile) it now, not on the first period: no substep, nothing changes
+            _master_round(*self._mj, 0, self.t, self.dt, self._w_dist, self._ids, self._jac,
+                          *self._arrays, self._hand_home, 1.0, 1.0, np.zeros(3),
+                          np.zeros(self.n), self._ctrl_n, self._phases, self._fric,
+                          self._qfrc_n)  # fmt: skip
         mujoco.mj_step1(m, d)
         self._update_force()
 
@@ -143,6 +169,16 @@ class LabMaster(_StribeckJoints, SimMaster):
         muscle = self.surgeon.step(self.t, ph, vh, -self._f_sur)
         h, m, d = self.dt / self.substeps, self.model, self.data
         push = muscle + self.hand_weight  # the hand's force besides the grip's
+        if self._round:  # the loop below, compiled whole (same calls, same order)
+            qpos, qvel, site_xpos, xfrc = self._arrays
+            self.t = _master_round(*self._mj, self.substeps, self.t, h, self._w_dist, self._ids,
+                                   self._jac, qpos, qvel, site_xpos, xfrc, self._hand_home,
+                                   self.grip.stiffness, self.grip.damping, push, tau,
+                                   self._ctrl_n, self._phases, self._fric,
+                                   self._qfrc_n)  # fmt: skip
+            self.t = round(self.t / self.dt) * self.dt
+            self._update_force()
+            return
         for _ in range(self.substeps):
             if self._compiled:  # the three lines below, compiled around the Jacobian's product
                 self._grip_compiled(push, self._stylus_xfrc, self._hand_xfrc)
@@ -169,6 +205,28 @@ def _grip_kernel(p, v, home, hand_q, hand_v, k, c, push, stylus_xfrc, hand_xfrc)
         hand_xfrc[i] = push[i] - f
 
 
+@jit.kernel
+def _master_round(m, d, n_sub, t, h, w_dist, ids, jac, qpos, qvel, site_xpos, xfrc, home, k, c,  # type: ignore[no-untyped-def]
+                  push, tau, ctrl, phases, fric, qfrc):  # fmt: skip
+    """``LabMaster.write``'s substep loop, compiled whole: per substep the handle's Jacobian
+    (mj_jacSite), the grip forces (``_grip_kernel``), the command and the joint friction
+    (``_StribeckJoints._apply_torque``), then ``mj_step2`` and ``mj_step1`` on the model and
+    data at the addresses m, d. ids = (handle site, stylus body, hand body, the hand's first
+    dof); ctrl and qfrc are the first n entries of d.ctrl and d.qfrc_applied. Returns t."""
+    ee, stylus, hand, adr = ids[0], ids[1], ids[2], ids[3]
+    jp = jac.ctypes.data
+    for _ in range(n_sub):
+        mjc.mj_jacSite(m, d, jp, 0, ee)
+        _grip_kernel(site_xpos[ee], jac @ qvel, home, qpos[adr : adr + 3], qvel[adr : adr + 3],
+                     k, c, push, xfrc[stylus, :3], xfrc[hand, :3])  # fmt: skip
+        ctrl[:] = tau
+        _stribeck_packed(qvel[: ctrl.shape[0]], phases, w_dist * t, fric, qfrc)
+        mjc.mj_step2(m, d)
+        t += h
+        mjc.mj_step1(m, d)
+    return t
+
+
 class LabSlave(_StribeckJoints, SimSlave):
     """The slave plant with substeps and Stribeck friction; the heart stage and the tissue force
     are updated every substep."""
@@ -178,8 +236,48 @@ class LabSlave(_StribeckJoints, SimSlave):
         self._compiled = jit.enabled()  # BHT_KERNELS (common.jit)
         super().__init__(*args, **kwargs)
         self._warm_kernel()
+        # the whole substep loop as one kernel calling MuJoCo itself (sim.mjc), where it can:
+        # a subclass that changes a piece of the substep (sim.trocar) keeps the Python loop
+        self._round = (
+            self._compiled and mjc.AVAILABLE and _unchanged(self, LabSlave, _SLAVE_SUBSTEP)
+        )
+        if self._round:
+            m, d = self.model, self.data
+            self._mj = (mjc.address(m), mjc.address(d))
+            self._arrays = (d.qpos, d.qvel, d.site_xpos)  # views, fixed memory
+            self._ids = np.array([self.stage_q, self.stage_v, self.site_id])
+            self._hx, self._hv = np.empty(self.substeps), np.empty(self.substeps)
+            # load (or compile) it now, not on the first period: no substep, nothing changes
+            _slave_round(*self._mj, 0, self.t, self.dt, self._w_dist, np.zeros(self.n),
+                         self._ctrl_n, self._phases, self._fric, self._qfrc_n, self._ids,
+                         *self._arrays, self._hx, self._hv, self._jac, 0.0, 0.0, 0.0, 0.0,
+                         self._tip_xfrc)  # fmt: skip
 
     def write(self, tau: np.ndarray) -> None:
+        m, d, h = self.model, self.data, self.dt / self.substeps
+        if self._round:  # the loop below, compiled whole (same calls, same order)
+            # the heart is a function of time alone: its stage states at the substeps' ends first
+            t, hx, hv = self.t, self._hx, self._hv
+            for i in range(self.substeps):
+                t += h
+                hx[i], hv[i], _ = self.heart.state(t)
+            qpos, qvel, site_xpos = self._arrays
+            self.t, f = _slave_round(*self._mj, self.substeps, self.t, h, self._w_dist, tau,
+                                     self._ctrl_n, self._phases, self._fric, self._qfrc_n,
+                                     self._ids, qpos, qvel, site_xpos, hx, hv, self._jac,
+                                     self.tip_r, self.surface_rest_x, self.k_t, self.c_t,
+                                     self._tip_xfrc)  # fmt: skip
+            self._heart = (float(hx[-1]), float(hv[-1]))
+            self._contact = np.array([f, 0.0, 0.0])
+        else:
+            self._substeps(tau)
+        self.t = round(self.t / self.dt) * self.dt
+        # The acceleration stage at the final state, for the force sensor (_update_force).
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        self._update_force()
+
+    def _substeps(self, tau: np.ndarray) -> None:
+        """The substep loop driven from Python: the reference of ``_slave_round``."""
         m, d, h = self.model, self.data, self.dt / self.substeps
         for _ in range(self.substeps):
             self._apply_torque(tau)
@@ -191,10 +289,36 @@ class LabSlave(_StribeckJoints, SimSlave):
             # the acceleration stage, which is the first to read xfrc_applied.
             mujoco.mj_step1(m, d)
             self._push_tissue()
-        self.t = round(self.t / self.dt) * self.dt
-        # The acceleration stage at the final state, for the force sensor (_update_force).
-        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
-        self._update_force()
+
+
+@jit.kernel
+def _slave_round(m, d, n_sub, t, h, w_dist, tau, ctrl, phases, fric, qfrc, ids, qpos, qvel,  # type: ignore[no-untyped-def]
+                 site_xpos, hx, hv, jac, tip_r, rest_x, k_t, c_t, tip_xfrc):  # fmt: skip
+    """``LabSlave._substeps`` compiled whole: per substep the command and the joint friction,
+    ``mj_step2``, the heart stage's state (hx, hv: its position and velocity at the substeps'
+    ends, precomputed), ``mj_step1``, then the tissue force of ``SimSlave._tissue_force``
+    applied to the tip (tip_xfrc). ids = (stage qpos index, stage dof, tip site). Returns
+    (t, the last tissue force along x)."""
+    stage_q, stage_v, site = ids[0], ids[1], ids[2]
+    jp = jac.ctypes.data
+    f = 0.0
+    for i in range(n_sub):
+        ctrl[:] = tau
+        _stribeck_packed(qvel[: ctrl.shape[0]], phases, w_dist * t, fric, qfrc)
+        mjc.mj_step2(m, d)
+        t += h
+        qpos[stage_q] = hx[i]
+        qvel[stage_v] = hv[i]
+        mjc.mj_step1(m, d)
+        mjc.mj_jacSite(m, d, jp, 0, site)
+        x_tip = site_xpos[site, 0] + tip_r
+        v_tip = jac[0] @ qvel
+        depth = x_tip - (rest_x + hx[i])
+        f = 0.0
+        if depth > 0.0:
+            f = max(0.0, k_t * depth + c_t * (v_tip - hv[i]))
+        tip_xfrc[0] = -f
+    return t, f
 
 
 class LabDriver:

@@ -132,3 +132,55 @@ def test_lockstep_tables_are_the_same_on_both_paths(scenario):
     for name in ("console", "slave", "truth"):
         a, b = getattr(ref, name), getattr(fast, name)
         assert np.array_equal(a, b, equal_nan=True), name
+
+
+def _state(plant):
+    d = plant.data
+    return [d.qpos.copy(), d.qvel.copy(), d.xfrc_applied.copy(), d.qfrc_applied.copy(),
+            d.sensordata.copy(), np.array([plant.t])]  # fmt: skip
+
+
+@pytest.mark.parametrize("role", ["master", "slave"])
+def test_the_compiled_substep_loop_equals_the_python_loop_bit_for_bit(role):
+    """sim.mjc: LabMaster / LabSlave run their substeps as one kernel calling MuJoCo by symbol.
+    Two plants of one config, one on that kernel and one on the per-substep loop, are driven by
+    the same random torques for 3 s (the slave's tool pushed into the beating tissue, so the
+    tissue force is on): the whole MjData state, the plant's time and its forces agree bit for
+    bit after every period."""
+    from sim import mjc
+    from sim.scenario import load_config, master_device, slave_device
+
+    if not mjc.AVAILABLE:
+        pytest.skip("libmujoco not found in the mujoco package")
+    cfg = load_config("table1")
+    make = master_device if role == "master" else slave_device
+    with jit.using("compiled"):
+        fused, loop = make(cfg).plant, make(cfg).plant
+    assert fused._round and loop._round
+    loop._round = False
+    rng = np.random.default_rng(3)
+    n = 3 if role == "master" else 2
+    push = np.zeros(n) if role == "master" else np.array([0.3, 0.0])  # toward the tissue (+x)
+    touched = False
+    for i in range(3000):
+        tau = push + 0.05 * rng.standard_normal(n)
+        fused.write(tau)
+        loop.write(tau)
+        for a, b in zip(_state(fused), _state(loop), strict=True):
+            assert np.array_equal(a, b), i
+        assert np.array_equal(fused.true_force(), loop.true_force()), i
+        if role == "slave":
+            assert np.array_equal(fused.contact_force(), loop.contact_force()), i
+            assert fused._heart == loop._heart, i
+            touched |= fused.contact_force()[0] > 0.0
+    assert role == "master" or touched  # the tissue force was exercised
+
+
+def test_a_plant_that_changes_a_substep_keeps_the_python_loop():
+    """A subclass overriding a piece of the substep (the trocar's joint torque) is not run by
+    the compiled loop, which would skip its override."""
+    from sim.scenario import load_config, slave_device
+
+    with jit.using("compiled"):
+        plant = slave_device(load_config("trocar")).plant
+    assert type(plant).__name__ == "TrocarSlave" and not plant._round
