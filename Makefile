@@ -25,7 +25,7 @@ demo: $(STAMP)
 
 # in-process tests spread over the cores, then the live (multi-process) ones alone: tests/conftest.py
 test: $(STAMP) sysdeps
-	$(VENV)/bin/pytest -q -n auto --dist loadgroup -m 'not live'
+	$(VENV)/bin/pytest -q -n auto --dist loadgroup --no-loadscope-reorder -m 'not live'
 	$(VENV)/bin/pytest -q -m live
 
 bench: $(STAMP)

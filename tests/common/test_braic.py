@@ -35,7 +35,19 @@ def _ref(x0, t, amp=0.01, w=2.0):
 
 
 def _simulate(
-    spec, gains, T, dt, substeps, beta_err, dist, seed=0, record_v=False, fv=0.0, fc=0.0, amp=0.01
+    spec,
+    gains,
+    T,
+    dt,
+    substeps,
+    beta_err,
+    dist,
+    seed=0,
+    record_v=False,
+    fv=0.0,
+    fc=0.0,
+    amp=0.01,
+    lyapunov=True,
 ):
     dyn = _dyn(spec)
     model = pin.buildModelFromMJCF(str(spec.mjcf))
@@ -64,11 +76,16 @@ def _simulate(
         t = i * dt
         ref = _ref(x0, t, amp)
         st, out = ctrl.step(st, q, v, ref, np.zeros(dyn.k))
-        cd = dyn.cartesian(q, v)
-        bt = st.beta_hat - beta_true
-        V[i] = 0.5 * (
-            out.eps @ cd.M_x @ out.eps + bt @ (Hinv * bt) + st.mu_hat**2 / gains.adaptation.gamma
-        )
+        if lyapunov:  # V of Eq. (19); NaN when not asked for
+            cd = dyn.cartesian(q, v)
+            bt = st.beta_hat - beta_true
+            V[i] = 0.5 * (
+                out.eps @ cd.M_x @ out.eps
+                + bt @ (Hinv * bt)
+                + st.mu_hat**2 / gains.adaptation.gamma
+            )
+        else:
+            V[i] = np.nan
         eps_n[i], err[i], mu[i] = np.linalg.norm(out.eps), np.linalg.norm(out.x_tilde), st.mu_hat
         bmax[i] = np.max(np.abs(st.beta_hat))
         tau = out.tau
@@ -129,7 +146,18 @@ def test_robust_adaptive_tracking_with_30_percent_error_and_disturbance(arm):
     amp, fv, fc = (0.002, 0.002, 0.002) if arm == "master3" else (0.01, 0.01, 0.005)
     dist = lambda t: amp * np.sin(2 * np.pi * 0.3 * t + phases)  # noqa: E731  bounded |d| <= amp
     gains = PRESETS["table1"].master.gains if arm == "master3" else PRESETS["table1"].slave.gains
-    r = _simulate(spec, gains, T=600.0, dt=1e-3, substeps=1, beta_err=0.3, dist=dist, fv=fv, fc=fc)
+    r = _simulate(
+        spec,
+        gains,
+        T=600.0,
+        dt=1e-3,
+        substeps=1,
+        beta_err=0.3,
+        dist=dist,
+        fv=fv,
+        fc=fc,
+        lyapunov=False,
+    )
     eps, err, t = r["eps"], r["err"], np.arange(r["eps"].size) * 1e-3
     first = np.sqrt(np.mean(eps[t < 1.0] ** 2))
     late = np.sqrt(np.mean(eps[t > t[-1] - 60.0] ** 2))
