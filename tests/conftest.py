@@ -2,10 +2,10 @@
 
 `make test` runs the suite in two passes:
 
-1. `pytest -n auto --dist loadgroup --no-loadscope-reorder -m "not live"`: the in-process tests, spread over the cores.
-   A module with a module- or session-scoped fixture (a set of experiment runs) is one xdist
-   group, so that the fixture is built once and not once per worker; every other test is spread
-   on its own.
+1. `pytest -n auto --dist loadgroup --no-loadscope-reorder -m "not live"`: the in-process
+   tests, spread over the cores. A module with a module- or session-scoped fixture (a set of
+   experiment runs) is one xdist group, so that the fixture is built once and not once per
+   worker; every other test is spread on its own.
 2. `pytest -m live`: the tests that start station processes, Zenoh sessions, routers, network
    namespaces or viewers, one after another on an otherwise quiet machine, as a lab would run the
    stations: their 1 kHz loops each want a core, and free_ports hands out ports that are free
