@@ -20,6 +20,7 @@ import numpy as np
 
 from common import jit
 from common.devices import Reading
+from common.trocar import lugre_advance, lugre_force
 from sim import mjc
 from sim.lab import (
     ForceSensor,
@@ -46,7 +47,7 @@ def _unchanged(plant: object, base: type, methods: tuple[str, ...]) -> bool:
 
 # the methods a substep of each plant runs, which its compiled loop reproduces
 _MASTER_SUBSTEP = ("_apply_torque", "_grip_compiled", "_grip_force")
-_SLAVE_SUBSTEP = ("_apply_torque", "_drive_stage", "_push_tissue", "_tissue_force", "_substeps")
+_SLAVE_SUBSTEP = ("_drive_stage", "_push_tissue", "_tissue_force", "_substeps")
 
 
 class _StribeckJoints:
@@ -237,10 +238,16 @@ class LabSlave(_StribeckJoints, SimSlave):
         super().__init__(*args, **kwargs)
         self._warm_kernel()
         # the whole substep loop as one kernel calling MuJoCo itself (sim.mjc), where it can:
-        # a subclass that changes a piece of the substep (sim.trocar) keeps the Python loop
+        # a subclass that changes a piece of the substep keeps the Python loop, unless the
+        # kernel reproduces its joint torque (_ROUND_TORQUE: sim.trocar's)
         self._round = (
-            self._compiled and mjc.AVAILABLE and _unchanged(self, LabSlave, _SLAVE_SUBSTEP)
+            self._compiled
+            and mjc.AVAILABLE
+            and _unchanged(self, LabSlave, _SLAVE_SUBSTEP)
+            and type(self)._apply_torque is type(self)._ROUND_TORQUE
         )
+        # the trocar's LuGre constants for the kernel (row 0 = 0: no trocar) and its bristle state
+        self._tro, self._z = self._round_trocar(), np.zeros(1)
         if self._round:
             m, d = self.model, self.data
             self._mj = (mjc.address(m), mjc.address(d))
@@ -251,7 +258,16 @@ class LabSlave(_StribeckJoints, SimSlave):
             _slave_round(*self._mj, 0, self.t, self.dt, self._w_dist, np.zeros(self.n),
                          self._ctrl_n, self._phases, self._fric, self._qfrc_n, self._ids,
                          *self._arrays, self._hx, self._hv, self._jac, 0.0, 0.0, 0.0, 0.0,
-                         self._tip_xfrc)  # fmt: skip
+                         self._tip_xfrc, self._tro, self._z.copy())  # fmt: skip
+
+    _ROUND_TORQUE = _StribeckJoints._apply_torque  # the joint torque _slave_round reproduces
+
+    def _round_trocar(self) -> np.ndarray:
+        """_slave_round's trocar constants: none on this plant (sim.trocar.TrocarSlave's)."""
+        return np.zeros(8)
+
+    def _round_done(self) -> None:
+        """After a compiled period: the state the kernel kept in arrays, back to its owner."""
 
     def write(self, tau: np.ndarray) -> None:
         m, d, h = self.model, self.data, self.dt / self.substeps
@@ -266,9 +282,10 @@ class LabSlave(_StribeckJoints, SimSlave):
                                      self._ctrl_n, self._phases, self._fric, self._qfrc_n,
                                      self._ids, qpos, qvel, site_xpos, hx, hv, self._jac,
                                      self.tip_r, self.surface_rest_x, self.k_t, self.c_t,
-                                     self._tip_xfrc)  # fmt: skip
+                                     self._tip_xfrc, self._tro, self._z)  # fmt: skip
             self._heart = (float(hx[-1]), float(hv[-1]))
             self._contact = np.array([f, 0.0, 0.0])
+            self._round_done()
         else:
             self._substeps(tau)
         self.t = round(self.t / self.dt) * self.dt
@@ -291,20 +308,34 @@ class LabSlave(_StribeckJoints, SimSlave):
             self._push_tissue()
 
 
+_lugre_force = jit.kernel(lugre_force)
+_lugre_advance = jit.kernel(lugre_advance)
+
+
 @jit.kernel
 def _slave_round(m, d, n_sub, t, h, w_dist, tau, ctrl, phases, fric, qfrc, ids, qpos, qvel,  # type: ignore[no-untyped-def]
-                 site_xpos, hx, hv, jac, tip_r, rest_x, k_t, c_t, tip_xfrc):  # fmt: skip
+                 site_xpos, hx, hv, jac, tip_r, rest_x, k_t, c_t, tip_xfrc, tro, z):  # fmt: skip
     """``LabSlave._substeps`` compiled whole: per substep the command and the joint friction,
+    with tro[0] != 0 the trocar's LuGre force on the joints (``TrocarSlave._apply_torque``;
+    tro = (on, F_c, F_s, v_s, delta, sigma2, sigma0, sigma1), z[0] its bristle state),
     ``mj_step2``, the heart stage's state (hx, hv: its position and velocity at the substeps'
     ends, precomputed), ``mj_step1``, then the tissue force of ``SimSlave._tissue_force``
     applied to the tip (tip_xfrc). ids = (stage qpos index, stage dof, tip site). Returns
     (t, the last tissue force along x)."""
     stage_q, stage_v, site = ids[0], ids[1], ids[2]
+    n = ctrl.shape[0]
     jp = jac.ctypes.data
     f = 0.0
     for i in range(n_sub):
         ctrl[:] = tau
-        _stribeck_packed(qvel[: ctrl.shape[0]], phases, w_dist * t, fric, qfrc)
+        _stribeck_packed(qvel[:n], phases, w_dist * t, fric, qfrc)
+        if tro[0] != 0.0:  # the tip's velocity along the port from the last substep's Jacobian
+            v = jac[0, :n] @ qvel[:n]
+            g = tro[1] + (tro[2] - tro[1]) * math.exp(-((abs(v) / tro[3]) ** tro[4]))
+            fr = _lugre_force(z[0], v, g, tro[6], tro[7], tro[5])
+            for j in range(n):
+                qfrc[j] -= fr * jac[0, j]
+            z[0] = _lugre_advance(z[0], v, h, g, tro[6])
         mjc.mj_step2(m, d)
         t += h
         qpos[stage_q] = hx[i]

@@ -117,6 +117,15 @@ class TrocarSlave(LabSlave):
         self._qfrc_n[:] -= f * self._jac[AXIS, : self.n]
         self.lugre.advance(v, h)
 
+    def _round_trocar(self) -> np.ndarray:
+        """The constants of this trocar for the compiled substep loop (sim.lab_plant)."""
+        c = self.trocar
+        return np.array([1.0, c.coulomb_n, c.static_n, c.stribeck_velocity, c.exponent,
+                         c.viscous, c.bristle_stiffness, c.bristle_damping])  # fmt: skip
+
+    def _round_done(self) -> None:
+        self.lugre.z = float(self._z[0])
+
     def true_force(self) -> np.ndarray:
         """What the force sensor's element sees (2,) world: the tissue force, plus the trocar's
         F along x with the sensor at the wrist."""
@@ -124,3 +133,6 @@ class TrocarSlave(LabSlave):
         if self.trocar.sensor == "wrist":
             f[AXIS] += self.friction_force()
         return f
+
+
+TrocarSlave._ROUND_TORQUE = TrocarSlave._apply_torque  # the compiled substep loop reproduces it

@@ -140,47 +140,71 @@ def _state(plant):
             d.sensordata.copy(), np.array([plant.t])]  # fmt: skip
 
 
-@pytest.mark.parametrize("role", ["master", "slave"])
-def test_the_compiled_substep_loop_equals_the_python_loop_bit_for_bit(role):
-    """sim.mjc: LabMaster / LabSlave run their substeps as one kernel calling MuJoCo by symbol.
-    Two plants of one config, one on that kernel and one on the per-substep loop, are driven by
-    the same random torques for 3 s (the slave's tool pushed into the beating tissue, so the
-    tissue force is on): the whole MjData state, the plant's time and its forces agree bit for
-    bit after every period."""
+@pytest.mark.parametrize("role", ["master", "slave", "trocar"])
+def test_the_compiled_substep_loop_equals_the_python_loop_bit_for_bit(role, monkeypatch):
+    """sim.mjc: LabMaster / LabSlave (and TrocarSlave) run their substeps as one kernel calling
+    MuJoCo by symbol. A closed-loop run (table1 6 s, or trocar 14 s) records every torque its plant
+    is given and the plant's state after it; a second plant of the same config, on the
+    per-substep Python loop, is given the same torques: the whole MjData state, the plant's
+    time, its forces (and the trocar's bristle state) agree bit for bit after every period,
+    through the approach and the contact with the beating tissue."""
     from sim import mjc
+    from sim.lab_plant import LabMaster, LabSlave
+    from sim.lockstep import run
     from sim.scenario import load_config, master_device, slave_device
+    from sim.trocar import TrocarSlave
 
     if not mjc.AVAILABLE:
         pytest.skip("libmujoco not found in the mujoco package")
-    cfg = load_config("table1")
+    # long enough for the tool to reach the tissue (table1 ~5.9 s; trocar ~12.8 s, after the
+    # surgeon works the tool through the port)
+    seconds = 14 if role == "trocar" else 6
+    cfg = load_config("trocar" if role == "trocar" else "table1", [f"duration_s={seconds}"])
+    cls = {"master": LabMaster, "slave": LabSlave, "trocar": TrocarSlave}[role]
     make = master_device if role == "master" else slave_device
+
+    def outputs(plant):
+        out = [*_state(plant), plant.true_force()]
+        if role != "master":
+            out.append(plant.contact_force())
+        if role == "trocar":
+            out.append(np.array([plant.lugre.z]))
+        return out
+
+    seen, write = [], cls.write
+
+    def recording(self, tau):
+        write(self, tau)
+        if type(self) is cls:
+            assert self._round
+            seen.append((tau.copy(), outputs(self)))
+
     with jit.using("compiled"):
-        fused, loop = make(cfg).plant, make(cfg).plant
-    assert fused._round and loop._round
+        monkeypatch.setattr(cls, "write", recording)
+        run(cfg)
+        monkeypatch.undo()
+        loop = make(cfg).plant
     loop._round = False
-    rng = np.random.default_rng(3)
-    n = 3 if role == "master" else 2
-    push = np.zeros(n) if role == "master" else np.array([0.3, 0.0])  # toward the tissue (+x)
-    touched = False
-    for i in range(3000):
-        tau = push + 0.05 * rng.standard_normal(n)
-        fused.write(tau)
+    assert len(seen) == seconds * 1000
+    for i, (tau, fused) in enumerate(seen):
         loop.write(tau)
-        for a, b in zip(_state(fused), _state(loop), strict=True):
+        for a, b in zip(fused, outputs(loop), strict=True):
             assert np.array_equal(a, b), i
-        assert np.array_equal(fused.true_force(), loop.true_force()), i
-        if role == "slave":
-            assert np.array_equal(fused.contact_force(), loop.contact_force()), i
-            assert fused._heart == loop._heart, i
-            touched |= fused.contact_force()[0] > 0.0
-    assert role == "master" or touched  # the tissue force was exercised
+    if role != "master":  # the tissue force was exercised
+        assert any(out[-2 if role == "trocar" else -1][0] > 0.0 for _, out in seen)
 
 
 def test_a_plant_that_changes_a_substep_keeps_the_python_loop():
-    """A subclass overriding a piece of the substep (the trocar's joint torque) is not run by
-    the compiled loop, which would skip its override."""
+    """A subclass overriding a piece of the substep that the compiled loop does not reproduce
+    is run by the Python loop (the kernel would skip its override)."""
+    from sim.lab_plant import LabSlave
     from sim.scenario import load_config, slave_device
 
+    class Pushed(LabSlave):
+        def _drive_stage(self) -> None:
+            super()._drive_stage()
+
     with jit.using("compiled"):
-        plant = slave_device(load_config("trocar")).plant
-    assert type(plant).__name__ == "TrocarSlave" and not plant._round
+        plant = slave_device(load_config("table1")).plant
+        plant.__class__ = Pushed  # the same plant, one substep method overridden
+        assert not Pushed(plant.heart, plant.dt, np.random.default_rng(0), lab=plant.lab)._round
