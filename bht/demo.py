@@ -91,6 +91,12 @@ def add_demo_arguments(p: argparse.ArgumentParser):
         action="store_true",
         help="also run the lockstep simulation and report both sets of metrics",
     )
+    p.add_argument(
+        "--spin-wait",
+        action="store_true",
+        help="both stations busy-wait their whole control period (bht console --spin-wait): "
+        "tick work as fast as back-to-back, one core each 100%% busy (docs/benchmarks.md)",
+    )
     p.add_argument("--json", action="store_true", help="print summary.json instead of text")
     return run_demo
 
@@ -167,6 +173,8 @@ def run_demo(args: argparse.Namespace) -> int:
             common += ["--set", item]
         if connect:
             common += ["--connect", connect]
+        if args.spin_wait:
+            common.append("--spin-wait")
         endpoints = {
             "console": ["--zenoh-listen", f"tcp/127.0.0.1:{pc}"],
             "slave": ["--zenoh-listen", f"tcp/127.0.0.1:{ps}",

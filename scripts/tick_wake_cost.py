@@ -6,7 +6,11 @@ run alternately (twice each) so that the machine's load affects all alike:
 
 * back-to-back: the next tick starts as soon as the last ends (as the lockstep runner does);
 * 1 kHz, sleep: `runtime.realtime.Ticker` as the stations run it (sleep, then spin the last 50 µs);
-* 1 kHz, spin: the same Ticker spinning the whole period (spin_s = dt), which keeps the core busy.
+* 1 kHz, spin 250 / 500 µs: the same Ticker with a wider spin window (`bht console --spin-us`);
+* 1 kHz, spin: the same Ticker spinning the whole period (spin_s = dt, `--spin-wait`), which
+  keeps the core busy.
+
+Each schedule also reports the CPU it takes (process time per period, as a share of one core).
 
     python scripts/tick_wake_cost.py [console|slave] [--ticks N]
 """
@@ -35,9 +39,12 @@ def main() -> None:
     station, device = (build_console if args.role == "console" else build_slave)(cfg)
     t_sim = 0.0
 
-    def work(n: int, ticker: Ticker | None) -> np.ndarray:
+    cpu: dict[str, float] = {}
+
+    def work(n: int, ticker: Ticker | None, name: str = "") -> np.ndarray:
         nonlocal t_sim
         w = np.empty(n)
+        c0, t_wall = time.process_time(), time.perf_counter()
         if ticker is not None:
             ticker.start()
         for k in range(n):
@@ -48,25 +55,30 @@ def main() -> None:
             device.write(tau)
             w[k] = time.perf_counter() - t0
             t_sim += cfg.dt
+        share = (time.process_time() - c0) / (time.perf_counter() - t_wall)
+        cpu[name] = cpu.get(name, 0.0) + share / 2  # the mean of the two repeats
         return w * 1e6
 
     schedules = {
         "back-to-back": lambda: None,
         "1 kHz, sleep (stations)": lambda: Ticker(cfg.dt),
+        "1 kHz, spin 250 µs": lambda: Ticker(cfg.dt, spin_s=250e-6),
+        "1 kHz, spin 500 µs": lambda: Ticker(cfg.dt, spin_s=500e-6),
         "1 kHz, spin": lambda: Ticker(cfg.dt, spin_s=cfg.dt),
     }
     work(500, None)  # warm-up
     got: dict[str, list[np.ndarray]] = {name: [] for name in schedules}
     for _ in range(2):
         for name, make in schedules.items():
-            got[name].append(work(args.ticks, make()))
+            got[name].append(work(args.ticks, make(), name))
     base = float(np.median(np.concatenate(got["back-to-back"])))
     print(f"{args.role} tick work (read, step, write), {2 * args.ticks} ticks per schedule:")
     for name, runs in got.items():
         w = np.concatenate(runs)
         p50, p99 = np.percentile(w, [50, 99])
         print(
-            f"  {name:<24} p50 {p50:6.1f} µs  p99 {p99:6.1f} µs  p50 / back-to-back {p50 / base:.2f}"
+            f"  {name:<24} p50 {p50:6.1f} µs  p99 {p99:6.1f} µs  p50 / back-to-back "
+            f"{p50 / base:.2f}  CPU {100 * cpu[name]:3.0f} % of a core"
         )
 
 
