@@ -441,10 +441,14 @@ def format_summary(s: dict) -> str:
         paused = (st.get("state_fraction") or {}).get("PAUSED", 0.0)
         # ignore the end of a run: one station stops a moment before the other
         if st.get("link_losses") and paused > 0.01:
-            age = ((s.get(role) or {}).get("link") or {}).get("latency_max_us")
+            link = (s.get(role) or {}).get("link") or {}
+            age, stale = link.get("latency_max_us"), (link.get("rejected") or {}).get("stale", 0)
+            # the gap itself is not in the accepted samples' ages: its late samples are rejected
+            late = f"{stale} sample(s) rejected as stale, " if stale else ""
             lines.append(
-                f"note: the {role} paused after a link gap beyond its watchdog (longest sample "
-                f"age {_fmt(None if age is None else age / 1e3)} ms) and waited {100 * paused:.0f} % "
+                f"note: the {role} paused after a link gap beyond its watchdog (no fresh sample "
+                f"for link_timeout_s; {late}the longest accepted sample age "
+                f"{_fmt(None if age is None else age / 1e3)} ms) and waited {100 * paused:.0f} % "
                 "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S --key-file FILE console clutch` "
                 "then `... engage`; on a busy machine widen the watchdog with "
                 "--set slave.safety.link_timeout_s=0.2 --set master.safety.link_timeout_s=0.2."
