@@ -6,7 +6,7 @@ run alternately (twice each) so that the machine's load affects all alike:
 
 * back-to-back: the next tick starts as soon as the last ends (as the lockstep runner does);
 * 1 kHz, sleep: `runtime.realtime.Ticker` as the stations run it (sleep, then spin the last 50 µs);
-* 1 kHz, spin 250 / 500 µs: the same Ticker with a wider spin window (`bht console --spin-us`);
+* 1 kHz, spin 250 / 500 µs: the same Ticker with a wider spin window (its ``spin_s``);
 * 1 kHz, spin: the same Ticker spinning the whole period (spin_s = dt, `--spin-wait`), which
   keeps the core busy.
 

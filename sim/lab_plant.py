@@ -246,8 +246,8 @@ class LabSlave(_StribeckJoints, SimSlave):
             and _unchanged(self, LabSlave, _SLAVE_SUBSTEP)
             and type(self)._apply_torque is type(self)._ROUND_TORQUE
         )
-        # the trocar's LuGre constants for the kernel (row 0 = 0: no trocar) and its bristle state
-        self._tro, self._z = self._round_trocar(), np.zeros(1)
+        # the trocar's LuGre constants for the kernel (entry 0 = 0: no trocar) and its bristle state
+        self._tro, self._z = self._round_trocar()
         if self._round:
             m, d = self.model, self.data
             self._mj = (mjc.address(m), mjc.address(d))
@@ -262,12 +262,10 @@ class LabSlave(_StribeckJoints, SimSlave):
 
     _ROUND_TORQUE = _StribeckJoints._apply_torque  # the joint torque _slave_round reproduces
 
-    def _round_trocar(self) -> np.ndarray:
-        """_slave_round's trocar constants: none on this plant (sim.trocar.TrocarSlave's)."""
-        return np.zeros(8)
-
-    def _round_done(self) -> None:
-        """After a compiled period: the state the kernel kept in arrays, back to its owner."""
+    def _round_trocar(self) -> tuple[np.ndarray, np.ndarray]:
+        """_slave_round's trocar constants and the (1,) array of its bristle state, which the
+        kernel advances in place: none on this plant (sim.trocar.TrocarSlave's)."""
+        return np.zeros(8), np.zeros(1)
 
     def write(self, tau: np.ndarray) -> None:
         m, d, h = self.model, self.data, self.dt / self.substeps
@@ -285,7 +283,6 @@ class LabSlave(_StribeckJoints, SimSlave):
                                      self._tip_xfrc, self._tro, self._z)  # fmt: skip
             self._heart = (float(hx[-1]), float(hv[-1]))
             self._contact = np.array([f, 0.0, 0.0])
-            self._round_done()
         else:
             self._substeps(tau)
         self.t = round(self.t / self.dt) * self.dt
@@ -331,6 +328,7 @@ def _slave_round(m, d, n_sub, t, h, w_dist, tau, ctrl, phases, fric, qfrc, ids, 
         _stribeck_packed(qvel[:n], phases, w_dist * t, fric, qfrc)
         if tro[0] != 0.0:  # the tip's velocity along the port from the last substep's Jacobian
             v = jac[0, :n] @ qvel[:n]
+            # g(v), as sim.trocar.TrocarConfig.level computes it
             g = tro[1] + (tro[2] - tro[1]) * math.exp(-((abs(v) / tro[3]) ** tro[4]))
             fr = _lugre_force(z[0], v, g, tro[6], tro[7], tro[5])
             for j in range(n):

@@ -81,7 +81,17 @@ class LuGre:
     """The bristle state z of one LuGre contact (common.trocar's equations with this config)."""
 
     def __init__(self, cfg: TrocarConfig) -> None:
-        self.cfg, self.z = cfg, 0.0
+        self.cfg = cfg
+        # z [m], held in a (1,) array so that the compiled substep loop advances this very state
+        self.state = np.zeros(1)
+
+    @property
+    def z(self) -> float:
+        return float(self.state[0])
+
+    @z.setter
+    def z(self, value: float) -> None:
+        self.state[0] = value
 
     def force(self, v: float) -> float:
         """F [N], the force of the shaft on the port, at tip velocity v [m/s] and the current z."""
@@ -117,14 +127,13 @@ class TrocarSlave(LabSlave):
         self._qfrc_n[:] -= f * self._jac[AXIS, : self.n]
         self.lugre.advance(v, h)
 
-    def _round_trocar(self) -> np.ndarray:
-        """The constants of this trocar for the compiled substep loop (sim.lab_plant)."""
+    def _round_trocar(self) -> tuple[np.ndarray, np.ndarray]:
+        """The constants of this trocar for the compiled substep loop (sim.lab_plant), and the
+        LuGre state's own array, which that loop advances in place."""
         c = self.trocar
-        return np.array([1.0, c.coulomb_n, c.static_n, c.stribeck_velocity, c.exponent,
-                         c.viscous, c.bristle_stiffness, c.bristle_damping])  # fmt: skip
-
-    def _round_done(self) -> None:
-        self.lugre.z = float(self._z[0])
+        tro = np.array([1.0, c.coulomb_n, c.static_n, c.stribeck_velocity, c.exponent,
+                        c.viscous, c.bristle_stiffness, c.bristle_damping])  # fmt: skip
+        return tro, self.lugre.state
 
     def true_force(self) -> np.ndarray:
         """What the force sensor's element sees (2,) world: the tissue force, plus the trocar's

@@ -206,5 +206,6 @@ def test_a_plant_that_changes_a_substep_keeps_the_python_loop():
 
     with jit.using("compiled"):
         plant = slave_device(load_config("table1")).plant
-        plant.__class__ = Pushed  # the same plant, one substep method overridden
-        assert not Pushed(plant.heart, plant.dt, np.random.default_rng(0), lab=plant.lab)._round
+        args = (plant.heart, plant.dt, np.random.default_rng(0))
+        assert LabSlave(*args, lab=plant.lab)._round  # the same build, not overridden
+        assert not Pushed(*args, lab=plant.lab)._round
