@@ -85,7 +85,10 @@ def _slave(tmp, session, pc, ps, reaper):
 
 def _operator(session, station, cmd, port, key):
     argv = [BHT, "operator", station, cmd, "--session", session]
-    argv += ["--connect", f"tcp/127.0.0.1:{port}", "--key-file", str(key)]
+    # --wait: how long it may take the new process's session to see the station's operating
+    # state, this machine's speed (the default 5 s was not enough with a CPU hog on a slowed
+    # host), not what is tested: each command's effect is read from the slave's table
+    argv += ["--connect", f"tcp/127.0.0.1:{port}", "--key-file", str(key), "--wait", "40"]
     r = subprocess.run(
         argv,
         capture_output=True,

@@ -154,7 +154,8 @@ class Deployment:
         return self.net.run(
             "console", [PY, "-m", "bht.cli", "operator", "console", word, "--session",
                         self.session, "--zenoh-config", str(self.cfg["console"]),
-                        "--insecure"],  # as the stations here
+                        "--insecure",  # as the stations here
+                        "--wait", "40"],  # this machine's speed, as in test_safety_live.py
             timeout=60, cwd=REPO,
         )  # fmt: skip
 
