@@ -33,7 +33,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from common import jit
+from common import jit, ordered
 from common.config import Gains, per_axis
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
@@ -93,8 +93,9 @@ class Braic:
 
     The step does its k- and n-vector algebra on Python floats (cheaper than NumPy calls on
     tiny arrays) in the same operation order as the equations above; the matrices J, J^-1 and
-    J' are rows of floats too when k n <= 9 (the 2- and 3-DOF arms) and arrays above, where
-    NumPy's products win; the regressor products ``Y beta`` and ``Y^T w`` always run in NumPy.
+    J' are rows of floats too when k n <= 9 (the 2- and 3-DOF arms) and arrays above. Every
+    product, the regressor's ``Y beta`` and ``Y^T w`` included, is summed in common.ordered's
+    fixed order (not by the BLAS, whose order depends on the machine).
     """
 
     def __init__(self, dyn: RobotDynamics, gains: Gains, dt: float, role: Role) -> None:
@@ -213,7 +214,7 @@ class Braic:
         h = []  # sign f_meas - mu_hat tanh(slope eps), (k,)
         for fj, ej in zip(_as_list(f_meas, k), eps, strict=True):
             h.append(sign * fj - mu * math.tanh(slope * ej))
-        tau = Y @ state.beta_hat  # (14)/(15): Y beta_hat + J^T h
+        tau = np.array(ordered.matvec(Y, state.beta_hat))  # (14)/(15): Y beta_hat + J^T h
         tau += _matvec_t(Jm, h)
         new = self._adapt(state, x_int, eps, Y, Ji)
         out = BraicOutput(tau=tau, eps=np.array(eps), x=x, x_dot=xd, x_tilde=np.array(xt), J_inv=Ji)
@@ -227,9 +228,8 @@ class Braic:
         ref: ImpedanceOutput,
         f_meas: np.ndarray,
     ) -> tuple[BraicState, BraicOutput]:
-        """``step`` with its arithmetic in compiled kernels around Pinocchio's calls and the two
-        regressor products (the reference is the float code of ``step`` and ``_adapt``; J^-1
-        is then an (n, k) array)."""
+        """``step`` with its arithmetic in compiled kernels around Pinocchio's calls (the
+        reference is the float code of ``step`` and ``_adapt``; J^-1 is then an (n, k) array)."""
         dyn, k = self.dyn, self.dyn.k
         e1, e2, e3 = self._eta
         x, xd, J, Jd = dyn.kinematics(q, v)
@@ -246,16 +246,17 @@ class Braic:
         leak = self._dt_sigma * (mu - ad.mu0) if self._dt_sigma else 0.0
         box = self._robust and self._lo is not None
         lo, hi = (self._lo, self._hi) if box else (self._dt_H, self._dt_H)
-        # the regressor products stay NumPy's, as in the reference (the same BLAS summation order)
-        tau, w = Y @ state.beta_hat, self._w  # tau: completed in place; w: scratch
+        tau, w = np.empty(dyn.n), self._w  # tau: new, it leaves in the results; w: scratch
         total, peak = _torque_kernel(
-            tau, J, Ji, eps, _as_array(f_meas, k), self._force_sign, mu, self._slope(mu), w,
+            tau, Y, state.beta_hat, J, Ji, eps, _as_array(f_meas, k), self._force_sign, mu,
+            self._slope(mu), w,
         )  # fmt: skip
         if not (self._robust and peak < ad.dead_zone):
-            beta = np.dot(w, Y)  # Y^T J^-1 eps, into beta_hat in place below
+            beta = np.empty(dyn.n_params)  # the new beta_hat (the state's is not changed)
             b0 = self._beta0 if self._beta0 is not None else state.beta_hat
-            mu_new = _adapt_kernel(state.beta_hat, beta, self._dt_H, mu, self._dt_gamma, total,
-                                   leak, box, lo, hi, ad.mu_max, self._dt_sigma_b, b0)  # fmt: skip
+            mu_new = _adapt_kernel(state.beta_hat, Y, w, beta, self._dt_H, mu, self._dt_gamma,
+                                   total, leak, box, lo, hi, ad.mu_max, self._dt_sigma_b,
+                                   b0)  # fmt: skip
         else:
             beta, mu_new = state.beta_hat, mu - leak
         new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
@@ -293,7 +294,7 @@ class Braic:
         if self._robust and max(map(abs, eps)) < ad.dead_zone:
             mu_in = state.mu_hat - leak if leak else state.mu_hat
             return BraicState(x_int=x_int_a, beta_hat=state.beta_hat, mu_hat=mu_in)
-        grad = np.dot(_matvec(Jinv, eps), Y)  # (p,) Y^T J^-1 eps
+        grad = np.array(ordered.vecmat(_matvec(Jinv, eps), Y))  # (p,) Y^T J^-1 eps
         grad *= self._dt_H
         beta = np.subtract(state.beta_hat, grad, out=grad)  # (22)
         if self._dt_sigma_b and self._beta0 is not None:
@@ -319,7 +320,7 @@ def _as_array(a: np.ndarray | float, k: int) -> np.ndarray:
 def _matvec(A: Matrix, x: list[float]) -> list[float]:
     """A x, for A as rows of Python floats or as an array (sums left to right)."""
     if type(A) is not list:
-        return (A @ x).tolist()  # type: ignore[no-any-return, operator]
+        return ordered.matvec(A, x)
     if len(x) == 3:
         x0, x1, x2 = x
         return [a0 * x0 + a1 * x1 + a2 * x2 for a0, a1, a2 in A]
@@ -332,7 +333,7 @@ def _matvec(A: Matrix, x: list[float]) -> list[float]:
 def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
     """A^T x, for A as rows of Python floats or as an array (sums left to right)."""
     if type(A) is not list:
-        return np.dot(x, A).tolist()  # type: ignore[no-any-return]
+        return ordered.vecmat(x, A)
     if len(x) == 3:
         x0, x1, x2 = x
         return [a0 * x0 + a1 * x1 + a2 * x2 for a0, a1, a2 in zip(*A, strict=True)]
@@ -349,8 +350,9 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     """Call each kernel once on zeros of the step's types (their first call loads or compiles)."""
     vk, vn, vp, Jkn, Jnk = np.zeros(k), np.zeros(n), np.zeros(p), np.zeros((k, n)), np.zeros((n, k))
     _surfaces_kernel(vk, vk, vk, vk, vk, vk, Jnk, Jkn, 1e-3, 1.0, 1.0, 1.0, vk, vk, vk, vn, vn)
-    _torque_kernel(vn, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
-    _adapt_kernel(vp, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
+    Y = np.zeros((n, p))
+    _torque_kernel(vn, Y, vp, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
+    _adapt_kernel(vp, Y, vn, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
 
 
 @jit.kernel
@@ -386,10 +388,11 @@ def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3, xt, xi, e
 
 
 @jit.kernel
-def _torque_kernel(tau, J, Ji, eps, f_meas, sign, mu, slope, w):  # type: ignore[no-untyped-def]
-    """tau += J^T h of (14)/(15) in place (tau holds Y beta_hat); w = J^-1 eps; returns
-    ||eps||_1 and ||eps||_inf, as ``Braic.step`` and ``Braic._adapt``."""
+def _torque_kernel(tau, Y, beta_hat, J, Ji, eps, f_meas, sign, mu, slope, w):  # type: ignore[no-untyped-def]  # fmt: skip
+    """tau = Y beta_hat + J^T h of (14)/(15) into tau (n,); w = J^-1 eps; returns ||eps||_1 and
+    ||eps||_inf, as ``Braic.step`` and ``Braic._adapt`` (products in common.ordered's order)."""
     n, k = tau.shape[0], eps.shape[0]
+    ordered.matvec_k(Y, beta_hat, tau)
     h = np.empty(k)
     total, peak = 0.0, 0.0
     for j in range(k):
@@ -406,10 +409,11 @@ def _torque_kernel(tau, J, Ji, eps, f_meas, sign, mu, slope, w):  # type: ignore
 
 
 @jit.kernel
-def _adapt_kernel(beta_hat, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max, dt_sb, beta0):  # type: ignore[no-untyped-def]  # fmt: skip
+def _adapt_kernel(beta_hat, Y, w, grad, dt_H, mu, dt_gamma, total, leak, box, lo, hi, mu_max, dt_sb, beta0):  # type: ignore[no-untyped-def]  # fmt: skip
     """The Euler step of (22) and (24) with leakages and box projection outside the dead-zone
-    (``Braic._adapt``): grad = Y^T J^-1 eps (p,) becomes the new beta_hat in place; returns
-    the new mu_hat."""
+    (``Braic._adapt``): grad (p,) receives Y^T w = Y^T J^-1 eps (common.ordered's order) and
+    then the new beta_hat; returns the new mu_hat."""
+    ordered.vecmat_k(w, Y, grad)
     for c in range(beta_hat.shape[0]):
         b = beta_hat[c] - grad[c] * dt_H[c]  # (22)
         if dt_sb != 0.0:

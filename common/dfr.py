@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from common import ordered
 from common.dynamics import RobotDynamics
 from common.impedance import ImpedanceOutput
 
@@ -36,4 +37,8 @@ def master_torque(
     """tau_m = Y(q, q', 0, 0) beta_hat - J^T k_f f_env, i.e. G_hat + F_hat minus the reflected force (n,)."""
     zero = np.zeros(dyn.n)
     J = dyn.jacobian(q)
-    return dyn.regressor(q, v, zero, zero) @ beta_hat - J.T @ (k_f * np.asarray(f_env, dtype=float))
+    f = k_f * np.asarray(f_env, dtype=float)
+    # the products in common.ordered's order (the BLAS's depends on the machine)
+    return np.array(ordered.matvec(dyn.regressor(q, v, zero, zero), beta_hat)) - np.array(
+        ordered.vecmat(f, J)
+    )

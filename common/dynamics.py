@@ -48,7 +48,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from common import jit
+from common import jit, ordered
 from common.errors import ConfigError, DynamicsError, SingularJacobianError
 
 FloatArray = npt.NDArray[np.float64]
@@ -191,6 +191,7 @@ class RobotDynamics:
         self._Y_inertial: FloatArray = self._Y[:, :nb]
         self._Y_flat: FloatArray = self._Y.reshape(-1)
         self._w1, self._w2 = np.zeros(self.n), np.zeros(self.n)  # the compiled path's scratch
+        self._compiled = jit.enabled()  # BHT_KERNELS (common.jit), for the products of kinematics
         # The same arm without gravity, for the velocity half of the regressor's polarisation.
         self._model0: pin.Model = pin.Model(model)
         self._model0.gravity.linear = np.zeros(3)
@@ -302,7 +303,12 @@ class RobotDynamics:
         oMf = pin.updateFramePlacement(m, d, fid)
         J = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]  # (k,n)
         dJ = pin.getFrameJacobianTimeVariation(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]
-        return TaskKinematics(self._task_x(oMf), J @ vv, J, dJ)
+        if self._compiled:  # x_dot = J qd in common.ordered's order (not the BLAS's)
+            xd = np.empty(self.k)
+            ordered.matvec_k(J, vv, xd)
+        else:
+            xd = np.array(ordered.matvec(J, vv))
+        return TaskKinematics(self._task_x(oMf), xd, J, dJ)
 
     def task_inverse(self, J: ArrayLike) -> FloatArray:
         """Inverse of the task Jacobian used for ``J^-1`` in Eq. (6), (n, k).
@@ -488,6 +494,7 @@ class RobotDynamics:
         """Call the compiled kernels of this module once (their first call loads or compiles)."""
         J = np.eye(self.n)
         _inverse_small_kernel(J, self._sigma_min2, J.copy())
+        ordered.matvec_k(J[: self.k], self._zeros, np.zeros(self.k))
         _polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
         _assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
 

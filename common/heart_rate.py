@@ -177,14 +177,17 @@ def yin_difference(x: np.ndarray, frame: int, tau_max: int) -> np.ndarray:
     """YIN Eq. (6) on the newest `frame` samples of x: d[tau] for tau = 0..tau_max, (tau_max+1,).
 
     Computed in the autocorrelation form of Eq. (7), r_t(0) + r_(t+tau)(0) - 2 r_t(tau), with one
-    correlation and a cumulative sum (the test checks it against Eq. (6) summed directly)."""
+    correlation and a cumulative sum (the test checks it against Eq. (6) summed directly). The
+    sums are NumPy's reductions, not np.convolve or ``@``: those go to the BLAS, whose summation
+    order depends on the machine (common.ordered)."""
     n = x.size
     seg = x[n - frame :]
     span = x[n - frame - tau_max :]  # (frame + tau_max,)
-    cross = np.convolve(span, seg[::-1], "valid")[::-1]  # [tau]: sum_j seg_j x_(j - tau)
+    lagged = np.lib.stride_tricks.sliding_window_view(span, frame)  # (tau_max + 1, frame)
+    cross = np.add.reduce(lagged * seg, axis=1)[::-1]  # [tau]: sum_j seg_j x_(j - tau)
     c2 = np.concatenate(([0.0], np.cumsum(span * span)))
     energy = (c2[frame:] - c2[: tau_max + 1])[::-1]  # [tau]: energy of the window lagged tau
-    return np.maximum(float(seg @ seg) + energy - 2.0 * cross, 0.0)  # YIN Eq. (7)
+    return np.maximum(float(np.add.reduce(seg * seg)) + energy - 2.0 * cross, 0.0)  # YIN Eq. (7)
 
 
 def yin_rate(x: np.ndarray, p: HeartRateParams) -> tuple[float, float]:

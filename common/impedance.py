@@ -22,9 +22,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
-from common import jit
+from common import jit, ordered
 from common.config import Impedance
 
 
@@ -57,7 +56,7 @@ def _coefficients(m: float, c: float, k: float, dt: float) -> np.ndarray:
     aug[1, 2] = dt / m
     aug[2, 3] = 1.0
     aug[3, 4] = 1.0
-    return expm(aug)[:2, :]
+    return ordered.expm(aug)[:2, :]  # not scipy's: its products run on the BLAS (common.ordered)
 
 
 def _floats(a: np.ndarray, k: int) -> list[float]:

@@ -19,12 +19,11 @@ does not jump; it is also rate limited to `v_ref_max`.
 from __future__ import annotations
 
 import math
-from operator import mul
 
 import numpy as np
 from pydantic import Field, model_validator
 
-from common import jit
+from common import jit, ordered
 from common.config import Frozen
 
 
@@ -100,10 +99,7 @@ def saturate_torque(
     peak = max(map(abs, tl))
     if peak > tau_max:
         scale = tau_max / peak
-    if type(J_inv) is list:
-        f = [sum(map(mul, col, tl)) for col in zip(*J_inv, strict=True)]  # (J^-1)^T tau
-    else:
-        f = np.dot(tl, J_inv).tolist()
+    f = ordered.vecmat(tl, J_inv)  # (J^-1)^T tau
     fn = math.sqrt(sum(x * x for x in f)) * scale
     if fn > f_max:
         scale *= f_max / fn

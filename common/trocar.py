@@ -55,6 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common import ordered
 from common.config import TrocarCompensation
 
 
@@ -111,7 +112,7 @@ class TrocarIdentifier:
     def friction(self, state: TrocarState, v: float) -> float:
         """The steady-sliding f_fric(v) [N] with the current estimate (the force of the shaft on
         the port)."""
-        return float(self.regressor(v) @ state.theta)
+        return ordered.dot(self.regressor(v), state.theta)
 
     def _level(self, state: TrocarState, v: float) -> float:
         return lugre_level(state.theta, v, self.cfg.stribeck_velocity, self.cfg.exponent)
@@ -159,8 +160,8 @@ def rls_update(
     theta: np.ndarray, P: np.ndarray, phi: np.ndarray, y: float, lam: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """One recursive-least-squares step (module doc): new theta (p,) and P (p, p)."""
-    Pphi = P @ phi
-    K = Pphi / (lam + float(phi @ Pphi))
-    theta = theta + K * (y - float(phi @ theta))
+    Pphi = np.array(ordered.matvec(P, phi))  # products in common.ordered's order, not the BLAS's
+    K = Pphi / (lam + ordered.dot(phi, Pphi))
+    theta = theta + K * (y - ordered.dot(phi, theta))
     P = (P - np.outer(K, Pphi)) / lam
     return theta, 0.5 * (P + P.T)

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from common import dfr, jit
+from common import dfr, jit, ordered
 from common.band_monitor import redesigned
 from common.braic import Braic, BraicState
 from common.config import Bilateral, HeartBand, Impedance
@@ -269,7 +269,7 @@ class ConsoleStation:
         master, flow its handle velocity (the one sent); the controller adds damping alpha v_m
         to the reflected force when the observer would go negative."""
         kf, n = self.cfg.scaling.k_f, TDPA_AXES
-        v = (self.dyn.jacobian(reading.q) @ reading.v).tolist()[:n]
+        v = ordered.matvec(self.dyn.jacobian(reading.q), reading.v)[:n]
         effort = [-kf * f for f in f_reflect.tolist()[:n]]
         self.port, out = port_step(self.port, effort, v, self._e_peer, self.dt, "effort")
         self._e_peer, self.alpha = None, out.gain

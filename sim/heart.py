@@ -188,10 +188,21 @@ def mitral_annulus_coefficients(harmonics: int) -> tuple[np.ndarray, np.ndarray]
     for area, mu, kappa in MITRAL_PULSES:
         rho = ive(k, kappa) / ive(0, kappa)  # exponentially scaled: ratio is exact and stable
         c = area * rho / (math.pi * k)
-        phase = TWO_PI * mu * k
-        b += c * np.cos(phase)
-        a -= c * np.sin(phase)
+        phase = (TWO_PI * mu * k).tolist()
+        b += c * _cos(phase)
+        a -= c * _sin(phase)
     return a, b
+
+
+# The beat's coefficients and phase origin are computed with the C library's cos and sin, one
+# value at a time: NumPy's np.cos / np.sin pick a SIMD implementation by the CPU (on AVX-512, one
+# that differs in the last bits), and every heart state inherits these numbers (common.ordered).
+def _cos(x: list[float]) -> np.ndarray:
+    return np.array([math.cos(v) for v in x])
+
+
+def _sin(x: list[float]) -> np.ndarray:
+    return np.array([math.sin(v) for v in x])
 
 
 def _eval(a: np.ndarray, b: np.ndarray, u: np.ndarray, order: int) -> np.ndarray:
@@ -202,15 +213,26 @@ def _eval(a: np.ndarray, b: np.ndarray, u: np.ndarray, order: int) -> np.ndarray
     g = (TWO_PI * k) ** order
     # Derivatives rotate (cos, sin) by 90 degrees each order.
     rot = [(a, b), (b, -a), (-a, -b), (-b, a)][order % 4]
-    return c @ (rot[0] * g) + s @ (rot[1] * g)
+    return np.add.reduce(c * (rot[0] * g), axis=1) + np.add.reduce(s * (rot[1] * g), axis=1)
+
+
+def _eval_at(a: np.ndarray, b: np.ndarray, u: float, order: int) -> float:
+    """``_eval`` at one phase u, with the C library's cos and sin (see _cos) and the sum over
+    the harmonics left to right: the values that fix the beat's phase origin and scale."""
+    g0, rot = TWO_PI, [(a, b), (b, -a), (-a, -b), (-b, a)][order % 4]
+    total = 0.0
+    for k, (ra, rb) in enumerate(zip(rot[0].tolist(), rot[1].tolist(), strict=True), start=1):
+        w, g = g0 * u * k, (g0 * k) ** order
+        total += math.cos(w) * (ra * g) + math.sin(w) * (rb * g)
+    return total
 
 
 def _refine_extremum(a: np.ndarray, b: np.ndarray, u0: float) -> float:
     """Newton on f'(u) = 0 from a grid point; returns the refined phase."""
     u = u0
     for _ in range(20):
-        d1 = float(_eval(a, b, np.array([u]), 1)[0])
-        d2 = float(_eval(a, b, np.array([u]), 2)[0])
+        d1 = _eval_at(a, b, u, 1)
+        d2 = _eval_at(a, b, u, 2)
         step = d1 / d2
         u -= step
         if abs(step) < 1e-15:
@@ -220,8 +242,8 @@ def _refine_extremum(a: np.ndarray, b: np.ndarray, u0: float) -> float:
 
 def _shift(a: np.ndarray, b: np.ndarray, u_star: float) -> tuple[np.ndarray, np.ndarray]:
     """Coefficients of g(u) = f(u + u_star)."""
-    kp = TWO_PI * u_star * np.arange(1, a.size + 1)
-    c, s = np.cos(kp), np.sin(kp)
+    kp = (TWO_PI * u_star * np.arange(1, a.size + 1)).tolist()
+    c, s = _cos(kp), _sin(kp)
     return a * c + b * s, b * c - a * s
 
 
@@ -272,8 +294,8 @@ class HeartMotion:
         x = _eval(a, b, grid, 0)
         u_min = _refine_extremum(a, b, float(grid[np.argmin(x)]))
         u_max = _refine_extremum(a, b, float(grid[np.argmax(x)]))
-        x_min = float(_eval(a, b, np.array([u_min]), 0)[0])
-        x_max = float(_eval(a, b, np.array([u_max]), 0)[0])
+        x_min = _eval_at(a, b, u_min, 0)
+        x_max = _eval_at(a, b, u_max, 0)
         scale = 1e-3 * config.excursion_mm / (x_max - x_min)
         a, b = _shift(a, b, u_min)
         return a * scale, b * scale

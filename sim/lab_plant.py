@@ -18,7 +18,7 @@ import math
 import mujoco
 import numpy as np
 
-from common import jit
+from common import jit, ordered
 from common.devices import Reading
 from common.trocar import lugre_advance, lugre_force
 from sim import mjc
@@ -149,9 +149,10 @@ class LabMaster(_StribeckJoints, SimMaster):
         """f_grip into stylus and push - f_grip into hand, by the kernel (current kinematics)."""
         m, d = self.model, self.data
         mujoco.mj_jacSite(m, d, self._jac, None, self._ee_id)
-        _grip_kernel(d.site_xpos[self._ee_id], self._jac @ d.qvel, self._hand_home, self._hand_q,
-                     self._hand_v, self.grip.stiffness, self.grip.damping, push, stylus,
-                     hand)  # fmt: skip
+        v = np.empty(3)
+        ordered.matvec_k(self._jac, d.qvel, v)
+        _grip_kernel(d.site_xpos[self._ee_id], v, self._hand_home, self._hand_q, self._hand_v,
+                     self.grip.stiffness, self.grip.damping, push, stylus, hand)  # fmt: skip
 
     def _update_force(self) -> None:
         # SimMaster's constructor calls this before the hand exists
@@ -216,9 +217,11 @@ def _master_round(m, d, n_sub, t, h, w_dist, ids, jac, qpos, qvel, site_xpos, xf
     dof); ctrl and qfrc are the first n entries of d.ctrl and d.qfrc_applied. Returns t."""
     ee, stylus, hand, adr = ids[0], ids[1], ids[2], ids[3]
     jp = jac.ctypes.data
+    v = np.empty(3)  # the handle's velocity
     for _ in range(n_sub):
         mjc.mj_jacSite(m, d, jp, 0, ee)
-        _grip_kernel(site_xpos[ee], jac @ qvel, home, qpos[adr : adr + 3], qvel[adr : adr + 3],
+        ordered.matvec_k(jac, qvel, v)
+        _grip_kernel(site_xpos[ee], v, home, qpos[adr : adr + 3], qvel[adr : adr + 3],
                      k, c, push, xfrc[stylus, :3], xfrc[hand, :3])  # fmt: skip
         ctrl[:] = tau
         _stribeck_packed(qvel[: ctrl.shape[0]], phases, w_dist * t, fric, qfrc)
@@ -327,7 +330,7 @@ def _slave_round(m, d, n_sub, t, h, w_dist, tau, ctrl, phases, fric, qfrc, ids, 
         ctrl[:] = tau
         _stribeck_packed(qvel[:n], phases, w_dist * t, fric, qfrc)
         if tro[0] != 0.0:  # the tip's velocity along the port from the last substep's Jacobian
-            v = jac[0, :n] @ qvel[:n]
+            v = ordered.dot_k(jac[0, :n], qvel[:n])
             # g(v), as sim.trocar.TrocarConfig.level computes it
             g = tro[1] + (tro[2] - tro[1]) * math.exp(-((abs(v) / tro[3]) ** tro[4]))
             fr = _lugre_force(z[0], v, g, tro[6], tro[7], tro[5])
@@ -341,7 +344,7 @@ def _slave_round(m, d, n_sub, t, h, w_dist, tau, ctrl, phases, fric, qfrc, ids, 
         mjc.mj_step1(m, d)
         mjc.mj_jacSite(m, d, jp, 0, site)
         x_tip = site_xpos[site, 0] + tip_r
-        v_tip = jac[0] @ qvel
+        v_tip = ordered.dot_k(jac[0], qvel)
         depth = x_tip - (rest_x + hx[i])
         f = 0.0
         if depth > 0.0:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from common import ordered
 from common.devices import Reading
 from sim.heart import HeartMotion
 from sim.robots import MASTER, SLAVE
@@ -95,7 +96,7 @@ class _Plant:
         if views is None:
             R = self.data.site(site).xmat.reshape(3, 3)
             views = self._sensor_views[(sensor, site)] = (R, self.data.sensor(sensor).data)
-        return views[0] @ views[1]
+        return np.array(ordered.matvec(views[0], views[1]))
 
     def _noise(self, k: int) -> np.ndarray:
         # standard_normal * sigma draws the same numbers as normal(0, sigma), a little faster
@@ -181,7 +182,7 @@ class SimMaster(_Plant):
         """World position and velocity of the handle site (3,), (3,)."""
         d = self.data
         mujoco.mj_jacSite(self.model, d, self._jac, None, self._ee_id)
-        return d.site_xpos[self._ee_id].copy(), self._jac @ d.qvel
+        return d.site_xpos[self._ee_id].copy(), np.array(ordered.matvec(self._jac, d.qvel))
 
     def _update_force(self) -> None:
         self._f_sur = -self._sensor_world(self.GRIP_SENSOR, self.GRIP_SITE)
@@ -291,7 +292,7 @@ class SimSlave(_Plant):
         d = self.data
         mujoco.mj_jacSite(self.model, d, self._jac, None, self.site_id)
         x_tip = float(d.site_xpos[self.site_id, 0]) + self.tip_r
-        v_tip = float(self._jac_x @ d.qvel)
+        v_tip = ordered.dot(self._jac_x, d.qvel)
         depth = x_tip - (self.surface_rest_x + self._heart[0])
         f = 0.0
         if depth > 0.0:

@@ -42,6 +42,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from common import ordered
 from common.config import Frozen, NonNegFloat, PositiveFloat
 from common.trocar import lugre_advance, lugre_force
 from sim.lab_plant import LabSlave
@@ -113,7 +114,7 @@ class TrocarSlave(LabSlave):
     def tip_velocity(self) -> float:
         """The tool tip's true velocity along the trocar axis [m/s] (the last refresh's Jacobian)."""
         n = self.n
-        return float(self._jac[AXIS, :n] @ self._qvel_n)
+        return ordered.dot(self._jac[AXIS, :n], self._qvel_n)
 
     def friction_force(self) -> float:
         """F [N] now: the force of the shaft on the port along x (the port pushes back with -F)."""

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from common import jit
+from common import jit, ordered
 from common.band_monitor import (
     BandMonitor,
     BandMonitorParams,
@@ -273,8 +273,8 @@ class SlaveStation:
     def _without_trocar(self, reading: Reading) -> np.ndarray:
         """f_env - f_fric (k,): the identifier stepped on the axial velocity and sensed force."""
         axis = self._approach
-        v = float(axis @ (self.dyn.jacobian(reading.q) @ reading.v))
-        f = float(axis @ reading.force)
+        v = ordered.dot(axis, ordered.matvec(self.dyn.jacobian(reading.q), reading.v))
+        f = ordered.dot(axis, reading.force)
         assert self.trocar is not None and self.trocar_state is not None
         self.trocar_state = self.trocar.step(self.trocar_state, v, f)
         self._f_fric = self.trocar.compensation(self.trocar_state, v, f) * axis

@@ -40,9 +40,10 @@ def runs():
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_metrics_are_the_pinned_ones(runs, name):
     """tests/sim/golden/metrics.json holds each scenario's metrics.json (9 digits) on the default
-    (lab) profile with the gains of docs/gains.md, regenerated when lab became the default; the
-    runner must keep giving them (scripts/golden_metrics.py regenerates the file when a change is
-    meant to alter the results)."""
+    (lab) profile with the gains of docs/gains.md, regenerated when lab became the default and
+    when every product moved to common.ordered's fixed order (the BLAS's order had made them
+    differ between machines); the runner must keep giving them (scripts/golden_metrics.py
+    regenerates the file when a change is meant to alter the results)."""
     m = dict(runs[name][1])
     m.pop("realtime_factor")
     assert m == GOLDEN[name]

@@ -118,7 +118,7 @@ def test_grip_kernel_equals_reference(p, v, hq, hv, push):
 def test_lockstep_tables_are_the_same_on_both_paths(scenario):
     """Every kernel at once (stations and lab plants): the telemetry and truth tables of the
     first 1.5 s (the approach, before contact) agree bit for bit, NaN slots included (the kernels
-    keep the references' operation order; NumPy keeps the regressor products). Contact is
+    keep the references' operation order, common.ordered's for every product). Contact is
     covered by the golden metrics of the 40 s scenarios (tests/sim/test_experiments.py), which
     both paths must give."""
     from sim.lockstep import run
