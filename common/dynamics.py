@@ -323,26 +323,29 @@ class RobotDynamics:
           ``lam^2 = damping^2 (1 - (s_min / sigma_min)^2)`` (Chiaverini 1994), which is continuous
           at the threshold and equals ``damping`` at the singularity.  Always finite.
 
-        Fast path (same result up to round-off, no SVD): a square J whose inverse satisfies
+        Fast paths (same result up to round-off, no SVD): a square J whose inverse satisfies
         ``||J^-1||_F <= 1 / sigma_min`` has ``s_min = 1 / ||J^-1||_2 >= 1 / ||J^-1||_F >=
         sigma_min``, so its exact inverse is the answer; it is computed in closed form (adjugate
-        over determinant) for n <= 3 and by LU (``np.linalg.inv``) above.  Anything else -- a
-        redundant arm, a J near the threshold, NaN or inf -- takes the SVD path above.
+        over determinant) for n <= 3.  Any other J with k <= n whose ``A = J J^T`` satisfies
+        ``||A^-1||_F <= 1 / sigma_min^2`` has ``s_min^2 = 1 / ||A^-1||_2 >= sigma_min^2``, and
+        its right pseudo-inverse ``J^T A^-1`` (the inverse when J is square) is computed with A's
+        Cholesky factor (``_regular_pinv``, every sum in common.ordered's order: LAPACK's LU and
+        SVD sum in the order of the machine's BLAS kernel).
+        Anything else -- a J near the threshold, NaN or inf -- takes the SVD path above.
 
         Raises:
             SingularJacobianError: near-singular J with ``damping == 0``.
             DynamicsError: J holds NaN or inf.
         """
         Jm = _vec(J)
-        if Jm.ndim == 2 and Jm.shape[0] == Jm.shape[1]:
-            if Jm.shape[0] <= 3:
-                rows = self._regular_inverse_small(Jm.tolist())
-                if rows is not None:
-                    return np.array(rows)  # (n,k)
-            elif np.isfinite(Jm).all():
-                Ji = self._regular_inverse_lu(Jm)
-                if Ji is not None:
-                    return Ji  # (n,k)
+        if Jm.ndim == 2 and Jm.shape[0] == Jm.shape[1] <= 3:
+            rows = self._regular_inverse_small(Jm.tolist())
+            if rows is not None:
+                return np.array(rows)  # (n,k)
+        elif Jm.ndim == 2 and Jm.shape[0] <= Jm.shape[1]:
+            pinv = _regular_pinv(Jm.tolist(), self._sigma_min2**2)
+            if pinv is not None:
+                return np.array(pinv)  # (n,k)
         return self._svd_inverse(Jm)
 
     def task_inverse_rows(self, J: ArrayLike | list[list[float]]) -> list[list[float]]:
@@ -361,12 +364,18 @@ class RobotDynamics:
         return out
 
     def task_inverse_compiled(self, J: FloatArray) -> FloatArray:
-        """``task_inverse(J)`` with the closed-form fast path compiled (common.jit): the same
-        adjugate over determinant and bound as ``_regular_inverse_small``; the SVD otherwise."""
+        """``task_inverse(J)`` with its fast paths compiled (common.jit): the same adjugate over
+        determinant and bound as ``_regular_inverse_small`` (square, n <= 3), the same Cholesky
+        pseudo-inverse as ``_regular_pinv`` (any other k <= n); the SVD otherwise."""
         if J.shape[0] == J.shape[1] <= 3:
             Ji = np.empty((self.n, self.k))  # a new array: the caller may keep it
             if _inverse_small_kernel(J, self._sigma_min2, Ji):
                 return Ji  # (n,k)
+        elif J.shape[0] <= J.shape[1]:
+            Ji = np.empty((self.n, self.k))
+            if _pinv_kernel(J, self._sigma_min2**2, Ji):
+                return Ji  # (n,k)
+            return self._svd_inverse(J)  # _regular_pinv would refuse it too
         return self.task_inverse(J)
 
     def _regular_inverse_small(self, J: list[list[float]]) -> list[list[float]] | None:
@@ -398,15 +407,6 @@ class RobotDynamics:
         k = len(J)
         inv = [x / det for x in adj]
         return [inv[r : r + k] for r in range(0, k * k, k)]
-
-    def _regular_inverse_lu(self, Jm: FloatArray) -> FloatArray | None:
-        """LU inverse of a finite square J when ``||J^-1||_F <= 1 / sigma_min``, else None."""
-        try:
-            Ji = np.linalg.inv(Jm).astype(np.float64, copy=False)
-        except np.linalg.LinAlgError:
-            return None
-        fro2 = float(np.einsum("ij,ij->", Ji, Ji))
-        return Ji if fro2 * self._sigma_min2 <= _FRO_MARGIN else None
 
     def _svd_inverse(self, Jm: FloatArray) -> FloatArray:
         """The SVD-based inverse (or damped inverse) that defines ``task_inverse``."""
@@ -493,7 +493,10 @@ class RobotDynamics:
     def warm_kernels(self) -> None:
         """Call the compiled kernels of this module once (their first call loads or compiles)."""
         J = np.eye(self.n)
-        _inverse_small_kernel(J, self._sigma_min2, J.copy())
+        if self.k == self.n <= 3:
+            _inverse_small_kernel(J, self._sigma_min2, J.copy())
+        else:
+            _pinv_kernel(J[: self.k], self._sigma_min2**2, np.zeros((self.n, self.k)))
         ordered.matvec_k(J[: self.k], self._zeros, np.zeros(self.k))
         _polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
         _assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
@@ -575,7 +578,117 @@ class RobotDynamics:
         return beta
 
 
+def _regular_pinv(J: list[list[float]], sigma_min4: float) -> list[list[float]] | None:
+    """``J^T (J J^T)^-1`` of a (k, n) J, k < n, as n rows of k floats, when ``||(J J^T)^-1||_F^2
+    sigma_min^4 <= 1`` (``task_inverse``'s redundant fast path); None when that bound fails or
+    ``J J^T`` is not numerically positive definite (NaN and inf included), so the caller takes
+    the SVD. A = J J^T, its Cholesky factor L, L^-1, A^-1 = L^-T L^-1, then J^T A^-1, each sum in
+    common.ordered's order; ``_pinv_kernel`` is the same, compiled."""
+    k, n = len(J), len(J[0])
+    A = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            A[i][j] = ordered.dot(J[i], J[j])
+    L = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        s = A[j][j]
+        for p in range(j):
+            s -= L[j][p] * L[j][p]
+        if not s > 0.0:  # NaN fails too
+            return None
+        d = math.sqrt(s)
+        L[j][j] = d
+        for i in range(j + 1, k):
+            s = A[i][j]
+            for p in range(j):
+                s -= L[i][p] * L[j][p]
+            L[i][j] = s / d
+    Li = [[0.0] * k for _ in range(k)]  # L^-1, lower triangular
+    for j in range(k):
+        Li[j][j] = 1.0 / L[j][j]
+        for i in range(j + 1, k):
+            s = -(L[i][j] * Li[j][j])
+            for p in range(j + 1, i):
+                s -= L[i][p] * Li[p][j]
+            Li[i][j] = s / L[i][i]
+    Ai = [[0.0] * k for _ in range(k)]
+    fro2 = 0.0
+    for i in range(k):
+        for j in range(k):
+            m = max(i, j)
+            s = Li[m][i] * Li[m][j]
+            for p in range(m + 1, k):
+                s += Li[p][i] * Li[p][j]
+            Ai[i][j] = s
+            fro2 += s * s
+    if not fro2 * sigma_min4 <= _FRO_MARGIN:  # NaN-safe: NaN fails
+        return None
+    out = [[0.0] * k for _ in range(n)]
+    for c in range(n):
+        for j in range(k):
+            s = J[0][c] * Ai[0][j]
+            for i in range(1, k):
+                s += J[i][c] * Ai[i][j]
+            out[c][j] = s
+    return out
+
+
 # ---- compiled kernels (common.jit); their references are the methods above ---------------------
+
+
+@jit.kernel
+def _pinv_kernel(J, sigma_min4, out):  # type: ignore[no-untyped-def]
+    """``_regular_pinv`` on a (k, n) array with the same operations in the same order: True
+    with J^T (J J^T)^-1 written to out (n, k), or False."""
+    k, n = J.shape
+    A = np.zeros((k, k))
+    for i in range(k):
+        for j in range(i + 1):
+            s = J[i, 0] * J[j, 0]
+            for c in range(1, n):
+                s += J[i, c] * J[j, c]
+            A[i, j] = s
+    L = np.zeros((k, k))
+    for j in range(k):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, k):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / d
+    Li = np.zeros((k, k))
+    for j in range(k):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, k):
+            s = -(L[i, j] * Li[j, j])
+            for p in range(j + 1, i):
+                s -= L[i, p] * Li[p, j]
+            Li[i, j] = s / L[i, i]
+    Ai = np.empty((k, k))
+    fro2 = 0.0
+    for i in range(k):
+        for j in range(k):
+            m = max(i, j)
+            s = Li[m, i] * Li[m, j]
+            for p in range(m + 1, k):
+                s += Li[p, i] * Li[p, j]
+            Ai[i, j] = s
+            fro2 += s * s
+    if not fro2 * sigma_min4 <= _FRO_MARGIN:
+        return False
+    for c in range(n):
+        for j in range(k):
+            s = J[0, c] * Ai[0, j]
+            for i in range(1, k):
+                s += J[i, c] * Ai[i, j]
+            out[c, j] = s
+    return True
 
 
 @jit.kernel

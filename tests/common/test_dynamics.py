@@ -327,6 +327,44 @@ def test_big_arms(spec: RobotSpec) -> None:
 
 
 @pytest.mark.parametrize("spec", [ARM6, ARM7], ids=lambda s: s.name)
+def test_the_cholesky_fast_path_is_the_pseudo_inverse_and_only_above_the_threshold(
+    spec: RobotSpec,
+) -> None:
+    """task_inverse's fast path for the 6/7-DOF arms (J^T (J J^T)^-1 by Cholesky, no LAPACK):
+    where it answers, the SVD's smallest singular value is above sigma_min and the answer is
+    NumPy's pinv (an SVD) to 1e-10 of its size; where s_min < sigma_min it refuses (the damped
+    SVD path answers); NaN and inf are refused; the compiled kernel gives the same bits."""
+    from common.dynamics import _pinv_kernel, _regular_pinv
+
+    dyn = _dyn(spec, damping=0.05)
+    s4 = dyn.sigma_min**4
+    rng = np.random.default_rng(5)
+    answered = below = 0
+    for scale in (1.0, 0.05, 0.02, 0.01, 0.003):  # the last row scaled down past the threshold
+        for _ in range(40):
+            J = dyn.jacobian(rng.uniform(-1.5, 1.5, dyn.n)) * np.r_[np.ones(5), scale][:, None]
+            s_min = np.linalg.svd(J, compute_uv=False)[-1]
+            fast = _regular_pinv(J.tolist(), s4)
+            out = np.empty((dyn.n, dyn.k))
+            assert _pinv_kernel(J, s4, out) is (fast is not None)
+            below += s_min < dyn.sigma_min
+            if fast is None:
+                continue
+            answered += 1
+            assert s_min >= dyn.sigma_min  # never an answer below the threshold
+            assert out.tolist() == fast
+            want = np.linalg.pinv(J)
+            np.testing.assert_allclose(fast, want, atol=1e-10 * np.abs(want).max(), rtol=0)
+            np.testing.assert_array_equal(dyn.task_inverse(J), np.array(fast))
+    assert answered > 60 and below > 20  # both sides of the threshold were drawn
+    for bad in (np.nan, np.inf):
+        J = dyn.jacobian(np.zeros(dyn.n))
+        J[2, 3] = bad
+        assert _regular_pinv(J.tolist(), s4) is None
+        assert not _pinv_kernel(J, s4, np.empty((dyn.n, dyn.k)))
+
+
+@pytest.mark.parametrize("spec", [ARM6, ARM7], ids=lambda s: s.name)
 def test_big_arm_orientation_rows(spec: RobotSpec) -> None:
     """Angular rows of J: world angular velocity, from finite differences of the site rotation."""
     dyn = _dyn(spec)
