@@ -12,6 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
+from bht.bench.cli import numerics
 from sim.lockstep import run
 from sim.scenario import load_config
 
@@ -23,7 +24,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
-    golden = {}
+    golden: dict[str, object] = {"_made_on": numerics()}  # what the last bits can depend on
     for name in SCENARIOS:
         m = run(load_config(name)).metrics(realtime_factor=0.0)
         m.pop("realtime_factor")

@@ -66,16 +66,45 @@ def _sections(spec: str) -> list[str]:
     return [s for s in SECTIONS if s in names]  # documented order
 
 
-def machine() -> dict[str, Any]:
-    """What the figures were measured on."""
-    cpu = platform.processor() or ""
+def _cpu_name() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return platform.processor() or platform.machine()
+
+
+def numerics() -> dict[str, Any]:
+    """What a run's last bits can depend on beyond the code: the CPU, its SIMD levels as NumPy
+    sees them, and the numerical packages' versions (tests/sim/golden/metrics.json keeps the
+    ones it was made with, and the golden test names both when they differ)."""
+    from importlib import metadata
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # pragma: no cover - another NumPy layout
+        features = {}
+    levels = ("X86_V2", "X86_V3", "X86_V4", "AVX512_SKX", "ASIMD", "SVE")
+    versions = {}
+    for name in ("numpy", "numba", "mujoco", "pin", "scipy"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "cpu": _cpu_name(),
+        "machine": platform.machine(),
+        "simd": [lv for lv in levels if features.get(lv)],
+        "python": sys.version.split()[0],
+        **versions,
+    }
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    cpu = _cpu_name()
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,

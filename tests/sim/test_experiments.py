@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bht.bench.cli import numerics
 from console.station import LAYOUT as CL
 from sim.lockstep import run
 from sim.metrics import KEYS, eps_rms_window
@@ -46,7 +47,15 @@ def test_metrics_are_the_pinned_ones(runs, name):
     regenerates the file when a change is meant to alter the results)."""
     m = dict(runs[name][1])
     m.pop("realtime_factor")
-    assert m == GOLDEN[name]
+    here, made_on = numerics(), GOLDEN["_made_on"]
+    other = {k: (v, here.get(k)) for k, v in made_on.items() if here.get(k) != v}
+    hint = (
+        f"; this machine differs from the goldens' in {other} (tests/sim/test_reproducible.py "
+        "shows whether the BLAS or SIMD path changes the bits here)"
+        if other
+        else ""
+    )
+    assert m == GOLDEN[name], f"{name}: metrics differ from tests/sim/golden/metrics.json{hint}"
 
 
 @pytest.mark.parametrize("name", ["table1", "table2"])
