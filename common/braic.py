@@ -300,7 +300,7 @@ class Braic:
         if self._dt_sigma_b and self._beta0 is not None:
             # sigma-modification of (22): bounded drift under unmodelled dynamics (docs/gains.md)
             beta -= self._dt_sigma_b * (state.beta_hat - self._beta0)
-        mu = state.mu_hat + self._dt_gamma * sum(map(abs, eps))  # (24)
+        mu = state.mu_hat + self._dt_gamma * ordered.total(map(abs, eps))  # (24)
         if leak:
             mu -= leak
         if self._robust and self._lo is not None and self._hi is not None:
@@ -327,7 +327,7 @@ def _matvec(A: Matrix, x: list[float]) -> list[float]:
     if len(x) == 2:
         x0, x1 = x
         return [a0 * x0 + a1 * x1 for a0, a1 in A]
-    return [sum(map(mul, row, x)) for row in A]
+    return [ordered.total(map(mul, row, x)) for row in A]
 
 
 def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
@@ -340,7 +340,7 @@ def _matvec_t(A: Matrix, x: list[float]) -> list[float]:
     if len(x) == 2:
         x0, x1 = x
         return [a0 * x0 + a1 * x1 for a0, a1 in zip(*A, strict=True)]
-    return [sum(map(mul, col, x)) for col in zip(*A, strict=True)]
+    return [ordered.total(map(mul, col, x)) for col in zip(*A, strict=True)]
 
 
 # ---- compiled kernels (common.jit); the reference is Braic.step and Braic._adapt ----------------

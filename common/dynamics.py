@@ -401,7 +401,7 @@ class RobotDynamics:
         det2 = det * det
         if det2 == 0.0 or not math.isfinite(det2):  # det 0, NaN, inf, or so small det^2 underflows
             return None
-        fro2 = sum(map(mul, adj, adj)) / det2  # ||J^-1||_F^2
+        fro2 = ordered.total(map(mul, adj, adj)) / det2  # ||J^-1||_F^2
         if not fro2 * self._sigma_min2 <= _FRO_MARGIN:  # NaN-safe: NaN fails
             return None
         k = len(J)

@@ -40,6 +40,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common import ordered
+
 __all__ = ["HeartRateParams", "HeartRateEstimator", "HeartRateState"]
 
 
@@ -164,9 +166,9 @@ class HeartRateEstimator:
         step = p.update_every / p.fs
         m = len(recent)
         tk = [-(m - 1 - i) * step - 0.5 * (p.frame_s + 60.0 / r) for i, r in enumerate(recent)]
-        t_mean, r_mean = sum(tk) / m, sum(recent) / m
-        sxx = sum((a - t_mean) ** 2 for a in tk)
-        sxy = sum((a - t_mean) * (r - r_mean) for a, r in zip(tk, recent, strict=True))
+        t_mean, r_mean = ordered.total(tk) / m, ordered.total(recent) / m
+        sxx = ordered.total((a - t_mean) ** 2 for a in tk)
+        sxy = ordered.total((a - t_mean) * (r - r_mean) for a, r in zip(tk, recent, strict=True))
         slope = sxy / sxx if sxx > 0.0 else 0.0  # least squares
         slope = max(-p.max_slope_bpm_s, min(p.max_slope_bpm_s, slope))
         i_med = m - len(last3) + sorted(range(len(last3)), key=last3.__getitem__)[len(last3) // 2]

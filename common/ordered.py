@@ -12,8 +12,9 @@ and the simulated plants in sim/) therefore goes through this module, in one fix
 starts from the first product and adds the others left to right, as written. The functions come
 twice, with the same order and so the same result, bit for bit:
 
-* ``dot``, ``matvec``, ``vecmat``: on Python floats (lists or arrays), for the reference path and
-  for callers that keep their small vectors as floats;
+* ``total``, ``dot``, ``matvec``, ``vecmat``: on Python floats (lists or arrays), for the reference
+  path and for callers that keep their small vectors as floats (``total`` replaces ``sum``, which
+  compensates its rounding from Python 3.12 on);
 * ``dot_k``, ``matvec_k``, ``vecmat_k``: Numba kernels (common.jit) for the compiled kernels to call
   (and for Python callers on the compiled path), writing into a given output.
 
@@ -28,7 +29,7 @@ SIMD dispatch.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -40,6 +41,15 @@ Rows = Sequence[Sequence[float]] | np.ndarray
 
 def _floats(a: Vector) -> Sequence[float]:
     return a.tolist() if type(a) is np.ndarray else a  # type: ignore[return-value]
+
+
+def total(xs: Iterable[float]) -> float:
+    """The sum of xs from 0.0, left to right. Not ``sum``: from Python 3.12 on, ``sum`` of floats
+    compensates its rounding (another result than the kernels' plain loops, and than 3.11's)."""
+    s = 0.0
+    for x in xs:
+        s += x
+    return s
 
 
 def dot(a: Vector, b: Vector) -> float:

@@ -44,6 +44,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from common import ordered
+
 TAU_DRIFT_S = 0.05  # [s] time constant of the drift compensation (docs/delay.md: 0.2 s left more)
 DRIFT_KEEP_M = 1e-5  # [m] (master frame) above this drift the slave keeps its port's input energy
 
@@ -97,7 +99,7 @@ def port_step(
     """
     if e_peer is not None and e_peer > state.e_peer:
         state = state._replace(e_peer=e_peer)
-    p = sum(e * f for e, f in zip(effort, flow, strict=True))
+    p = ordered.total(e * f for e, f in zip(effort, flow, strict=True))
     if p <= 0.0:
         into = (
             state._replace(e_kept=state.e_kept - p * dt)
@@ -122,7 +124,7 @@ def port_step(
 def _lower(x: list[float], y: list[float], dp: float) -> tuple[list[float], float]:
     """x' = x - g y with g = dp / |y|^2, so that x' . y = x . y - dp (x . y > 0, so y != 0; a
     |y|^2 that underflows gives x' = 0, whose power 0 is within any budget)."""
-    n2 = sum(v * v for v in y)
+    n2 = ordered.total(v * v for v in y)
     if n2 < _TINY:
         return [0.0] * len(x), 0.0
     g = dp / n2
@@ -140,7 +142,7 @@ def drift_flow(flow: list[float], delta: list[float], tau_s: float = TAU_DRIFT_S
 
 def keeps(delta: list[float], threshold_m: float = DRIFT_KEEP_M) -> bool:
     """Whether the slave port keeps its input energy: while the drift |delta| exceeds threshold."""
-    return sum(d * d for d in delta) > threshold_m * threshold_m
+    return ordered.total(d * d for d in delta) > threshold_m * threshold_m
 
 
 def drift_step(delta: list[float], flow_sent: list[float], flow_out: list[float], dt: float):

@@ -80,7 +80,7 @@ def ramp(value: float, target: float, rate: float, dt: float) -> float:
 def rate_limit(prev: np.ndarray, target: np.ndarray, v_max: float, dt: float) -> np.ndarray:
     """Move prev toward target with speed at most v_max (Euclidean), shape (k,)."""
     d = target - prev
-    n = math.sqrt(sum(x * x for x in d.tolist()))
+    n = math.sqrt(ordered.total(x * x for x in d.tolist()))
     lim = v_max * dt
     return target.copy() if n <= lim else prev + d * (lim / n)
 
@@ -100,7 +100,7 @@ def saturate_torque(
     if peak > tau_max:
         scale = tau_max / peak
     f = ordered.vecmat(tl, J_inv)  # (J^-1)^T tau
-    fn = math.sqrt(sum(x * x for x in f)) * scale
+    fn = math.sqrt(ordered.total(x * x for x in f)) * scale
     if fn > f_max:
         scale *= f_max / fn
     return tau * scale if scale < 1.0 else tau

@@ -113,7 +113,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-from common import jit
+from common import jit, ordered
 from common.errors import ConfigError
 
 __all__ = [
@@ -237,7 +237,7 @@ class SurgeonConfig(BaseModel):
     @field_validator("approach_axis")
     @classmethod
     def _unit_axis(cls, v: Vec3) -> Vec3:
-        n = math.sqrt(sum(c * c for c in v))
+        n = math.sqrt(ordered.total(c * c for c in v))
         if abs(n - 1.0) > 1e-6:
             raise ValueError(f"approach_axis must be a unit vector, got norm {n:.6g}")
         return v

@@ -239,7 +239,9 @@ class SlaveStation:
         ):
             return self._fault(t, reading)
         f_env = f_sensed if self.trocar is None else self._without_trocar(reading)
-        f_axis = sum(a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True))
+        f_axis = ordered.total(
+            a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True)
+        )
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         hr = self.hr_state
         warned = self.band_state.warning
@@ -350,7 +352,7 @@ class SlaveStation:
             self.drift = drift_step(self.drift, sent, out.flow, self.dt)
 
     def _update_alarm(self, f_env: np.ndarray) -> None:
-        on = math.sqrt(sum(x * x for x in f_env.tolist())) > self.safety.f_env_alarm_n
+        on = math.sqrt(ordered.total(x * x for x in f_env.tolist())) > self.safety.f_env_alarm_n
         self.alarm_events += int(on and not self.alarm)
         self.alarm = on
 

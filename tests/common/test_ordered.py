@@ -64,6 +64,14 @@ def test_the_order_is_left_to_right(case):
     )
 
 
+def test_total_adds_left_to_right_on_every_python():
+    """1e16 + 1 rounds back to 1e16, so the plain fold gives 0; Python 3.12's sum() compensates
+    and gives 1 (the kernels' loops give 0, as total must)."""
+    assert ordered.total([1e16, 1.0, -1e16]) == 0.0
+    assert ordered.total(iter([0.1, 0.2, 0.3])) == (0.1 + 0.2) + 0.3
+    assert ordered.total([]) == 0.0
+
+
 def test_matmul_is_the_product():
     rng = np.random.default_rng(3)
     A, B = rng.normal(size=(4, 6)), rng.normal(size=(6, 5))
