@@ -356,17 +356,6 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
 
 
 @jit.kernel
-def _matvec_into(A, x, out):  # type: ignore[no-untyped-def]
-    """out = A x summed left to right, as ``_matvec`` on rows."""
-    rows, cols = A.shape
-    for r in range(rows):
-        s = A[r, 0] * x[0]
-        for c in range(1, cols):
-            s += A[r, c] * x[c]
-        out[r] = s
-
-
-@jit.kernel
 def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3, xt, xi, eps, psi1, psi2):  # type: ignore[no-untyped-def]
     """x~, int x~ dt, eps (10), psi1 and psi2 (16) of ``Braic.step``, in its operation order,
     into xt, xi, eps (k,) and psi1, psi2 (n,)."""
@@ -380,11 +369,11 @@ def _surfaces_kernel(x, xd, rx, rv, ra, x_int, Ji, Jd, dt, e1, e2, e3, xt, xi, e
         eps[j] = td + e1 * t + e2 * i  # (10)
         xr_dot[j] = rv[j] - e1 * t - e2 * i  # (11)
         xr_ddot[j] = ra[j] - e1 * td - e2 * t
-    _matvec_into(Ji, xr_dot, psi2)  # (16)
-    _matvec_into(Jd, psi2, b)
+    ordered.matvec_k(Ji, xr_dot, psi2)  # (16)
+    ordered.matvec_k(Jd, psi2, b)
     for j in range(k):
         xr_ddot[j] = -e3 * eps[j] + xr_ddot[j] - b[j]
-    _matvec_into(Ji, xr_ddot, psi1)  # (16)
+    ordered.matvec_k(Ji, xr_ddot, psi1)  # (16)
 
 
 @jit.kernel
@@ -404,7 +393,7 @@ def _torque_kernel(tau, Y, beta_hat, J, Ji, eps, f_meas, sign, mu, slope, w):  #
         for j in range(1, k):
             g += J[j, i] * h[j]
         tau[i] = tau[i] + g
-    _matvec_into(Ji, eps, w)
+    ordered.matvec_k(Ji, eps, w)
     return total, peak
 
 
