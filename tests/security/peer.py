@@ -63,8 +63,11 @@ class Garbage:
     # valid samples first, so that the receiver's link filter holds a timely reference before the
     # replays come: a reference taken from a late-delivered first sample would make the next valid
     # ones "clock" until a run of three confirms a new one, and replays interleaved in that run keep
-    # it from confirming (common/linkfilter.py), so "duplicate" and "out_of_order" went unseen
-    WARMUP = 10
+    # it from confirming (common/linkfilter.py), so "duplicate" and "out_of_order" went unseen.
+    # 0.5 s of them at 200 Hz: a fresh clone once saw the whole first 50 ms (10 samples) arrive
+    # late in one burst, so the burst set the reference and nothing after it was timely enough;
+    # valid samples after the burst confirm a timely reference in three
+    WARMUP = 100
 
     def __init__(self) -> None:
         self.seq = 100
