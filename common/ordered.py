@@ -147,12 +147,3 @@ def vecmat_k(x, A, out):  # type: ignore[no-untyped-def]
         for r in range(1, m):
             s += x[r] * A[r, c]
         out[c] = s
-
-
-def warm() -> None:
-    """Load (or compile) the kernels for the shapes the control periods use."""
-    if jit.enabled():
-        v, A = np.zeros(3), np.zeros((3, 3))
-        dot_k(v, v)
-        matvec_k(A, v, v.copy())
-        vecmat_k(v, A, v.copy())

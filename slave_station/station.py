@@ -239,9 +239,7 @@ class SlaveStation:
         ):
             return self._fault(t, reading)
         f_env = f_sensed if self.trocar is None else self._without_trocar(reading)
-        f_axis = ordered.total(
-            a * b for a, b in zip(f_env.tolist(), self._approach.tolist(), strict=True)
-        )
+        f_axis = ordered.dot(f_env, self._approach)
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         hr = self.hr_state
         warned = self.band_state.warning

@@ -15,7 +15,7 @@ import numpy.typing as npt
 import pinocchio as pin
 import pytest
 
-from common.dynamics import SIGMA_MIN, V_EPS_RAD_S, RobotDynamics
+from common.dynamics import SIGMA_MIN, V_EPS_RAD_S, RobotDynamics, _pinv_kernel, _regular_pinv
 from common.errors import ConfigError, DynamicsError, SingularJacobianError
 from sim.robots import ARM6, ARM7, MASTER, SLAVE, RobotSpec
 
@@ -334,8 +334,6 @@ def test_the_cholesky_fast_path_is_the_pseudo_inverse_and_only_above_the_thresho
     where it answers, the SVD's smallest singular value is above sigma_min and the answer is
     NumPy's pinv (an SVD) to 1e-10 of its size; where s_min < sigma_min it refuses (the damped
     SVD path answers); NaN and inf are refused; the compiled kernel gives the same bits."""
-    from common.dynamics import _pinv_kernel, _regular_pinv
-
     dyn = _dyn(spec, damping=0.05)
     s4 = dyn.sigma_min**4
     rng = np.random.default_rng(5)
