@@ -55,7 +55,10 @@ def total(xs: Iterable[float]) -> float:
 def dot(a: Vector, b: Vector) -> float:
     """sum_i a_i b_i, left to right (a and b of the same length, at least 1)."""
     it = zip(_floats(a), _floats(b), strict=True)
-    x, y = next(it)
+    try:
+        x, y = next(it)
+    except StopIteration:
+        raise ValueError("dot: the vectors are empty") from None
     s = x * y
     for x, y in it:
         s += x * y

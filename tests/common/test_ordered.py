@@ -72,6 +72,13 @@ def test_total_adds_left_to_right_on_every_python():
     assert ordered.total([]) == 0.0
 
 
+def test_a_dot_of_mismatched_or_empty_vectors_is_refused():
+    with pytest.raises(ValueError, match="empty"):
+        ordered.dot([], [])
+    with pytest.raises(ValueError):
+        ordered.dot([1.0, 2.0], [1.0])
+
+
 def test_matmul_is_the_product():
     rng = np.random.default_rng(3)
     A, B = rng.normal(size=(4, 6)), rng.normal(size=(6, 5))
