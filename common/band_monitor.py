@@ -76,7 +76,7 @@ class BandMonitor:
         """One control tick with the estimator's output (rate [beats/min], valid)."""
         ticks = s.ticks + 1
         if ticks < self._every:
-            return s._replace(ticks=ticks)
+            return BandState(ticks, *s[1:])  # (every tick: _replace costs 3x as much)
         p, dt = self.p, self.p.sample_s
         warned = s.warned_s + dt if s.warning else 0.0
         if not valid or not math.isfinite(bpm):  # no estimate: neither raise nor clear

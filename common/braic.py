@@ -35,7 +35,12 @@ import numpy as np
 
 from common import jit, ordered
 from common.config import Gains, per_axis
-from common.dynamics import RobotDynamics
+from common.dynamics import (
+    RobotDynamics,
+    assemble_regressor_kernel,
+    polarisation_kernel,
+    task_inverse_kernel,
+)
 from common.impedance import ImpedanceOutput
 
 Role = Literal["master", "slave"]
@@ -122,7 +127,17 @@ class Braic:
         self._robust_gain_max = gains.robust_gain_max
         self._rows = dyn.k * dyn.n <= _ROWS_MAX
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): the kernels, or the reference
-        self._psi1, self._psi2, self._w = np.zeros(dyn.n), np.zeros(dyn.n), np.zeros(dyn.n)
+        self._w = np.zeros(dyn.n)
+        # the fused step (_step_fused): scratch for its two kernels, read within one step only
+        self._fused = self.compiled and dyn.linear_only
+        self._S = np.zeros((4, dyn.n))  # rows psi1, psi2, w1, w2 (each row contiguous)
+        self._psi1, self._psi2, self._w1, self._w2 = self._S
+        self._JJ = np.zeros((2, dyn.k, dyn.n))  # J, J'
+        self._Y = np.zeros((dyn.n, dyn.n_params))  # its friction block stays 0 off the diagonals
+        s2, s4 = dyn.inverse_bounds
+        self._front_p = np.array([dt, *self._eta, s2, s4])  # _front_kernel's constants
+        self._back_c: np.ndarray | None = None  # _back_kernel's (4, p) and scalars: initial_state
+        self._back_p = np.empty(0)
         if self.compiled:  # load (or compile) them now, not on the first control period
             dyn.warm_kernels()
             _warm_kernels(dyn.k, dyn.n, dyn.n_params)
@@ -149,6 +164,12 @@ class Braic:
             self._H_eff = self._H
         self._dt_H = self.dt * self._H_eff
         self._beta0 = beta0.copy()
+        box = self._robust and self._lo is not None
+        lo, hi = (self._lo, self._hi) if box else (self._dt_H, self._dt_H)
+        self._back_c = np.ascontiguousarray([self._dt_H, lo, hi, self._beta0])
+        self._back_p = np.array([self._force_sign, self.dyn.n_inertial, self._robust,
+                                 ad.dead_zone, self._dt_gamma, box, ad.mu_max,
+                                 self._dt_sigma_b])  # fmt: skip
         return BraicState(x_int=np.zeros(self.dyn.k), beta_hat=beta0, mu_hat=float(ad.mu0))
 
     @property
@@ -172,6 +193,8 @@ class Braic:
         q, v: joint position/velocity (n,). ref: the impedance response x_imp, x_imp', x_imp'' (k,).
         f_meas: f_sur (master) or f_env (slave), task axes (k,) [N].
         """
+        if self._fused:
+            return self._step_fused(state, q, v, ref, f_meas)
         if self.compiled:
             return self._step_compiled(state, q, v, ref, f_meas)
         dyn, dt = self.dyn, self.dt
@@ -258,6 +281,47 @@ class Braic:
                                    total, leak, box, lo, hi, ad.mu_max, self._dt_sigma_b,
                                    b0)  # fmt: skip
         else:
+            beta, mu_new = state.beta_hat, mu - leak
+        new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
+        return new, BraicOutput(tau=tau, eps=eps, x=x, x_dot=xd, x_tilde=xt, J_inv=Ji)
+
+    def _step_fused(
+        self,
+        state: BraicState,
+        q: np.ndarray,
+        v: np.ndarray,
+        ref: ImpedanceOutput,
+        f_meas: np.ndarray,
+    ) -> tuple[BraicState, BraicOutput]:
+        """``_step_compiled`` with its kernels fused into two, one after each group of Pinocchio
+        calls: the kinematics pass, then ``_front_kernel`` (task rows, J q', J^-1, the surfaces
+        and psi of (10), (11), (16), the regressor's polarisation velocities); the two torque
+        regressors, then ``_back_kernel`` (Y, the torque (14)/(15), the adaptation (22), (24)).
+        The same operations in the same order, so the same bits (tests/common/test_kernels.py).
+        For linear task axes; a J the fast inverse refuses takes ``_step_compiled`` (the SVD)."""
+        if self._back_c is None:  # no initial_state: no projection box or beta_hat(0) yet
+            return self._step_compiled(state, q, v, ref, f_meas)
+        dyn, k = self.dyn, self.dyn.k
+        qv, vv = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
+        t3, J6, dJ6 = dyn.frame_jacobians(qv, vv)
+        rows = np.empty((5, k))  # x, x', x~, int x~ dt, eps: new, they leave in the results
+        Ji = np.empty((dyn.n, k))
+        if not _front_kernel(
+            t3, J6, dJ6, dyn.task_rows, vv, _as_array(ref.x, k), _as_array(ref.v, k),
+            _as_array(ref.a, k), _as_array(state.x_int, k), self._front_p, rows, self._JJ, Ji,
+            self._S,
+        ):  # fmt: skip
+            return self._step_compiled(state, q, v, ref, f_meas)
+        Ya, Yb = dyn.torque_regressors(qv, self._w1, self._psi1, self._w2)
+        mu = state.mu_hat
+        leak = self._dt_sigma * (mu - self.gains.adaptation.mu0) if self._dt_sigma else 0.0
+        x, xd, xt, x_int, eps = rows[0], rows[1], rows[2], rows[3], rows[4]
+        tau, beta = np.empty(dyn.n), np.empty(dyn.n_params)  # new: they leave in the results
+        mu_new, adapted = _back_kernel(
+            Ya, Yb, vv, self._Y, tau, state.beta_hat, self._JJ, Ji, eps, _as_array(f_meas, k),
+            self._w, beta, self._back_c, self._back_p, mu, self._slope(mu), leak,
+        )  # fmt: skip
+        if not adapted:  # inside the dead-zone: beta_hat kept, mu_hat only leaks
             beta, mu_new = state.beta_hat, mu - leak
         new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
         return new, BraicOutput(tau=tau, eps=eps, x=x, x_dot=xd, x_tilde=xt, J_inv=Ji)
@@ -353,6 +417,13 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     Y = np.zeros((n, p))
     _torque_kernel(vn, Y, vp, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
     _adapt_kernel(vp, Y, vn, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
+    t3, J6, S = np.zeros(3), np.zeros((6, n)), np.zeros((4, n))
+    JJ, ia = np.zeros((2, k, n)), np.arange(k)
+    _front_kernel(t3, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
+    Ya = np.zeros((n, p - 2 * n))
+    P = np.array([1.0, p - 2 * n, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0])
+    _back_kernel(Ya, Ya, vn, Y, vn, vp, JJ, Jnk, vk, vk, vn, vp.copy(), np.zeros((4, p)), P,
+                 1.0, 1.0, 0.0)  # fmt: skip
 
 
 @jit.kernel
@@ -412,3 +483,48 @@ def _adapt_kernel(beta_hat, Y, w, grad, dt_H, mu, dt_gamma, total, leak, box, lo
     if box:
         mu_new = min(mu_new, mu_max)
     return mu_new
+
+
+@jit.kernel
+def _front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # type: ignore[no-untyped-def]
+    """The part of ``Braic._step_compiled`` between the kinematics and the regressor calls, as
+    ``RobotDynamics.kinematics`` (linear task rows of Pinocchio's frame quantities, x' = J q'),
+    ``task_inverse_kernel``, ``_surfaces_kernel`` and ``polarisation_kernel``.
+
+    P: dt, eta1, eta2, eta3, sigma_min^2, sigma_min^4. Written: R (5, k) rows x, x', x~,
+    int x~ dt, eps; JJ (2, k, n) J, J'; Ji (n, k); S (4, n) rows psi1, psi2, w1, w2. False
+    (R, S unwritten) when the fast inverse refuses J.
+    """
+    J, Jd = JJ[0], JJ[1]
+    k, n = J.shape
+    for j in range(k):
+        r = rows[j]
+        R[0, j] = t3[r]
+        for c in range(n):
+            J[j, c] = J6[r, c]
+            Jd[j, c] = dJ6[r, c]
+    if not task_inverse_kernel(J, P[4], P[5], Ji):
+        return False
+    ordered.matvec_k(J, v, R[1])
+    _surfaces_kernel(R[0], R[1], rx, rv, ra, x_int, Ji, Jd, P[0], P[1], P[2], P[3], R[2], R[3],
+                     R[4], S[0], S[1])  # fmt: skip
+    polarisation_kernel(v, S[1], S[2], S[3])
+    return True
+
+
+@jit.kernel
+def _back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_meas, w, beta, C, P, mu, slope, leak):  # type: ignore[no-untyped-def]  # fmt: skip
+    """The part of ``Braic._step_compiled`` after the regressor calls: ``assemble_regressor_kernel``,
+    ``_torque_kernel``, then ``_adapt_kernel`` (beta_hat into beta) unless the dead-zone holds;
+    returns (mu_hat new, adapted).
+
+    C (4, p): dt H, the box's lo and hi, beta_hat(0). P: the force sign, the number of inertial
+    parameters, law 'robust' (the dead-zone's gate), dead_zone, dt gamma, box, mu_max, dt sigma_b.
+    """
+    assemble_regressor_kernel(Ya, Yb, v, int(P[1]), Y)
+    total, peak = _torque_kernel(tau, Y, beta_hat, JJ[0], Ji, eps, f_meas, P[0], mu, slope, w)
+    if P[2] != 0.0 and peak < P[3]:
+        return mu, False
+    mu_new = _adapt_kernel(beta_hat, Y, w, beta, C[0], mu, P[4], total, leak, P[5] != 0.0,
+                           C[1], C[2], P[6], P[7], C[3])  # fmt: skip
+    return mu_new, True

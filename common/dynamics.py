@@ -181,6 +181,7 @@ class RobotDynamics:
         self.damping: float = float(damping)
         self.sigma_min: float = float(sigma_min)
         self._sigma_min2: float = self.sigma_min**2
+        self._sigma_min4: float = self._sigma_min2**2
         self._zeros: FloatArray = np.zeros(self.n)
         nb = _N_INERTIAL * self.n_bodies
         diag = np.arange(self.n)
@@ -310,6 +311,50 @@ class RobotDynamics:
             xd = np.array(ordered.matvec(J, vv))
         return TaskKinematics(self._task_x(oMf), xd, J, dJ)
 
+    @property
+    def linear_only(self) -> bool:
+        """True when every task axis is a linear one (x is the frame's translation alone)."""
+        return self._linear_only
+
+    @property
+    def task_rows(self) -> npt.NDArray[np.intp]:
+        """The task axes as row indices into the 6-D frame quantities, (k,)."""
+        return self._rows
+
+    def frame_jacobians(
+        self, q: FloatArray, v: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The arrays ``kinematics`` takes its task rows from, from the same single pass: the
+        frame's world translation (3,) (a view into Pinocchio's data, valid until the next call)
+        and its LOCAL_WORLD_ALIGNED Jacobian and Jacobian time variation (6, n). For compiled
+        callers that select the rows themselves (``common.braic``); q and v float64 arrays."""
+        m, d, fid = self.model, self._data, self._fid
+        pin.computeJointJacobiansTimeVariation(m, d, q, v)
+        oMf = pin.updateFramePlacement(m, d, fid)
+        J6 = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        dJ6 = pin.getFrameJacobianTimeVariation(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        return oMf.translation, J6, dJ6
+
+    def torque_regressors(
+        self, q: FloatArray, w1: FloatArray, psi1: FloatArray, w2: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Pinocchio's two torque regressors of ``regressor``'s polarisation, ``Y(q, w1, psi1)``
+        and ``Y(q, w2, 0)`` without gravity (each (n, n_inertial), valid until the next call);
+        for compiled callers that assemble Y themselves (``common.braic``, with
+        ``assemble_regressor_kernel``)."""
+        Ya = pin.computeJointTorqueRegressor(self.model, self._data, q, w1, psi1)
+        return Ya, pin.computeJointTorqueRegressor(self._model0, self._data0, q, w2, self._zeros)
+
+    @property
+    def n_inertial(self) -> int:
+        """The number of inertial parameters (10 per body), the first columns of Y."""
+        return _N_INERTIAL * self.n_bodies
+
+    @property
+    def inverse_bounds(self) -> tuple[float, float]:
+        """(sigma_min^2, sigma_min^4): the bounds ``task_inverse_kernel`` takes."""
+        return self._sigma_min2, self._sigma_min4
+
     def task_inverse(self, J: ArrayLike) -> FloatArray:
         """Inverse of the task Jacobian used for ``J^-1`` in Eq. (6), (n, k).
 
@@ -343,7 +388,7 @@ class RobotDynamics:
             if rows is not None:
                 return np.array(rows)  # (n,k)
         elif Jm.ndim == 2 and Jm.shape[0] <= Jm.shape[1]:
-            pinv = _regular_pinv(Jm.tolist(), self._sigma_min2**2)
+            pinv = _regular_pinv(Jm.tolist(), self._sigma_min4)
             if pinv is not None:
                 return np.array(pinv)  # (n,k)
         return self._svd_inverse(Jm)
@@ -373,7 +418,7 @@ class RobotDynamics:
                 return Ji  # (n,k)
         elif J.shape[0] <= J.shape[1]:
             Ji = np.empty((self.n, self.k))
-            if _pinv_kernel(J, self._sigma_min2**2, Ji):
+            if _pinv_kernel(J, self._sigma_min4, Ji):
                 return Ji  # (n,k)
             return self._svd_inverse(J)  # _regular_pinv would refuse it too
         return self.task_inverse(J)
@@ -496,10 +541,10 @@ class RobotDynamics:
         if self.k == self.n <= 3:
             _inverse_small_kernel(J, self._sigma_min2, J.copy())
         else:
-            _pinv_kernel(J[: self.k], self._sigma_min2**2, np.zeros((self.n, self.k)))
+            _pinv_kernel(J[: self.k], self._sigma_min4, np.zeros((self.n, self.k)))
         ordered.matvec_k(J[: self.k], self._zeros, np.zeros(self.k))
-        _polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
-        _assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
+        polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
+        assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
 
     def regressor_scratch_compiled(
         self, q: FloatArray, v: FloatArray, psi1: FloatArray, psi2: FloatArray
@@ -507,10 +552,10 @@ class RobotDynamics:
         """``regressor_scratch`` with the arithmetic around the two Pinocchio calls compiled
         (common.jit): the polarisation velocities, ``Ya - Yb`` and the friction columns."""
         w1, w2 = self._w1, self._w2  # scratch: Pinocchio reads them before it returns
-        _polarisation_kernel(v, psi2, w1, w2)
+        polarisation_kernel(v, psi2, w1, w2)
         Ya = pin.computeJointTorqueRegressor(self.model, self._data, q, w1, psi1)
         Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, q, w2, self._zeros)
-        _assemble_regressor_kernel(Ya, Yb, v, _N_INERTIAL * self.n_bodies, self._Y)
+        assemble_regressor_kernel(Ya, Yb, v, _N_INERTIAL * self.n_bodies, self._Y)
         return self._Y
 
     def _fill_regressor(
@@ -729,7 +774,20 @@ def _inverse_small_kernel(J, sigma_min2, inv):  # type: ignore[no-untyped-def]
 
 
 @jit.kernel
-def _polarisation_kernel(v, psi2, w1, w2):  # type: ignore[no-untyped-def]
+def task_inverse_kernel(J, sigma_min2, sigma_min4, out):  # type: ignore[no-untyped-def]
+    """The compiled fast paths of ``RobotDynamics.task_inverse``: the closed form for a square J
+    with n <= 3, the Cholesky pseudo-inverse for any other k <= n; True with J^-1 in out (n, k),
+    or False (the caller takes the SVD, ``task_inverse``). The bounds: ``inverse_bounds``."""
+    k, n = J.shape
+    if k == n and n <= 3:
+        return _inverse_small_kernel(J, sigma_min2, out)
+    if k <= n:
+        return _pinv_kernel(J, sigma_min4, out)
+    return False
+
+
+@jit.kernel
+def polarisation_kernel(v, psi2, w1, w2):  # type: ignore[no-untyped-def]
     """(qd + psi2) / 2 and (qd - psi2) / 2 of ``_fill_regressor`` into w1, w2 (n,)."""
     for i in range(v.shape[0]):
         w1[i] = (v[i] + psi2[i]) * 0.5
@@ -737,7 +795,7 @@ def _polarisation_kernel(v, psi2, w1, w2):  # type: ignore[no-untyped-def]
 
 
 @jit.kernel
-def _assemble_regressor_kernel(Ya, Yb, v, nb, Y):  # type: ignore[no-untyped-def]
+def assemble_regressor_kernel(Ya, Yb, v, nb, Y):  # type: ignore[no-untyped-def]
     """Y[:, :nb] = Ya - Yb and the friction diagonals qd, tanh(qd / V_EPS_RAD_S), in place (the
     friction block of Y is zero off its diagonals, as ``_fill_regressor`` keeps it)."""
     n = v.shape[0]

@@ -120,7 +120,7 @@ class HeartRateEstimator:
         """Advance one control tick with the contact force f [N] along the approach axis."""
         ticks = s.ticks + 1
         if ticks < self.p.decimation:
-            return s._replace(acc=s.acc + f, ticks=ticks)
+            return HeartRateState(s.acc + f, ticks, *s[2:])  # (_replace costs 3x as much)
         u = (s.acc + f) * self._inv_dec
         if not math.isfinite(u) or u < self.p.contact_n:  # contact loss: no estimate
             nan = float("nan")

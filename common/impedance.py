@@ -99,6 +99,7 @@ class ImpedanceModel:
         self._mck: list[tuple[float, float, float]] = list(
             zip(self.m.tolist(), self.c.tolist(), self.k.tolist(), strict=True)
         )
+        self._mck_rows = np.ascontiguousarray([self.m, self.c, self.k])  # (3, k): the kernel's
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): _advance_kernel or _advance
         if self.compiled:  # load (or compile) it now, not on the first control period
             self.advance_compiled(self.initial_state(), np.zeros(self.n))
@@ -135,7 +136,7 @@ class ImpedanceModel:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``_advance`` compiled (common.jit): e, e' and the acceleration as new (k,) arrays."""
         e, ed, a = np.empty(self.n), np.empty(self.n), np.empty(self.n)
-        _advance_kernel(self._w, self.m, self.c, self.k, state.e, state.e_dot, state.u_prev,
+        _advance_kernel(self._w, self._mck_rows, state.e, state.e_dot, state.u_prev,
                         state.u_curr, u_next, e, ed, a)  # fmt: skip
         return e, ed, a
 
@@ -256,9 +257,10 @@ class MasterImpedance:
 
 
 @jit.kernel
-def _advance_kernel(w, m, c, k, e, ed, up, uc, un, x_new, v_new, a_new):  # type: ignore[no-untyped-def]
-    """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), the rest (k,); e+, e'+ and the
-    acceleration into x_new, v_new, a_new (k,)."""
+def _advance_kernel(w, mck, e, ed, up, uc, un, x_new, v_new, a_new):  # type: ignore[no-untyped-def]
+    """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), mck (3, k) rows m, c, k, the rest
+    (k,); e+, e'+ and the acceleration into x_new, v_new, a_new (k,)."""
+    m, c, k = mck[0], mck[1], mck[2]
     for j in range(e.shape[0]):
         x = w[j, 0, 0] * e[j] + w[j, 0, 1] * ed[j] + w[j, 0, 2] * up[j] + w[j, 0, 3] * uc[j]
         x += w[j, 0, 4] * un[j]

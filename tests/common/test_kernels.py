@@ -88,6 +88,55 @@ def test_braic_step_compiled_equals_reference(arm, law, data):
         _close(s_ref.mu_hat, s_fast.mu_hat, big)
 
 
+def _bits(a, b):
+    """a and b hold the same floats, bit for bit (NaN where the other has NaN)."""
+    np.testing.assert_array_equal(np.asarray(b, dtype=float), np.asarray(a, dtype=float))
+
+
+D7_LINEAR = RobotDynamics.from_mjcf(ARM7.mjcf, ARM7.ee_site, (0, 1, 2), damping=0.05)
+LINEAR_ARMS = {"master": (MD, "master"), "slave": (SD, "slave"), "7dof-xyz": (D7_LINEAR, "slave")}
+
+
+@pytest.mark.parametrize("arm", sorted(LINEAR_ARMS))
+@pytest.mark.parametrize("law", ["robust", "pure"])
+@FEW
+@given(data=st.data())
+def test_braic_fused_step_is_the_unfused_compiled_step_bit_for_bit(arm, law, data):
+    """Braic.step's two fused kernels (_step_fused) against the six kernels of _step_compiled,
+    on the same object and states, for the arms with linear task axes (the fused step's own:
+    2x2 and 3x3 closed forms, and the 3x7 Cholesky pseudo-inverse); an elbow near stretched (the
+    fast inverse refuses J, the fused step hands over to the SVD) is drawn as often as a
+    regular pose."""
+    dyn, role = LINEAR_ARMS[arm]
+    gains = PRESETS["table1"].slave.gains
+    gains = gains.model_copy(update={"adaptation": Adaptation(**{
+        **gains.adaptation.model_dump(), "law": law, "dead_zone": data.draw(st.sampled_from([0.0, 0.05])),
+        "beta_leakage": data.draw(st.sampled_from([0.0, 0.01])),
+    })})  # fmt: skip
+    with jit.using("compiled"):
+        b = Braic(dyn, gains, DT, role)
+        assert b._fused and not Braic(D7, gains, DT, role)._fused  # 6-D axes: _step_compiled
+    s = b.initial_state(dyn.parameters() * data.draw(st.floats(0.5, 1.5)))
+    q0 = np.array(dict(master=[0.0, 0.3, 0.3], slave=[0.5, 1.2]).get(arm, ARM7.home_qpos))
+    if arm == "slave" and data.draw(st.booleans()):
+        q0 = np.array([0.5, 1e-4])  # the elbow almost straight: J is nearly singular
+    x0 = dyn.task_position(q0)
+    for _ in range(3):
+        q = q0 + (0.2 if q0[-1] > 1e-3 else 1e-5) * data.draw(vec(dyn.n, small))
+        v = 3.0 * data.draw(vec(dyn.n, small))
+        ref = ImpedanceOutput(
+            x0 + 0.01 * data.draw(vec(dyn.k, small)),
+            data.draw(vec(dyn.k, small)),
+            10.0 * data.draw(vec(dyn.k, small)),
+        )
+        f = 5.0 * data.draw(vec(dyn.k, small))
+        s_a, o_a = b._step_compiled(s, q, v, ref, f)
+        s_b, o_b = b.step(s, q, v, ref, f)
+        for a, c in zip((*s_a, *o_a), (*s_b, *o_b), strict=True):
+            _bits(a, c)
+        s = s_b
+
+
 @pytest.mark.parametrize("dyn", [MD, SD], ids=["3dof", "2dof"])
 @FEW
 @given(data=st.data())
