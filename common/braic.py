@@ -60,6 +60,23 @@ class BraicState(NamedTuple):
     mu_hat: float  # [N]
 
 
+class FusedOperands(NamedTuple):
+    """What ``front_kernel`` and ``back_kernel`` take besides a step's inputs: the controller's
+    constants and scratch (``Braic.fused_operands``)."""
+
+    rows: np.ndarray  # (k,) task rows of the 6-D frame quantities
+    front_p: np.ndarray  # front_kernel's P
+    JJ: np.ndarray  # (2, k, n) scratch: J, J'
+    S: np.ndarray  # (4, n) scratch: psi1, psi2, w1, w2
+    psi1: np.ndarray  # S's rows the torque regressors take (views)
+    w1: np.ndarray
+    w2: np.ndarray
+    Y: np.ndarray  # (n, p) scratch: the regressor
+    w: np.ndarray  # (n,) scratch: J^-1 eps
+    back_c: np.ndarray  # back_kernel's C
+    back_p: np.ndarray  # back_kernel's P
+
+
 class BraicOutput(NamedTuple):
     """What one step computed (all for telemetry; tau goes to the motors)."""
 
@@ -135,8 +152,8 @@ class Braic:
         self._JJ = np.zeros((2, dyn.k, dyn.n))  # J, J'
         self._Y = np.zeros((dyn.n, dyn.n_params))  # its friction block stays 0 off the diagonals
         s2, s4 = dyn.inverse_bounds
-        self._front_p = np.array([dt, *self._eta, s2, s4])  # _front_kernel's constants
-        self._back_c: np.ndarray | None = None  # _back_kernel's (4, p) and scalars: initial_state
+        self._front_p = np.array([dt, *self._eta, s2, s4])  # front_kernel's constants
+        self._back_c: np.ndarray | None = None  # back_kernel's (4, p) and scalars: initial_state
         self._back_p = np.empty(0)
         if self.compiled:  # load (or compile) them now, not on the first control period
             dyn.warm_kernels()
@@ -294,9 +311,9 @@ class Braic:
         f_meas: np.ndarray,
     ) -> tuple[BraicState, BraicOutput]:
         """``_step_compiled`` with its kernels fused into two, one after each group of Pinocchio
-        calls: the kinematics pass, then ``_front_kernel`` (task rows, J q', J^-1, the surfaces
+        calls: the kinematics pass, then ``front_kernel`` (task rows, J q', J^-1, the surfaces
         and psi of (10), (11), (16), the regressor's polarisation velocities); the two torque
-        regressors, then ``_back_kernel`` (Y, the torque (14)/(15), the adaptation (22), (24)).
+        regressors, then ``back_kernel`` (Y, the torque (14)/(15), the adaptation (22), (24)).
         The same operations in the same order, so the same bits (tests/common/test_kernels.py).
         For linear task axes; a J the fast inverse refuses takes ``_step_compiled`` (the SVD)."""
         if self._back_c is None:  # no initial_state: no projection box or beta_hat(0) yet
@@ -306,7 +323,7 @@ class Braic:
         t3, J6, dJ6 = dyn.frame_jacobians(qv, vv)
         rows = np.empty((5, k))  # x, x', x~, int x~ dt, eps: new, they leave in the results
         Ji = np.empty((dyn.n, k))
-        if not _front_kernel(
+        if not front_kernel(
             t3, J6, dJ6, dyn.task_rows, vv, _as_array(ref.x, k), _as_array(ref.v, k),
             _as_array(ref.a, k), _as_array(state.x_int, k), self._front_p, rows, self._JJ, Ji,
             self._S,
@@ -317,7 +334,7 @@ class Braic:
         leak = self._dt_sigma * (mu - self.gains.adaptation.mu0) if self._dt_sigma else 0.0
         x, xd, xt, x_int, eps = rows[0], rows[1], rows[2], rows[3], rows[4]
         tau, beta = np.empty(dyn.n), np.empty(dyn.n_params)  # new: they leave in the results
-        mu_new, adapted = _back_kernel(
+        mu_new, adapted = back_kernel(
             Ya, Yb, vv, self._Y, tau, state.beta_hat, self._JJ, Ji, eps, _as_array(f_meas, k),
             self._w, beta, self._back_c, self._back_p, mu, self._slope(mu), leak,
         )  # fmt: skip
@@ -325,6 +342,25 @@ class Braic:
             beta, mu_new = state.beta_hat, mu - leak
         new = BraicState(x_int=x_int, beta_hat=beta, mu_hat=mu_new)
         return new, BraicOutput(tau=tau, eps=eps, x=x, x_dot=xd, x_tilde=xt, J_inv=Ji)
+
+    def fused_operands(self) -> FusedOperands | None:
+        """The operands of the fused step's kernels, for a station that fuses its own per-tick
+        arithmetic with the controller's: one kernel that ends in ``front_kernel`` after
+        ``RobotDynamics.frame_jacobians``, one that starts with ``back_kernel`` after
+        ``RobotDynamics.torque_regressors`` (console.station, slave_station.station). None where
+        the fused step does not run: the reference path, angular task axes, before
+        ``initial_state``. Valid until the next ``initial_state``."""
+        if not self._fused or self._back_c is None:
+            return None
+        return FusedOperands(self.dyn.task_rows, self._front_p, self._JJ, self._S, self._psi1,
+                             self._w1, self._w2, self._Y, self._w, self._back_c,
+                             self._back_p)  # fmt: skip
+
+    def rates(self, mu_hat: float) -> tuple[float, float]:
+        """The two scalars ``back_kernel`` takes at mu_hat: the tanh slope and the leakage of
+        mu_hat over this period, sigma dt (mu_hat - mu_hat(0)) (0 when sigma = 0)."""
+        leak = self._dt_sigma * (mu_hat - self.gains.adaptation.mu0) if self._dt_sigma else 0.0
+        return self._slope(mu_hat), leak
 
     def _slope(self, mu_hat: float) -> float:
         """tanh slope; with robust_gain_max set, widened so that slope * mu_hat <= robust_gain_max.
@@ -419,10 +455,10 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     _adapt_kernel(vp, Y, vn, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
     t3, J6, S = np.zeros(3), np.zeros((6, n)), np.zeros((4, n))
     JJ, ia = np.zeros((2, k, n)), np.arange(k)
-    _front_kernel(t3, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
+    front_kernel(t3, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
     Ya = np.zeros((n, p - 2 * n))
     P = np.array([1.0, p - 2 * n, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0])
-    _back_kernel(Ya, Ya, vn, Y, vn, vp, JJ, Jnk, vk, vk, vn, vp.copy(), np.zeros((4, p)), P,
+    back_kernel(Ya, Ya, vn, Y, vn, vp, JJ, Jnk, vk, vk, vn, vp.copy(), np.zeros((4, p)), P,
                  1.0, 1.0, 0.0)  # fmt: skip
 
 
@@ -486,7 +522,7 @@ def _adapt_kernel(beta_hat, Y, w, grad, dt_H, mu, dt_gamma, total, leak, box, lo
 
 
 @jit.kernel
-def _front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # type: ignore[no-untyped-def]
+def front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # type: ignore[no-untyped-def]
     """The part of ``Braic._step_compiled`` between the kinematics and the regressor calls, as
     ``RobotDynamics.kinematics`` (linear task rows of Pinocchio's frame quantities, x' = J q'),
     ``task_inverse_kernel``, ``_surfaces_kernel`` and ``polarisation_kernel``.
@@ -513,7 +549,7 @@ def _front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # 
 
 
 @jit.kernel
-def _back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_meas, w, beta, C, P, mu, slope, leak):  # type: ignore[no-untyped-def]  # fmt: skip
+def back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_meas, w, beta, C, P, mu, slope, leak):  # type: ignore[no-untyped-def]  # fmt: skip
     """The part of ``Braic._step_compiled`` after the regressor calls: ``assemble_regressor_kernel``,
     ``_torque_kernel``, then ``_adapt_kernel`` (beta_hat into beta) unless the dead-zone holds;
     returns (mu_hat new, adapted).

@@ -100,7 +100,9 @@ class ImpedanceModel:
             zip(self.m.tolist(), self.c.tolist(), self.k.tolist(), strict=True)
         )
         self._mck_rows = np.ascontiguousarray([self.m, self.c, self.k])  # (3, k): the kernel's
-        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): _advance_kernel or _advance
+        # advance_kernel's weights and m, c, k, for station kernels that call it themselves
+        self.kernel_operands: tuple[np.ndarray, np.ndarray] = (self._w, self._mck_rows)
+        self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): advance_kernel or _advance
         if self.compiled:  # load (or compile) it now, not on the first control period
             self.advance_compiled(self.initial_state(), np.zeros(self.n))
 
@@ -136,7 +138,7 @@ class ImpedanceModel:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``_advance`` compiled (common.jit): e, e' and the acceleration as new (k,) arrays."""
         e, ed, a = np.empty(self.n), np.empty(self.n), np.empty(self.n)
-        _advance_kernel(self._w, self._mck_rows, state.e, state.e_dot, state.u_prev,
+        advance_kernel(self._w, self._mck_rows, state.e, state.e_dot, state.u_prev,
                         state.u_curr, u_next, e, ed, a)  # fmt: skip
         return e, ed, a
 
@@ -257,7 +259,7 @@ class MasterImpedance:
 
 
 @jit.kernel
-def _advance_kernel(w, mck, e, ed, up, uc, un, x_new, v_new, a_new):  # type: ignore[no-untyped-def]
+def advance_kernel(w, mck, e, ed, up, uc, un, x_new, v_new, a_new):  # type: ignore[no-untyped-def]
     """``ImpedanceModel._advance`` on arrays: w (k, 2, 5), mck (3, k) rows m, c, k, the rest
     (k,); e+, e'+ and the acceleration into x_new, v_new, a_new (k,)."""
     m, c, k = mck[0], mck[1], mck[2]

@@ -1,7 +1,7 @@
 """The one switch between the compiled kernels and their plain references.
 
 Each per-tick kernel of the hot path (common.braic, common.dynamics, common.impedance,
-common.safety, sim.lab, sim.lab_plant) exists twice: the plain Python/NumPy reference, the
+common.safety, console.station, slave_station.station, sim.lab, sim.lab_plant) exists twice: the plain Python/NumPy reference, the
 specification and test oracle, and a loop form compiled by Numba (``cache=True``: the machine
 code is written beside the sources in ``__pycache__`` on the first call of a process and loaded
 from there afterwards). The environment variable ``BHT_KERNELS`` selects the path for objects

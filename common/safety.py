@@ -137,7 +137,7 @@ def saturate_torque_compiled(
     tau: np.ndarray, J_inv: np.ndarray, tau_max: float, f_max: float
 ) -> np.ndarray:
     """``saturate_torque`` compiled, for J_inv an (n, k) array (the compiled BRAIC's)."""
-    scale = _saturation_kernel(tau, J_inv, tau_max, f_max)
+    scale = saturation_kernel(tau, J_inv, tau_max, f_max)
     return tau * scale if scale < 1.0 else tau
 
 
@@ -145,24 +145,24 @@ def plausible_compiled(
     reading_q: np.ndarray, reading_v: np.ndarray, force: np.ndarray, cfg: SafetyConfig
 ) -> bool:
     """``plausible`` compiled."""
-    return _plausible_kernel(reading_q, reading_v, force, cfg.force_range, cfg.joint_speed_max)  # type: ignore[no-any-return]
+    return plausible_kernel(reading_q, reading_v, force, cfg.force_range, cfg.joint_speed_max)  # type: ignore[no-any-return]
 
 
 def finite_compiled(a: np.ndarray, b: np.ndarray, c: float) -> bool:
     """``finite(a, b, c)`` compiled, for two 1-D arrays and a float."""
-    return _finite_kernel(a, b, c)  # type: ignore[no-any-return]
+    return finite_kernel(a, b, c)  # type: ignore[no-any-return]
 
 
 def warm_kernels(n: int, k: int) -> None:
     """Call each kernel once (its first call loads or compiles)."""
     vn, vk = np.zeros(n), np.zeros(k)
-    _saturation_kernel(vn, np.zeros((n, k)), 1.0, 1.0)
-    _plausible_kernel(vn, vn, vk, 1.0, 1.0)
-    _finite_kernel(vn, vn, 0.0)
+    saturation_kernel(vn, np.zeros((n, k)), 1.0, 1.0)
+    plausible_kernel(vn, vn, vk, 1.0, 1.0)
+    finite_kernel(vn, vn, 0.0)
 
 
 @jit.kernel
-def _saturation_kernel(tau, J_inv, tau_max, f_max):  # type: ignore[no-untyped-def]
+def saturation_kernel(tau, J_inv, tau_max, f_max):  # type: ignore[no-untyped-def]
     """The uniform scale factor of ``saturate_torque`` (1.0: no limit reached)."""
     n, k = J_inv.shape
     scale, peak = 1.0, 0.0
@@ -183,7 +183,7 @@ def _saturation_kernel(tau, J_inv, tau_max, f_max):  # type: ignore[no-untyped-d
 
 
 @jit.kernel
-def _plausible_kernel(q, v, force, f_lim, v_lim):  # type: ignore[no-untyped-def]
+def plausible_kernel(q, v, force, f_lim, v_lim):  # type: ignore[no-untyped-def]
     """``plausible``: NaN fails each comparison, inf exceeds each limit."""
     for x in force:
         if not abs(x) <= f_lim:
@@ -198,7 +198,7 @@ def _plausible_kernel(q, v, force, f_lim, v_lim):  # type: ignore[no-untyped-def
 
 
 @jit.kernel
-def _finite_kernel(a, b, c):  # type: ignore[no-untyped-def]
+def finite_kernel(a, b, c):  # type: ignore[no-untyped-def]
     """``finite(a, b, c)`` for 1-D arrays a, b and a float c."""
     for x in a:
         if not math.isfinite(x):

@@ -11,6 +11,12 @@ never feels a force step. A slave sample older than link_timeout_s pauses the co
 clutch() pauses it on purpose (the master moves freely, the slave holds); engage() resumes. A
 hand-presence (dead-man) sensor that reads False pauses it too, and engage() is refused until the
 hand is back. Non-finite inputs or torques -> FAULT (zero torque) until reset().
+
+On the compiled path (common.jit) in BRAIC mode without the passivity layer, everything after
+the state bookkeeping runs in two kernels, one after each group of Pinocchio calls (the
+kinematics pass, then the two torque regressors): ``_front_kernel`` ends in BRAIC's
+``front_kernel`` and ``_back_kernel`` starts with BRAIC's ``back_kernel``. They do the reference
+code's operations in its order, so the same bits (tests/console/test_fused.py).
 """
 
 from __future__ import annotations
@@ -21,11 +27,11 @@ import numpy as np
 
 from common import dfr, jit, ordered
 from common.band_monitor import redesigned
-from common.braic import Braic, BraicState
+from common.braic import Braic, BraicOutput, BraicState, Matrix, back_kernel, front_kernel
 from common.config import Bilateral, HeartBand, Impedance
 from common.devices import Reading
 from common.dynamics import RobotDynamics
-from common.impedance import ImpedanceOutput, MasterImpedance
+from common.impedance import ImpedanceOutput, ImpedanceState, MasterImpedance, advance_kernel
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.passivity import PortState, port_step
 from common.passivity import enabled as passivity_enabled
@@ -33,11 +39,14 @@ from common.safety import (
     SafetyConfig,
     finite,
     finite_compiled,
+    finite_kernel,
     plausible,
     plausible_compiled,
+    plausible_kernel,
     ramp,
     saturate_torque,
     saturate_torque_compiled,
+    saturation_kernel,
 )
 from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
@@ -130,6 +139,16 @@ class ConsoleStation:
             )
         self.imp_state = self.impedance.initial_state()
         self.ctrl_state: BraicState = self.braic.initial_state(beta0)
+        # the step fused around its Pinocchio calls (_step_fused): BRAIC on the compiled path
+        # without the passivity layer; its operands, and its constants (_front_kernel's P)
+        self._ops = self.braic.fused_operands() if fast and not self.tdpa else None
+        sf = self.safety
+        self._fused_p = np.array([sf.force_range, sf.joint_speed_max, 1.0 / sf.force_ramp_s, dt,
+                                  cfg.scaling.k_f, sf.workspace_half, sf.tau_max,
+                                  sf.f_max])  # fmt: skip
+        self._ref_x = np.zeros(3)  # scratch: home + x_imp_m
+        if self._ops is not None:
+            _warm_fused(self)
         self.beta0 = np.asarray(beta0, dtype=float).copy()
         self.imp_out = self.impedance.model.output(self.imp_state)
         self.f_env = np.zeros(3)
@@ -179,6 +198,7 @@ class ConsoleStation:
         so the reference stays continuous (bumpless)."""
         self.cfg = cfg
         self.impedance = self._master_impedance(cfg)
+        self._fused_p[4] = cfg.scaling.k_f
         self.reschedules += 1
 
     def peer_lost(self) -> None:
@@ -225,6 +245,8 @@ class ConsoleStation:
             self.state = S.PAUSED  # dead-man: the hand left the handle; engage() needs it back
             self.presence_pauses += 1
         f_sur = reading.force
+        if self._ops is not None and self.state != S.FAULT:
+            return self._step_fused(t, reading, fresh)
         if (
             self.state == S.FAULT
             or not self._plausible(reading.q, reading.v, f_sur, self.safety)
@@ -241,11 +263,7 @@ class ConsoleStation:
         if self.mode == "braic":
             ref = ImpedanceOutput(x=self.home + self.imp_out.x, v=self.imp_out.v, a=self.imp_out.a)
             new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sur)
-            if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
-                return self._fault(t, reading)  # the estimate is kept as it was
-            self.ctrl_state = new_ctrl
-            tau, x, xd, eps, J_inv = out.tau, out.x, out.x_dot, out.eps, out.J_inv
-            a_est = self.imp_out.a
+            return self._braic_tail(t, reading, new_ctrl, out, fresh)
         else:
             x, xd, J, _ = self.dyn.kinematics(reading.q, reading.v)
             tau = dfr.master_torque(
@@ -254,6 +272,31 @@ class ConsoleStation:
             eps = np.zeros(3)
             a_est = self._accel_estimate(xd)
             J_inv = self.dyn.task_inverse(J)
+        return self._finish(t, reading, tau, J_inv, x, xd, a_est, eps, fresh)
+
+    def _braic_tail(
+        self, t: float, reading: Reading, new_ctrl: BraicState, out: BraicOutput, fresh: bool
+    ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
+        """After BRAIC (14): the estimate's check, the limits, the sample and the row."""
+        if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
+            return self._fault(t, reading)  # the estimate is kept as it was
+        self.ctrl_state = new_ctrl
+        return self._finish(t, reading, out.tau, out.J_inv, out.x, out.x_dot, self.imp_out.a,
+                            out.eps, fresh)  # fmt: skip
+
+    def _finish(
+        self,
+        t: float,
+        reading: Reading,
+        tau: np.ndarray,
+        J_inv: Matrix,
+        x: np.ndarray,
+        xd: np.ndarray,
+        a_est: np.ndarray,
+        eps: np.ndarray,
+        fresh: bool,
+    ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
+        """The torque limits, the sample to publish and the telemetry row."""
         tau = self._saturate(tau, J_inv, self.safety.tau_max, self.safety.f_max)
         if not finite(tau):
             return self._fault(t, reading)
@@ -261,8 +304,68 @@ class ConsoleStation:
         sample = MasterSample(
             self.seq, t, self.state, x - self.home, xd.copy(), a_est.copy(), self.port.e_in
         )
-        self._telemetry(t, x - self.home, xd, f_sur, eps, tau, fresh)
+        self._telemetry(t, x - self.home, xd, reading.force, eps, tau, fresh)
         return tau, sample, self.row
+
+    def _step_fused(
+        self, t: float, reading: Reading, fresh: bool
+    ) -> tuple[np.ndarray, MasterSample, np.ndarray]:
+        """The rest of ``step`` (BRAIC mode, compiled, no passivity layer) in two kernels, one
+        after each group of Pinocchio calls: ``_front_kernel`` (the reading's check, the ramp,
+        Eq. (9) and the workspace wall, then BRAIC's front_kernel) and ``_back_kernel`` (BRAIC's
+        back_kernel, the estimate's check, the torque limits, the sample's arrays and the row).
+        The same operations in the same order as the rest of ``step``, so the same bits
+        (tests/console/test_fused.py); a J the fast inverse refuses takes that rest from BRAIC
+        on (its SVD)."""
+        ops, dyn, b = self._ops, self.dyn, self.braic
+        assert ops is not None
+        q = np.asarray(reading.q, dtype=np.float64)
+        v = np.asarray(reading.v, dtype=np.float64)
+        f_sur = reading.force
+        st, ctrl = self.imp_state, self.ctrl_state
+        t3, J6, dJ6 = dyn.frame_jacobians(q, v)
+        imp = np.empty((4, 3))  # x_imp_m, its rate and acceleration, the input u: new
+        rows = np.empty((5, 3))  # BRAIC's x, x', x~, int x~ dt, eps: new
+        Ji = np.empty((dyn.n, 3))
+        target = 1.0 if (self.state == S.ENGAGED and fresh) else 0.0
+        w, mck = self.impedance.model.kernel_operands
+        code, refl = _front_kernel(
+            q, v, f_sur, self.f_env, st.e, st.e_dot, st.u_prev, st.u_curr, w, mck, self.home,
+            self._fused_p, self.reflection, target, imp, self._ref_x, t3, J6, dJ6, ops.rows,
+            ctrl.x_int, ops.front_p, rows, ops.JJ, Ji, ops.S,
+        )  # fmt: skip
+        if code == _IMPLAUSIBLE:
+            return self._fault(t, reading)
+        e, ed, a = imp[0], imp[1], imp[2]
+        self.reflection = refl
+        self.imp_state = ImpedanceState(e=e, e_dot=ed, u_prev=st.u_curr, u_curr=imp[3])
+        self.imp_out = ImpedanceOutput(x=e, v=ed, a=a)
+        if code == _REFUSED:  # near a singularity: BRAIC's own step (the SVD) from here on
+            ref = ImpedanceOutput(x=self.home + e, v=ed, a=a)
+            new_ctrl, out = b.step(ctrl, q, v, ref, f_sur)
+            return self._braic_tail(t, reading, new_ctrl, out, fresh)
+        Ya, Yb = dyn.torque_regressors(q, ops.w1, ops.psi1, ops.w2)
+        mu = ctrl.mu_hat
+        slope, leak = b.rates(mu)
+        tau, beta = np.empty(dyn.n), np.empty(dyn.n_params)  # BRAIC's: new
+        tau_s, smp = np.empty(dyn.n), np.empty((3, 3))  # limited torque; sample x, v, a: new
+        age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        code, mu_new, adapted = _back_kernel(
+            Ya, Yb, v, ops.Y, tau, ctrl.beta_hat, ops.JJ, Ji, rows[4], f_sur, ops.w, beta,
+            ops.back_c, ops.back_p, mu, slope, leak, self._fused_p, tau_s, rows[0], rows[1], a,
+            self.home, smp, self.row, t, e, self.f_env, self._latency, age,
+            float(int(self.state)), float(fresh), refl,
+        )  # fmt: skip
+        if code == _ESTIMATE:
+            return self._fault(t, reading)  # the estimate is kept as it was
+        self.ctrl_state = BraicState(x_int=rows[3], beta_hat=beta if adapted else ctrl.beta_hat,
+                                     mu_hat=mu_new)  # fmt: skip
+        if code == _TORQUE:
+            return self._fault(t, reading)
+        self.seq += 1
+        sample = MasterSample(self.seq, t, self.state, smp[0], smp[1], smp[2], self.port.e_in)
+        self.row[_TAIL:] = self._tail()
+        return tau_s, sample, self.row
 
     def _passivity(self, reading: Reading, f_reflect: np.ndarray) -> np.ndarray:
         """The master port of the TDPA two-port (common.passivity): effort -k_f f_reflect on the
@@ -327,16 +430,7 @@ class ConsoleStation:
         """
         kf_f = self.cfg.scaling.k_f  # k_f f_env as measured, before the ramp
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
-        h, port = self.heart, self.port
-        tail = [
-            h.bpm if h is not None and h.valid else np.nan,
-            float(h is not None and h.warning),
-            port.e_in,
-            port.e_out,
-            port.observed,
-            port.e_diss,
-            self.alpha,
-        ]
+        tail = self._tail()
         if self._fast_row:
             _row_kernel(self.row, t, x, xd, self.imp_out.x, f_sur, self.f_env, kf_f, eps,
                         self.ctrl_state.mu_hat, tau, self._latency, age, float(int(self.state)),
@@ -364,6 +458,114 @@ class ConsoleStation:
             self.reflection,
             *tail,
         ]
+
+    def _tail(self) -> list[float]:
+        """The row's fields after those _row_kernel writes (from hr_est on)."""
+        h, port = self.heart, self.port
+        return [
+            h.bpm if h is not None and h.valid else np.nan,
+            float(h is not None and h.warning),
+            port.e_in,
+            port.e_out,
+            port.observed,
+            port.e_diss,
+            self.alpha,
+        ]
+
+
+# ---- the fused step's kernels (common.jit); the reference is the rest of ConsoleStation.step ----
+
+_OK, _IMPLAUSIBLE, _REFUSED, _ESTIMATE, _TORQUE = 0, 1, 2, 3, 4  # the kernels' codes
+
+
+def _warm_fused(c: ConsoleStation) -> None:
+    """Call the fused step's kernels once on the station's own operand types."""
+    ops, n, z = c._ops, c.dyn.n, np.zeros(3)
+    assert ops is not None
+    st, ctrl = c.imp_state, c.ctrl_state
+    w, mck = c.impedance.model.kernel_operands
+    rows, Ji = np.zeros((5, 3)), np.zeros((n, 3))
+    _front_kernel(z, z, z, z, st.e, st.e_dot, st.u_prev, st.u_curr, w, mck, c.home, c._fused_p,
+                  0.0, 0.0, np.zeros((4, 3)), np.zeros(3), z, np.zeros((6, n)),
+                  np.zeros((6, n)), ops.rows, ctrl.x_int, ops.front_p, rows, ops.JJ.copy(), Ji,
+                  ops.S.copy())  # fmt: skip
+    Ya = np.zeros((n, c.dyn.n_inertial))
+    _back_kernel(Ya, Ya, z, ops.Y.copy(), np.zeros(n), ctrl.beta_hat, ops.JJ.copy(), Ji, z, z,
+                 np.zeros(n), ctrl.beta_hat.copy(), ops.back_c, ops.back_p, 0.0, 1.0, 0.0,
+                 c._fused_p, np.zeros(n), z, z, z, z, np.zeros((3, 3)), np.zeros(LAYOUT.width),
+                 0.0, z, z, 0.0, 0.0, 0.0, 0.0, 0.0)  # fmt: skip
+
+
+@jit.kernel
+def _front_kernel(q, v, f_sur, f_env, e, ed, up, uc, w, mck, home, P, refl, target, imp, ref_x, t3, J6, dJ6, rows, x_int, bP, R, JJ, Ji, S):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``ConsoleStation.step`` from the reading's check to BRAIC's front_kernel; returns (code,
+    the new reflection factor).
+
+    P: force_range, joint_speed_max, 1 / force_ramp_s, dt, k_f, workspace_half, tau_max, f_max.
+    imp (4, 3) receives x_imp_m, its rate and acceleration (after the wall) and the input u of
+    Eq. (9); ref_x home + x_imp_m; the rest is BRAIC's (front_kernel). Codes: _IMPLAUSIBLE (a
+    reading out of range or a non-finite f_env: nothing written), _REFUSED (BRAIC's fast
+    inverse refused J: imp and the factor are written), _OK.
+    """
+    if not plausible_kernel(q, v, f_sur, P[0], P[1]) or not finite_kernel(f_env, f_env, 0.0):
+        return _IMPLAUSIBLE, refl
+    step = P[2] * P[3]  # common.safety.ramp
+    if refl < target:
+        r = refl + step
+        refl = r if r < target else target
+    else:
+        r = refl - step
+        refl = r if r > target else target
+    u = imp[3]
+    for j in range(3):
+        u[j] = f_sur[j] - P[4] * (refl * f_env[j])  # Eq. (9)'s input f_sur - k_f f_reflect
+    advance_kernel(w, mck, e, ed, up, uc, u, imp[0], imp[1], imp[2])
+    h = P[5]  # the workspace wall (ConsoleStation._workspace_wall)
+    for j in range(3):
+        x = imp[0, j]
+        if x > h:
+            imp[0, j] = h
+            if imp[1, j] > 0.0:
+                imp[1, j] = 0.0
+            if imp[2, j] > 0.0:
+                imp[2, j] = 0.0
+        elif x < -h:
+            imp[0, j] = -h
+            if imp[1, j] < 0.0:
+                imp[1, j] = 0.0
+            if imp[2, j] < 0.0:
+                imp[2, j] = 0.0
+        ref_x[j] = home[j] + imp[0, j]
+    if not front_kernel(t3, J6, dJ6, rows, v, ref_x, imp[1], imp[2], x_int, bP, R, JJ, Ji, S):
+        return _REFUSED, refl
+    return _OK, refl
+
+
+@jit.kernel
+def _back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_sur, w, beta, C, bP, mu, slope, leak, P, tau_s, x, xd, a, home, smp, row, t, x_imp, f_env, latency, age, state, fresh, refl):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``ConsoleStation.step`` from BRAIC's back_kernel to the row; returns (code, mu_hat new,
+    adapted). Codes: _ESTIMATE (a non-finite torque or estimate: the estimate is to be kept),
+    _TORQUE (a non-finite limited torque), _OK: tau_s the limited torque, smp (3, 3) the
+    sample's x - home, x' and x_imp_m'', the row but for its tail (``_row_kernel``).
+    """
+    mu_new, adapted = back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_sur, w, beta, C,
+                                  bP, mu, slope, leak)  # fmt: skip
+    if not adapted:
+        mu_new = mu - leak
+    if not finite_kernel(tau, beta if adapted else beta_hat, mu_new):
+        return _ESTIMATE, mu_new, adapted
+    scale = saturation_kernel(tau, Ji, P[6], P[7])  # common.safety.saturate_torque
+    for i in range(tau.shape[0]):
+        tau_s[i] = tau[i] * scale if scale < 1.0 else tau[i]
+    if not finite_kernel(tau_s, tau_s, 0.0):
+        return _TORQUE, mu_new, adapted
+    for j in range(3):
+        smp[0, j] = x[j] - home[j]
+        smp[1, j] = xd[j]
+        smp[2, j] = a[j]
+    _row_kernel(row, t, smp[0], xd, x_imp, f_sur, f_env, P[4], eps, mu_new, tau_s, latency, age,
+                state, fresh, refl)  # fmt: skip
+    return _OK, mu_new, adapted
 
 
 @jit.kernel

@@ -20,6 +20,12 @@ fresh sample for link_timeout_s, or when the console is not ENGAGED, it holds it
 retract_after_s of link loss it retracts from the tissue at bounded speed. It re-engages only after
 the console has left ENGAGED and come back (an explicit re-engage), re-indexing the mapping so the
 reference does not jump. Non-finite inputs or torques -> FAULT (zero torque) until reset().
+
+On the compiled path (common.jit) in BRAIC mode for a 2-D task, without the passivity layer or
+the trocar identifier, everything after the heart-rate estimate and the state supervision runs
+in two kernels around the Pinocchio calls (the reference's box and rate limit, Eq. (8) and
+BRAIC's ``front_kernel``; BRAIC's ``back_kernel``, the limits, the alarm, sample and row), in the
+reference code's operations and order, so the same bits (tests/slave_station/test_fused.py).
 """
 
 from __future__ import annotations
@@ -37,12 +43,12 @@ from common.band_monitor import (
     advised_design,
     scheduled,
 )
-from common.braic import Braic, BraicState
+from common.braic import Braic, BraicOutput, BraicState, back_kernel, front_kernel
 from common.config import Bilateral
 from common.devices import Reading
 from common.dynamics import RobotDynamics
 from common.heart_rate import HeartRateEstimator, HeartRateParams, HeartRateState
-from common.impedance import ImpedanceModel, ImpedanceOutput
+from common.impedance import ImpedanceModel, ImpedanceOutput, ImpedanceState, advance_kernel
 from common.messages import MasterSample, OperatingState, SlaveSample
 from common.passivity import PortState, drift_flow, drift_step, keeps, port_step
 from common.passivity import enabled as passivity_enabled
@@ -50,11 +56,13 @@ from common.safety import (
     SafetyConfig,
     finite,
     finite_compiled,
+    finite_kernel,
     plausible,
     plausible_compiled,
     rate_limit,
     saturate_torque,
     saturate_torque_compiled,
+    saturation_kernel,
 )
 from common.safety import warm_kernels as warm_safety_kernels
 from common.telemetry import Layout
@@ -129,6 +137,7 @@ class SlaveStation:
         self.safety = safety or SLAVE_SAFETY
         self.k = k = dyn.k
         self.drift = [0.0] * k  # TDPA position drift, master frame [m]
+        self._zero3 = np.zeros(3)
         self._flow = [0.0] * k  # the velocity the slave port let through this tick (master frame)
         self.home = np.asarray(registration, dtype=float).reshape(k).copy()
         self.registration = self.home.copy()
@@ -177,6 +186,15 @@ class SlaveStation:
         self.alarm = False
         self.alarm_events = 0
         self.link_losses = 0
+        # the step fused around its Pinocchio calls (_step_fused): BRAIC on the compiled path,
+        # k = 2, without the passivity layer or the trocar identifier; its operands and constants
+        fused = self._fast_row and mode == "braic" and not self.tdpa and self.trocar is None
+        self._ops = self.braic.fused_operands() if fused else None
+        sf = self.safety
+        self._fused_p = np.array([sf.workspace_half, sf.v_ref_max, dt, sf.tau_max, sf.f_max])
+        self._ref = np.zeros((3, k))  # scratch: x_imp_s, its rate and acceleration
+        if self._ops is not None:
+            _warm_fused(self)
 
     def advised_design(self) -> Bilateral | None:
         """While the band warning is up: the design `bht tune --design` gives for a band that
@@ -247,6 +265,8 @@ class SlaveStation:
         if self.cfg.heart_band.schedule and self.band_state.warning and not warned:
             self.reschedule(scheduled(self.cfg, self.band_state.worst_bpm))
         self._supervise(t, fresh)
+        if self._ops is not None:
+            return self._step_fused(t, reading, f_env, fresh)
         if self.tdpa:
             self._passivity(f_env)
         target, v_t, a_t = self._reference(t)
@@ -257,6 +277,19 @@ class SlaveStation:
             ref_x, ref_v, ref_a = target, v_t, a_t
         ref = ImpedanceOutput(x=ref_x, v=ref_v, a=ref_a)
         new_ctrl, out = self.braic.step(self.ctrl_state, reading.q, reading.v, ref, f_sensed)
+        return self._braic_tail(t, reading, f_env, ref_x, new_ctrl, out, fresh)
+
+    def _braic_tail(
+        self,
+        t: float,
+        reading: Reading,
+        f_env: np.ndarray,
+        ref_x: np.ndarray,
+        new_ctrl: BraicState,
+        out: BraicOutput,
+        fresh: bool,
+    ) -> tuple[np.ndarray, SlaveSample, np.ndarray]:
+        """After BRAIC (15): the estimate's check, the limits, the alarm, sample and row."""
         if not self._finite3(out.tau, new_ctrl.beta_hat, new_ctrl.mu_hat):
             return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
         self.ctrl_state = new_ctrl
@@ -269,6 +302,72 @@ class SlaveStation:
             self._publish(t, f_env, out.x, out.x_dot),
             self._telemetry(t, out.x, out.x_dot, ref_x, f_env, out.eps, tau, fresh),
         )
+
+    def _step_fused(
+        self, t: float, reading: Reading, f_env: np.ndarray, fresh: bool
+    ) -> tuple[np.ndarray, SlaveSample, np.ndarray]:
+        """The rest of ``step`` (BRAIC mode, compiled, k = 2, no passivity layer or trocar
+        identifier) in two kernels, one after each group of Pinocchio calls: ``_front_kernel``
+        (the reference's box and rate limit, Eq. (8), then BRAIC's front_kernel) and
+        ``_back_kernel`` (BRAIC's back_kernel, the estimate's check, the torque limits, the
+        alarm, the sample's arrays and the row). The same operations in the same order as the
+        rest of ``step``, so the same bits (tests/slave_station/test_fused.py); a J the fast
+        inverse refuses takes that rest from BRAIC on (its SVD)."""
+        ops, dyn, b, k = self._ops, self.dyn, self.braic, self.k
+        assert ops is not None
+        q = np.asarray(reading.q, dtype=np.float64)
+        v = np.asarray(reading.v, dtype=np.float64)
+        st, ctrl, m = self.imp_state, self.ctrl_state, self._master
+        if self.state == S.ENGAGED and m is not None:  # raw = registration + k_p x_m, in the kernel
+            follow, raw, v_raw, mx, mv, ma = True, self._zero, self._zero, m.x, m.v, m.a
+        else:  # held (and retracting): _reference's own
+            follow, (raw, v_raw), mx = False, self._held_reference(t), self._zero3
+            mv = ma = mx
+        t3, J6, dJ6 = dyn.frame_jacobians(q, v)
+        imp = np.empty((4, k))  # x~ (8), its rate and acceleration, the input u = -f_env: new
+        pre = np.empty((3, k))  # the reference before (8), its rate and acceleration: new
+        rows = np.empty((5, k))  # BRAIC's x, x', x~, int x~ dt, eps: new
+        Ji = np.empty((dyn.n, k))
+        w, mck = self.impedance.kernel_operands
+        ok = _front_kernel(
+            follow, self.registration, self.cfg.scaling.k_p, mx, mv, ma, raw, v_raw, self.home,
+            self._target, self._fused_p, pre, f_env, st.e, st.e_dot, st.u_prev, st.u_curr, w,
+            mck, imp, self._ref, v, t3, J6, dJ6, ops.rows, ctrl.x_int, ops.front_p, rows,
+            ops.JJ, Ji, ops.S,
+        )  # fmt: skip
+        self._target = pre[0]
+        self.imp_state = ImpedanceState(e=imp[0], e_dot=imp[1], u_prev=st.u_curr, u_curr=imp[3])
+        ref_x = self._ref[0].copy()
+        if not ok:  # near a singularity: BRAIC's own step (the SVD) from here on
+            ref = ImpedanceOutput(x=ref_x, v=self._ref[1].copy(), a=self._ref[2].copy())
+            new_ctrl, out = b.step(ctrl, q, v, ref, reading.force)
+            return self._braic_tail(t, reading, f_env, ref_x, new_ctrl, out, fresh)
+        Ya, Yb = dyn.torque_regressors(q, ops.w1, ops.psi1, ops.w2)
+        mu = ctrl.mu_hat
+        slope, leak = b.rates(mu)
+        tau, beta = np.empty(dyn.n), np.empty(dyn.n_params)  # BRAIC's: new
+        tau_s, smp = np.empty(dyn.n), np.zeros((3, 3))  # limited torque; sample f, x, v: new
+        age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
+        hr, band = self.hr_state, self.band_state
+        code, mu_new, adapted, alarm = _back_kernel(
+            Ya, Yb, v, ops.Y, tau, ctrl.beta_hat, ops.JJ, Ji, rows[4], reading.force, ops.w,
+            beta, ops.back_c, ops.back_p, mu, slope, leak, self._fused_p, tau_s, f_env,
+            self.safety.f_env_alarm_n, smp, self.row, t, rows[0], rows[1], ref_x, pre[0],
+            self._latency, age, float(int(self.state)), float(fresh), hr.bpm, float(hr.valid),
+            float(band.warning),
+        )  # fmt: skip
+        if code == _ESTIMATE:
+            return self._fault(t, reading)  # the estimate is kept as it was (as the console's)
+        self.ctrl_state = BraicState(x_int=rows[3], beta_hat=beta if adapted else ctrl.beta_hat,
+                                     mu_hat=mu_new)  # fmt: skip
+        if code == _TORQUE:
+            return self._fault(t, reading)
+        self.alarm_events += int(alarm and not self.alarm)
+        self.alarm = alarm
+        self.seq += 1
+        sample = SlaveSample(self.seq, t, self.state, smp[0], smp[1], smp[2], self.port.e_in)
+        self.row[_TAIL:] = self._tail()
+        return tau_s, sample, self.row
 
     def _without_trocar(self, reading: Reading) -> np.ndarray:
         """f_env - f_fric (k,): the identifier stepped on the axial velocity and sensed force."""
@@ -316,13 +415,7 @@ class SlaveStation:
             raw = self.registration + kp * m.x[: self.k]
             v_raw, a_raw = kp * m.v[: self.k], kp * m.a[: self.k]
         else:
-            raw, v_raw, a_raw = self._held.copy(), self._zero, self._zero
-            if self.state == S.PAUSED and self._link_lost:
-                t_r = t - self._t_paused - sc.retract_after_s  # _t_paused: when the loss was seen
-                d = min(sc.retract_distance, sc.retract_speed * max(0.0, t_r))
-                raw = self._held + d * self._retract_dir
-                if 0.0 < d < sc.retract_distance:
-                    v_raw = sc.retract_speed * self._retract_dir
+            (raw, v_raw), a_raw = self._held_reference(t), self._zero
         h = sc.workspace_half
         if any(abs(r - c) > h for r, c in zip(raw.tolist(), self.home.tolist(), strict=True)):
             raw = np.clip(raw, self.home - h, self.home + h)
@@ -331,6 +424,19 @@ class SlaveStation:
             v_raw, a_raw = (new - self._target) / dt, self._zero
         self._target = new
         return new, v_raw, a_raw
+
+    def _held_reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The raw reference and its rate while not following: held, and while PAUSED by a lost
+        link, retracting along the approach axis after retract_after_s at bounded speed."""
+        sc = self.safety
+        raw, v_raw = self._held.copy(), self._zero
+        if self.state == S.PAUSED and self._link_lost:
+            t_r = t - self._t_paused - sc.retract_after_s  # _t_paused: when the loss was seen
+            d = min(sc.retract_distance, sc.retract_speed * max(0.0, t_r))
+            raw = self._held + d * self._retract_dir
+            if 0.0 < d < sc.retract_distance:
+                v_raw = sc.retract_speed * self._retract_dir
+        return raw, v_raw
 
     def _passivity(self, f_env: np.ndarray) -> None:
         """The slave port of the TDPA two-port (common.passivity): effort k_f f_env (on the
@@ -378,9 +484,7 @@ class SlaveStation:
         """
         age = t - self._t_rx if math.isfinite(self._t_rx) else np.nan
         row = self.row
-        port = self.port
-        tail = [*self._f_fric.tolist(), port.e_in, port.e_out, port.observed, port.e_diss,
-                self.beta, *self.drift]  # fmt: skip
+        tail = self._tail()
         if self._fast_row:
             hr, band = self.hr_state, self.band_state
             _row_kernel(row, t, x, xd, ref_x, self._target, f_env, eps, self.ctrl_state.mu_hat,
@@ -409,6 +513,119 @@ class SlaveStation:
             *tail,
         ]
         return row
+
+    def _tail(self) -> list[float]:
+        """The row's fields after those _row_kernel writes (from f_fric on)."""
+        port = self.port
+        return [*self._f_fric.tolist(), port.e_in, port.e_out, port.observed, port.e_diss,
+                self.beta, *self.drift]  # fmt: skip
+
+
+# ---- the fused step's kernels (common.jit); the reference is the rest of SlaveStation.step ------
+
+_OK, _ESTIMATE, _TORQUE = 0, 1, 2  # _back_kernel's codes
+
+
+def _warm_fused(s: SlaveStation) -> None:
+    """Call the fused step's kernels once on the station's own operand types."""
+    ops, n, k, z, z3 = s._ops, s.dyn.n, s.k, s._zero, np.zeros(3)
+    assert ops is not None
+    st, ctrl = s.imp_state, s.ctrl_state
+    w, mck = s.impedance.kernel_operands
+    rows, Ji = np.zeros((5, k)), np.zeros((n, k))
+    for follow in (True, False):
+        _front_kernel(follow, s.registration, 1.0, z3, z3, z3, z, z, s.home, s._target,
+                      s._fused_p, np.zeros((3, k)), z, st.e, st.e_dot, st.u_prev, st.u_curr, w,
+                      mck, np.zeros((4, k)), np.zeros((3, k)), np.zeros(n), z3, np.zeros((6, n)),
+                      np.zeros((6, n)), ops.rows, ctrl.x_int, ops.front_p, rows, ops.JJ.copy(),
+                      Ji, ops.S.copy())  # fmt: skip
+    Ya = np.zeros((n, s.dyn.n_inertial))
+    _back_kernel(Ya, Ya, z, ops.Y.copy(), np.zeros(n), ctrl.beta_hat, ops.JJ.copy(), Ji, z, z,
+                 np.zeros(n), ctrl.beta_hat.copy(), ops.back_c, ops.back_p, 0.0, 1.0, 0.0,
+                 s._fused_p, np.zeros(n), z, 1.0, np.zeros((3, 3)), np.zeros(LAYOUT.width), 0.0,
+                 z, z, z, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # fmt: skip
+
+
+@jit.kernel
+def _front_kernel(follow, reg, kp, mx, mv, ma, raw_in, v_in, home, prev, P, pre, f_env, e, ed, up, uc, w, mck, imp, ref, v, t3, J6, dJ6, rows, x_int, bP, R, JJ, Ji, S):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``SlaveStation.step`` from ``_reference`` to BRAIC's front_kernel; returns its answer
+    (False: the fast inverse refused J; everything before it is written).
+
+    The raw reference: following (``follow``), registration + k_p x_m with rate k_p x_m' and
+    acceleration k_p x_m''; else raw_in and v_in (held), acceleration 0. It is boxed about home
+    and rate-limited from prev as ``_reference`` does, into pre (3, k): the reference, its rate
+    and acceleration. P: workspace_half, v_ref_max, dt, tau_max, f_max. imp (4, k) receives x~ of
+    Eq. (8), its rate and acceleration and the input -f_env; ref (3, k) x_imp_s = the reference
+    + x~, and its rate and acceleration; the rest is BRAIC's (front_kernel), v the joint rates.
+    """
+    k = reg.shape[0]
+    raw, vr, ar = pre[0], pre[1], pre[2]
+    for j in range(k):
+        if follow:
+            raw[j] = reg[j] + kp * mx[j]
+            vr[j], ar[j] = kp * mv[j], kp * ma[j]
+        else:
+            raw[j], vr[j], ar[j] = raw_in[j], v_in[j], 0.0
+    h, out = P[0], False
+    for j in range(k):
+        if abs(raw[j] - home[j]) > h:
+            out = True
+    if out:  # np.clip(raw, home - h, home + h)
+        for j in range(k):
+            raw[j] = min(max(raw[j], home[j] - h), home[j] + h)
+    ss = 0.0  # common.safety.rate_limit(prev, raw, v_ref_max, dt)
+    for j in range(k):
+        d = raw[j] - prev[j]
+        ss += d * d
+    n, lim = math.sqrt(ss), P[1] * P[2]
+    if not n <= lim:
+        limited = False
+        for j in range(k):
+            new = prev[j] + (raw[j] - prev[j]) * (lim / n)
+            limited = limited or new != raw[j]
+            raw[j] = new
+        if limited:  # its own rate, no feed-forward acceleration
+            for j in range(k):
+                vr[j], ar[j] = (raw[j] - prev[j]) / P[2], 0.0
+    u = imp[3]
+    for j in range(k):
+        u[j] = -f_env[j]
+    advance_kernel(w, mck, e, ed, up, uc, u, imp[0], imp[1], imp[2])  # Eq. (8)
+    for j in range(k):
+        ref[0, j] = raw[j] + imp[0, j]
+        ref[1, j] = vr[j] + imp[1, j]
+        ref[2, j] = ar[j] + imp[2, j]
+    return front_kernel(t3, J6, dJ6, rows, v, ref[0], ref[1], ref[2], x_int, bP, R, JJ, Ji, S)
+
+
+@jit.kernel
+def _back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_sensed, w, beta, C, bP, mu, slope, leak, P, tau_s, f_env, f_alarm, smp, row, t, x, xd, ref_x, target, latency, age, state, fresh, hr_bpm, hr_valid, band_warning):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``SlaveStation.step`` from BRAIC's back_kernel to the row; returns (code, mu_hat new,
+    adapted, the alarm). Codes: _ESTIMATE (a non-finite torque or estimate: the estimate is to
+    be kept), _TORQUE (a non-finite limited torque), _OK: tau_s the limited torque, the alarm
+    |f_env| > f_alarm, smp (3, 3) the sample's f_env, x, x' (0 beyond k), the row but for its
+    tail (``_row_kernel``, with this alarm).
+    """
+    mu_new, adapted = back_kernel(Ya, Yb, v, Y, tau, beta_hat, JJ, Ji, eps, f_sensed, w, beta, C,
+                                  bP, mu, slope, leak)  # fmt: skip
+    if not adapted:
+        mu_new = mu - leak
+    if not finite_kernel(tau, beta if adapted else beta_hat, mu_new):
+        return _ESTIMATE, mu_new, adapted, False
+    scale = saturation_kernel(tau, Ji, P[3], P[4])  # common.safety.saturate_torque
+    for i in range(tau.shape[0]):
+        tau_s[i] = tau[i] * scale if scale < 1.0 else tau[i]
+    if not finite_kernel(tau_s, tau_s, 0.0):
+        return _TORQUE, mu_new, adapted, False
+    ss = 0.0  # SlaveStation._update_alarm
+    for j in range(f_env.shape[0]):
+        ss += f_env[j] * f_env[j]
+    on = math.sqrt(ss) > f_alarm
+    for j in range(f_env.shape[0]):
+        smp[0, j], smp[1, j], smp[2, j] = f_env[j], x[j], xd[j]
+    _row_kernel(row, t, x, xd, ref_x, target, f_env, eps, mu_new, tau_s, latency, age, state,
+                fresh, 1.0 if on else 0.0, hr_bpm, hr_valid, band_warning)  # fmt: skip
+    return _OK, mu_new, adapted, on
 
 
 @jit.kernel

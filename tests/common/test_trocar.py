@@ -144,6 +144,8 @@ def test_compensated_force_enters_both_impedance_models_and_braic_keeps_the_sens
         return braic_step(state, q, v, ref, f)
 
     s.impedance.step, s.braic.step = imp_spy, braic_spy  # type: ignore[method-assign]
+    s._ops = None  # the spies sit in the step's unfused rest (the fused one is the same bits:
+    # tests/slave_station/test_fused.py); with the identifier on, the step never fuses
     q = np.array(SLAVE.home_qpos) + np.array([0.01, -0.02])
     v = np.array([0.05, -0.02])
     f_sensed = np.array([1.7, -0.1])
