@@ -146,7 +146,7 @@ class Braic:
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): the kernels, or the reference
         self._w = np.zeros(dyn.n)
         # the fused step (_step_fused): scratch for its two kernels, read within one step only
-        self._fused = self.compiled and dyn.linear_only
+        self._fused = self.compiled
         self._S = np.zeros((4, dyn.n))  # rows psi1, psi2, w1, w2 (each row contiguous)
         self._psi1, self._psi2, self._w1, self._w2 = self._S
         self._JJ = np.zeros((2, dyn.k, dyn.n))  # J, J'
@@ -315,16 +315,16 @@ class Braic:
         and psi of (10), (11), (16), the regressor's polarisation velocities); the two torque
         regressors, then ``back_kernel`` (Y, the torque (14)/(15), the adaptation (22), (24)).
         The same operations in the same order, so the same bits (tests/common/test_kernels.py).
-        For linear task axes; a J the fast inverse refuses takes ``_step_compiled`` (the SVD)."""
+        A J the fast inverse refuses takes ``_step_compiled`` (the SVD)."""
         if self._back_c is None:  # no initial_state: no projection box or beta_hat(0) yet
             return self._step_compiled(state, q, v, ref, f_meas)
         dyn, k = self.dyn, self.dyn.k
         qv, vv = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
-        t3, J6, dJ6 = dyn.frame_jacobians(qv, vv)
+        xf, J6, dJ6 = dyn.frame_jacobians(qv, vv)
         rows = np.empty((5, k))  # x, x', x~, int x~ dt, eps: new, they leave in the results
         Ji = np.empty((dyn.n, k))
         if not front_kernel(
-            t3, J6, dJ6, dyn.task_rows, vv, _as_array(ref.x, k), _as_array(ref.v, k),
+            xf, J6, dJ6, dyn.task_rows, vv, _as_array(ref.x, k), _as_array(ref.v, k),
             _as_array(ref.a, k), _as_array(state.x_int, k), self._front_p, rows, self._JJ, Ji,
             self._S,
         ):  # fmt: skip
@@ -348,8 +348,7 @@ class Braic:
         arithmetic with the controller's: one kernel that ends in ``front_kernel`` after
         ``RobotDynamics.frame_jacobians``, one that starts with ``back_kernel`` after
         ``RobotDynamics.torque_regressors`` (console.station, slave_station.station). None where
-        the fused step does not run: the reference path, angular task axes, before
-        ``initial_state``. Valid until the next ``initial_state``."""
+        the fused step does not run: the reference path, or before ``initial_state``. Valid until the next ``initial_state``."""
         if not self._fused or self._back_c is None:
             return None
         return FusedOperands(self.dyn.task_rows, self._front_p, self._JJ, self._S, self._psi1,
@@ -453,9 +452,9 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     Y = np.zeros((n, p))
     _torque_kernel(vn, Y, vp, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
     _adapt_kernel(vp, Y, vn, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
-    t3, J6, S = np.zeros(3), np.zeros((6, n)), np.zeros((4, n))
+    xf, J6, S = np.zeros(3 if k <= 3 else 6), np.zeros((6, n)), np.zeros((4, n))
     JJ, ia = np.zeros((2, k, n)), np.arange(k)
-    front_kernel(t3, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
+    front_kernel(xf, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
     Ya = np.zeros((n, p - 2 * n))
     P = np.array([1.0, p - 2 * n, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0])
     back_kernel(Ya, Ya, vn, Y, vn, vp, JJ, Jnk, vk, vk, vn, vp.copy(), np.zeros((4, p)), P,
@@ -522,9 +521,9 @@ def _adapt_kernel(beta_hat, Y, w, grad, dt_H, mu, dt_gamma, total, leak, box, lo
 
 
 @jit.kernel
-def front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # type: ignore[no-untyped-def]
+def front_kernel(xf, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # type: ignore[no-untyped-def]
     """The part of ``Braic._step_compiled`` between the kinematics and the regressor calls, as
-    ``RobotDynamics.kinematics`` (linear task rows of Pinocchio's frame quantities, x' = J q'),
+    ``RobotDynamics.kinematics`` (the task rows of ``frame_jacobians``' arrays, x' = J q'),
     ``task_inverse_kernel``, ``_surfaces_kernel`` and ``polarisation_kernel``.
 
     P: dt, eta1, eta2, eta3, sigma_min^2, sigma_min^4. Written: R (5, k) rows x, x', x~,
@@ -535,7 +534,7 @@ def front_kernel(t3, J6, dJ6, rows, v, rx, rv, ra, x_int, P, R, JJ, Ji, S):  # t
     k, n = J.shape
     for j in range(k):
         r = rows[j]
-        R[0, j] = t3[r]
+        R[0, j] = xf[r]
         for c in range(n):
             J[j, c] = J6[r, c]
             Jd[j, c] = dJ6[r, c]

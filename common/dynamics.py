@@ -325,15 +325,19 @@ class RobotDynamics:
         self, q: FloatArray, v: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The arrays ``kinematics`` takes its task rows from, from the same single pass: the
-        frame's world translation (3,) (a view into Pinocchio's data, valid until the next call)
-        and its LOCAL_WORLD_ALIGNED Jacobian and Jacobian time variation (6, n). For compiled
-        callers that select the rows themselves (``common.braic``); q and v float64 arrays."""
+        frame's position, (3,) world translation with linear task axes only (a view into
+        Pinocchio's data, valid until the next call), else (6,) with ``log3(R)`` after it, and
+        its LOCAL_WORLD_ALIGNED Jacobian and Jacobian time variation (6, n); ``task_rows`` index
+        all three. For compiled callers that select the rows themselves (``common.braic``); q
+        and v float64 arrays."""
         m, d, fid = self.model, self._data, self._fid
         pin.computeJointJacobiansTimeVariation(m, d, q, v)
         oMf = pin.updateFramePlacement(m, d, fid)
         J6 = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
         dJ6 = pin.getFrameJacobianTimeVariation(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        return oMf.translation, J6, dJ6
+        if self._linear_only:
+            return oMf.translation, J6, dJ6
+        return np.concatenate((oMf.translation, pin.log3(oMf.rotation))), J6, dJ6
 
     def torque_regressors(
         self, q: FloatArray, w1: FloatArray, psi1: FloatArray, w2: FloatArray

@@ -94,20 +94,20 @@ def _bits(a, b):
 
 
 D7_LINEAR = RobotDynamics.from_mjcf(ARM7.mjcf, ARM7.ee_site, (0, 1, 2), damping=0.05)
-LINEAR_ARMS = {"master": (MD, "master"), "slave": (SD, "slave"), "7dof-xyz": (D7_LINEAR, "slave")}
+FUSED_ARMS = {**ARMS, "7dof-xyz": (D7_LINEAR, "slave")}
 
 
-@pytest.mark.parametrize("arm", sorted(LINEAR_ARMS))
+@pytest.mark.parametrize("arm", sorted(FUSED_ARMS))
 @pytest.mark.parametrize("law", ["robust", "pure"])
 @FEW
 @given(data=st.data())
 def test_braic_fused_step_is_the_unfused_compiled_step_bit_for_bit(arm, law, data):
     """Braic.step's two fused kernels (_step_fused) against the six kernels of _step_compiled,
-    on the same object and states, for the arms with linear task axes (the fused step's own:
-    2x2 and 3x3 closed forms, and the 3x7 Cholesky pseudo-inverse); an elbow near stretched (the
-    fast inverse refuses J, the fused step hands over to the SVD) is drawn as often as a
-    regular pose."""
-    dyn, role = LINEAR_ARMS[arm]
+    on the same object and states: the 2x2 and 3x3 closed forms, the 3x7 Cholesky
+    pseudo-inverse on linear axes and the 6x7 one with log3(R) on angular axes; an elbow near
+    stretched (the fast inverse refuses J, the fused step hands over to the SVD) is drawn as
+    often as a regular pose."""
+    dyn, role = FUSED_ARMS[arm]
     gains = PRESETS["table1"].slave.gains
     gains = gains.model_copy(update={"adaptation": Adaptation(**{
         **gains.adaptation.model_dump(), "law": law, "dead_zone": data.draw(st.sampled_from([0.0, 0.05])),
@@ -115,7 +115,7 @@ def test_braic_fused_step_is_the_unfused_compiled_step_bit_for_bit(arm, law, dat
     })})  # fmt: skip
     with jit.using("compiled"):
         b = Braic(dyn, gains, DT, role)
-        assert b._fused and not Braic(D7, gains, DT, role)._fused  # 6-D axes: _step_compiled
+        assert b._fused
     s = b.initial_state(dyn.parameters() * data.draw(st.floats(0.5, 1.5)))
     q0 = np.array(dict(master=[0.0, 0.3, 0.3], slave=[0.5, 1.2]).get(arm, ARM7.home_qpos))
     if arm == "slave" and data.draw(st.booleans()):
