@@ -362,6 +362,8 @@ _EPOCH = struct.Struct("<Q")
 
 
 def _vec3(v: np.ndarray) -> list[float]:
+    if type(v) is np.ndarray and v.shape == (3,) and v.dtype == np.float64:
+        return v.tolist()  # type: ignore[no-any-return]  # the stations' samples: no conversion
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.size != 3:
         raise WireError("length", f"payload vectors have 3 components, got {a.size}")
@@ -407,10 +409,11 @@ def _header(
     for x in values:
         if not math.isfinite(x):
             raise WireError("nonfinite", "payload holds NaN or Inf")
-    return OperatingState(state), seq, t_send, values
+    return _STATE_OF[state], seq, t_send, values
 
 
-_STATES = frozenset(int(s) for s in OperatingState)
+_STATE_OF = {int(s): s for s in OperatingState}  # (a dict lookup: an Enum call costs 1 µs)
+_STATES = frozenset(_STATE_OF)
 
 
 def _version(version: int) -> WireError:
