@@ -54,6 +54,19 @@ def _close(a, b, scaled=False):
         np.testing.assert_allclose(b, a, **TOL)
 
 
+def _period(data, dyn, q0, x0, spread=0.2):
+    """One period's drawn BRAIC inputs: q about q0 (by up to spread), q', the reference about
+    x0, the measured force."""
+    q = q0 + spread * data.draw(vec(dyn.n, small))
+    v = 3.0 * data.draw(vec(dyn.n, small))
+    ref = ImpedanceOutput(
+        x0 + 0.01 * data.draw(vec(dyn.k, small)),
+        data.draw(vec(dyn.k, small)),
+        10.0 * data.draw(vec(dyn.k, small)),
+    )
+    return q, v, ref, 5.0 * data.draw(vec(dyn.k, small))
+
+
 @pytest.mark.parametrize("arm", sorted(ARMS))
 @pytest.mark.parametrize("law", ["robust", "pure"])
 @FEW
@@ -70,14 +83,7 @@ def test_braic_step_compiled_equals_reference(arm, law, data):
     q0 = np.array(dict(master=[0.0, 0.3, 0.3], slave=[0.5, 1.2]).get(arm, ARM7.home_qpos))
     x0 = dyn.task_position(q0)
     for _ in range(3):  # a few periods, so the adaptation memory is compared too
-        q = q0 + 0.2 * data.draw(vec(dyn.n, small))
-        v = 3.0 * data.draw(vec(dyn.n, small))
-        out_ref = ImpedanceOutput(
-            x0 + 0.01 * data.draw(vec(dyn.k, small)),
-            data.draw(vec(dyn.k, small)),
-            10.0 * data.draw(vec(dyn.k, small)),
-        )
-        f = 5.0 * data.draw(vec(dyn.k, small))
+        q, v, out_ref, f = _period(data, dyn, q0, x0)
         s_ref, o_ref = ref.step(s_ref, q, v, out_ref, f)
         s_fast, o_fast = fast.step(s_fast, q, v, out_ref, f)
         big = dyn.k * dyn.n > 9
@@ -122,14 +128,7 @@ def test_braic_fused_step_is_the_unfused_compiled_step_bit_for_bit(arm, law, dat
         q0 = np.array([0.5, 1e-4])  # the elbow almost straight: J is nearly singular
     x0 = dyn.task_position(q0)
     for _ in range(3):
-        q = q0 + (0.2 if q0[-1] > 1e-3 else 1e-5) * data.draw(vec(dyn.n, small))
-        v = 3.0 * data.draw(vec(dyn.n, small))
-        ref = ImpedanceOutput(
-            x0 + 0.01 * data.draw(vec(dyn.k, small)),
-            data.draw(vec(dyn.k, small)),
-            10.0 * data.draw(vec(dyn.k, small)),
-        )
-        f = 5.0 * data.draw(vec(dyn.k, small))
+        q, v, ref, f = _period(data, dyn, q0, x0, 0.2 if q0[-1] > 1e-3 else 1e-5)
         s_a, o_a = b._step_compiled(s, q, v, ref, f)
         s_b, o_b = b.step(s, q, v, ref, f)
         for a, c in zip((*s_a, *o_a), (*s_b, *o_b), strict=True):
