@@ -113,7 +113,7 @@ def test_authorised_garbage_is_rejected_by_reason_and_the_slave_keeps_running(
     on measured_cp at 200 Hz. The slave's decoder (common.wire) rejects each, counted by reason
     in slave.json; valid samples in state ENABLED are accepted but never followed; the slave
     runs its full duration, never engages and never faults."""
-    session, duration = "garb", 3.0
+    session, duration = "garb", 5.0
     slave_cfg = write_config(
         tmp_path / "slave.json5", certs.zenoh_config("slave", pki["dir"], secure_router["router"])
     )
@@ -124,7 +124,9 @@ def test_authorised_garbage_is_rejected_by_reason_and_the_slave_keeps_running(
     )  # fmt: skip
     key = f"bht/{session}/console/measured_cp"
     token = f"bht/{session}/alive/console"
-    sent = run_peer(cfgs["console"], "pub", key, "1000", "200", "garbage", "0", token, timeout=60)
+    # 9 s of puts, 3 s of them valid (peer.Garbage.WARMUP): the slave's loop starts about 2 s
+    # after the token, inside the valid ones, and they outlast its run
+    sent = run_peer(cfgs["console"], "pub", key, "1800", "200", "garbage", "0", token, timeout=60)
     _, err = slave.communicate(timeout=60)
     assert slave.returncode == 0, err[-2000:]
     info = json.loads((tmp_path / "slave.json").read_text())

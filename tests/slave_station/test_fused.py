@@ -28,6 +28,7 @@ def new_slave():
     return SlaveStation(CFG, SD, SD.parameters(), DT, SD.task_position(SLAVE.home_qpos))
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # NaN in x_m
 @settings(SETTINGS, max_examples=60, suppress_health_check=LONG)
 @given(data=st.data())
 def test_the_fused_slave_step_is_its_step_bit_for_bit(data):
