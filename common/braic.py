@@ -146,7 +146,6 @@ class Braic:
         self.compiled = jit.enabled()  # BHT_KERNELS (common.jit): the kernels, or the reference
         self._w = np.zeros(dyn.n)
         # the fused step (_step_fused): scratch for its two kernels, read within one step only
-        self._fused = self.compiled
         self._S = np.zeros((4, dyn.n))  # rows psi1, psi2, w1, w2 (each row contiguous)
         self._psi1, self._psi2, self._w1, self._w2 = self._S
         self._JJ = np.zeros((2, dyn.k, dyn.n))  # J, J'
@@ -210,10 +209,8 @@ class Braic:
         q, v: joint position/velocity (n,). ref: the impedance response x_imp, x_imp', x_imp'' (k,).
         f_meas: f_sur (master) or f_env (slave), task axes (k,) [N].
         """
-        if self._fused:
-            return self._step_fused(state, q, v, ref, f_meas)
         if self.compiled:
-            return self._step_compiled(state, q, v, ref, f_meas)
+            return self._step_fused(state, q, v, ref, f_meas)
         dyn, dt = self.dyn, self.dt
         e1, e2, e3 = self._eta
         k = dyn.k
@@ -331,12 +328,12 @@ class Braic:
             return self._step_compiled(state, q, v, ref, f_meas)
         Ya, Yb = dyn.torque_regressors(qv, self._w1, self._psi1, self._w2)
         mu = state.mu_hat
-        leak = self._dt_sigma * (mu - self.gains.adaptation.mu0) if self._dt_sigma else 0.0
+        slope, leak = self.rates(mu)
         x, xd, xt, x_int, eps = rows[0], rows[1], rows[2], rows[3], rows[4]
         tau, beta = np.empty(dyn.n), np.empty(dyn.n_params)  # new: they leave in the results
         mu_new, adapted = back_kernel(
             Ya, Yb, vv, self._Y, tau, state.beta_hat, self._JJ, Ji, eps, _as_array(f_meas, k),
-            self._w, beta, self._back_c, self._back_p, mu, self._slope(mu), leak,
+            self._w, beta, self._back_c, self._back_p, mu, slope, leak,
         )  # fmt: skip
         if not adapted:  # inside the dead-zone: beta_hat kept, mu_hat only leaks
             beta, mu_new = state.beta_hat, mu - leak
@@ -349,7 +346,7 @@ class Braic:
         ``RobotDynamics.frame_jacobians``, one that starts with ``back_kernel`` after
         ``RobotDynamics.torque_regressors`` (console.station, slave_station.station). None where
         the fused step does not run: the reference path, or before ``initial_state``. Valid until the next ``initial_state``."""
-        if not self._fused or self._back_c is None:
+        if not self.compiled or self._back_c is None:
             return None
         return FusedOperands(self.dyn.task_rows, self._front_p, self._JJ, self._S, self._psi1,
                              self._w1, self._w2, self._Y, self._w, self._back_c,
@@ -452,7 +449,7 @@ def _warm_kernels(k: int, n: int, p: int) -> None:
     Y = np.zeros((n, p))
     _torque_kernel(vn, Y, vp, Jkn, Jnk, vk, vk, 1.0, 1.0, 1.0, vn)
     _adapt_kernel(vp, Y, vn, vp.copy(), vp, 1.0, 1.0, 1.0, 0.0, True, vp, vp, 1.0, 0.0, vp)
-    xf, J6, S = np.zeros(3 if k <= 3 else 6), np.zeros((6, n)), np.zeros((4, n))
+    xf, J6, S = np.zeros(6), np.zeros((6, n)), np.zeros((4, n))
     JJ, ia = np.zeros((2, k, n)), np.arange(k)
     front_kernel(xf, J6, J6, ia, vn, vk, vk, vk, vk, np.ones(6), np.zeros((5, k)), JJ, Jnk, S)
     Ya = np.zeros((n, p - 2 * n))

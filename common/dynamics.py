@@ -298,18 +298,15 @@ class RobotDynamics:
 
     def kinematics(self, q: ArrayLike, v: ArrayLike) -> TaskKinematics:
         """x, x_dot = J qd, J and J_dot from a single forward-kinematics pass."""
-        m, d, fid = self.model, self._data, self._fid
         vv = _vec(v)
-        pin.computeJointJacobiansTimeVariation(m, d, _vec(q), vv)
-        oMf = pin.updateFramePlacement(m, d, fid)
-        J = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]  # (k,n)
-        dJ = pin.getFrameJacobianTimeVariation(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[self._sel]
+        xf, J6, dJ6 = self.frame_jacobians(_vec(q), vv)
+        J, dJ = J6[self._sel], dJ6[self._sel]  # (k,n)
         if self._compiled:  # x_dot = J qd in common.ordered's order (not the BLAS's)
             xd = np.empty(self.k)
             ordered.matvec_k(J, vv, xd)
         else:
             xd = np.array(ordered.matvec(J, vv))
-        return TaskKinematics(self._task_x(oMf), xd, J, dJ)
+        return TaskKinematics(xf[self._rows], xd, J, dJ)  # xf: a view, indexed into a copy
 
     @property
     def linear_only(self) -> bool:
@@ -413,19 +410,15 @@ class RobotDynamics:
         return out
 
     def task_inverse_compiled(self, J: FloatArray) -> FloatArray:
-        """``task_inverse(J)`` with its fast paths compiled (common.jit): the same adjugate over
-        determinant and bound as ``_regular_inverse_small`` (square, n <= 3), the same Cholesky
-        pseudo-inverse as ``_regular_pinv`` (any other k <= n); the SVD otherwise."""
-        if J.shape[0] == J.shape[1] <= 3:
+        """``task_inverse(J)`` with its fast paths compiled (common.jit, ``task_inverse_kernel``):
+        the same adjugate over determinant and bound as ``_regular_inverse_small`` (square,
+        n <= 3), the same Cholesky pseudo-inverse as ``_regular_pinv`` (any other k <= n); the
+        SVD where they refuse J, as ``task_inverse``."""
+        if J.shape[0] <= J.shape[1]:
             Ji = np.empty((self.n, self.k))  # a new array: the caller may keep it
-            if _inverse_small_kernel(J, self._sigma_min2, Ji):
+            if task_inverse_kernel(J, self._sigma_min2, self._sigma_min4, Ji):
                 return Ji  # (n,k)
-        elif J.shape[0] <= J.shape[1]:
-            Ji = np.empty((self.n, self.k))
-            if _pinv_kernel(J, self._sigma_min4, Ji):
-                return Ji  # (n,k)
-            return self._svd_inverse(J)  # _regular_pinv would refuse it too
-        return self.task_inverse(J)
+        return self._svd_inverse(J)
 
     def _regular_inverse_small(self, J: list[list[float]]) -> list[list[float]] | None:
         """Closed-form inverse of a 1x1, 2x2 or 3x3 J when ``||J^-1||_F <= 1 / sigma_min``.
@@ -542,10 +535,9 @@ class RobotDynamics:
     def warm_kernels(self) -> None:
         """Call the compiled kernels of this module once (their first call loads or compiles)."""
         J = np.eye(self.n)
-        if self.k == self.n <= 3:
-            _inverse_small_kernel(J, self._sigma_min2, J.copy())
-        else:
-            _pinv_kernel(J[: self.k], self._sigma_min4, np.zeros((self.n, self.k)))
+        task_inverse_kernel(
+            J[: self.k], self._sigma_min2, self._sigma_min4, np.zeros((self.n, self.k))
+        )
         ordered.matvec_k(J[: self.k], self._zeros, np.zeros(self.k))
         polarisation_kernel(self._zeros, self._zeros, self._w1, self._w2)
         assemble_regressor_kernel(self._Y, self._Y, self._zeros, 0, np.zeros_like(self._Y))
@@ -557,9 +549,8 @@ class RobotDynamics:
         (common.jit): the polarisation velocities, ``Ya - Yb`` and the friction columns."""
         w1, w2 = self._w1, self._w2  # scratch: Pinocchio reads them before it returns
         polarisation_kernel(v, psi2, w1, w2)
-        Ya = pin.computeJointTorqueRegressor(self.model, self._data, q, w1, psi1)
-        Yb = pin.computeJointTorqueRegressor(self._model0, self._data0, q, w2, self._zeros)
-        assemble_regressor_kernel(Ya, Yb, v, _N_INERTIAL * self.n_bodies, self._Y)
+        Ya, Yb = self.torque_regressors(q, w1, psi1, w2)
+        assemble_regressor_kernel(Ya, Yb, v, self.n_inertial, self._Y)
         return self._Y
 
     def _fill_regressor(

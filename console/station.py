@@ -341,7 +341,7 @@ class ConsoleStation:
         self.imp_state = ImpedanceState(e=e, e_dot=ed, u_prev=st.u_curr, u_curr=imp[3])
         self.imp_out = ImpedanceOutput(x=e, v=ed, a=a)
         if code == _REFUSED:  # near a singularity: BRAIC's own step (the SVD) from here on
-            ref = ImpedanceOutput(x=self.home + e, v=ed, a=a)
+            ref = ImpedanceOutput(x=self._ref_x.copy(), v=ed, a=a)  # home + x_imp_m
             new_ctrl, out = b.step(ctrl, q, v, ref, f_sur)
             return self._braic_tail(t, reading, new_ctrl, out, fresh)
         Ya, Yb = dyn.torque_regressors(q, ops.w1, ops.psi1, ops.w2)

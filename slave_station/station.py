@@ -337,11 +337,10 @@ class SlaveStation:
         )  # fmt: skip
         self._target = pre[0]
         self.imp_state = ImpedanceState(e=imp[0], e_dot=imp[1], u_prev=st.u_curr, u_curr=imp[3])
-        ref_x = self._ref[0].copy()
         if not ok:  # near a singularity: BRAIC's own step (the SVD) from here on
-            ref = ImpedanceOutput(x=ref_x, v=self._ref[1].copy(), a=self._ref[2].copy())
+            ref = ImpedanceOutput(*self._ref.copy())  # x_imp_s, its rate and acceleration
             new_ctrl, out = b.step(ctrl, q, v, ref, reading.force)
-            return self._braic_tail(t, reading, f_env, ref_x, new_ctrl, out, fresh)
+            return self._braic_tail(t, reading, f_env, ref.x, new_ctrl, out, fresh)
         Ya, Yb = dyn.torque_regressors(q, ops.w1, ops.psi1, ops.w2)
         mu = ctrl.mu_hat
         slope, leak = b.rates(mu)
@@ -352,7 +351,7 @@ class SlaveStation:
         code, mu_new, adapted, alarm = _back_kernel(
             Ya, Yb, v, ops.Y, tau, ctrl.beta_hat, ops.JJ, Ji, rows[4], reading.force, ops.w,
             beta, ops.back_c, ops.back_p, mu, slope, leak, self._fused_p, tau_s, f_env,
-            self.safety.f_env_alarm_n, smp, self.row, t, rows[0], rows[1], ref_x, pre[0],
+            self.safety.f_env_alarm_n, smp, self.row, t, rows[0], rows[1], self._ref[0], pre[0],
             self._latency, age, float(int(self.state)), float(fresh), hr.bpm, float(hr.valid),
             float(band.warning),
         )  # fmt: skip

@@ -121,8 +121,8 @@ def test_braic_fused_step_is_the_unfused_compiled_step_bit_for_bit(arm, law, dat
     })})  # fmt: skip
     with jit.using("compiled"):
         b = Braic(dyn, gains, DT, role)
-        assert b._fused
     s = b.initial_state(dyn.parameters() * data.draw(st.floats(0.5, 1.5)))
+    assert b.fused_operands() is not None  # the fused step runs
     q0 = np.array(dict(master=[0.0, 0.3, 0.3], slave=[0.5, 1.2]).get(arm, ARM7.home_qpos))
     if arm == "slave" and data.draw(st.booleans()):
         q0 = np.array([0.5, 1e-4])  # the elbow almost straight: J is nearly singular
