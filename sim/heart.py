@@ -276,6 +276,8 @@ class HeartMotion:
             _harmonics_kernel(self._table, 0.0)
         self._resp_amp = 0.5e-3 * config.respiration_mm
         self._resp_w = TWO_PI * config.respiration_hz
+        if self._compiled:
+            _stages_kernel(self._table, 1.0, 0.0, 0.0, 0.0, 0.0, np.empty(0), np.empty(0))
         # Beat sequence (only used when hrv_fraction > 0).
         self._beat_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
         self._starts: list[float] = [0.0]  # beat k starts at _starts[k]
@@ -433,6 +435,18 @@ class HeartMotion:
             ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
         return self._finish(t, rate, x, v, a)
 
+    def stage_states(self, t: float, h: float, x: np.ndarray, v: np.ndarray) -> None:
+        """x[i], v[i] = state(t_i)[:2] at t_i = t + h + ... + h (i + 1 terms, summed one at a
+        time as a substep loop advances its clock), for i < len(x): a plant's heart stage over
+        one control period, in one call on the compiled path (a regular rhythm's phase is a
+        closed form of t; an irregular one's beat search stays in Python, through ``state``)."""
+        if self._compiled and not self._irregular:  # the loop below, compiled
+            _stages_kernel(self._table, self._period0, self._resp_amp, self._resp_w, t, h, x, v)
+            return
+        for i in range(x.shape[0]):
+            t += h
+            x[i], v[i], _ = self.state(t)
+
     def _finish(
         self, t: float, rate: float, x: float, v: float, a: float
     ) -> tuple[float, float, float]:
@@ -503,3 +517,20 @@ def _harmonics_kernel(table, w):  # type: ignore[no-untyped-def]
         a -= table[4, i] * ck + table[5, i] * sk
         ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
     return x, v, a
+
+
+@jit.kernel
+def _stages_kernel(table, period, resp_amp, resp_w, t, h, x, v):  # type: ignore[no-untyped-def]
+    """``HeartMotion.stage_states`` of a regular rhythm (its reference loop through ``state``:
+    ``_phase``'s closed form, the harmonic sums, ``_finish`` without the acceleration)."""
+    g = TWO_PI * (1.0 / period)
+    for i in range(x.shape[0]):
+        t += h
+        th = t / period
+        xs, vs, _ = _harmonics_kernel(table, TWO_PI * (th - math.floor(th)))
+        vs *= g
+        if resp_amp:
+            sr, cr = math.sin(resp_w * t), math.cos(resp_w * t)
+            xs += resp_amp * sr
+            vs += resp_amp * resp_w * cr
+        x[i], v[i] = xs, vs

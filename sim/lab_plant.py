@@ -158,7 +158,13 @@ class LabMaster(_StribeckJoints, SimMaster):
         # SimMaster's constructor calls this before the hand exists
         if not hasattr(self, "_hand_q"):
             return
-        if self._compiled:
+        if self._round:  # the two calls below in one (mj_jacSite from the kernel)
+            f = np.empty(3)
+            qpos, qvel, site_xpos, _ = self._arrays
+            _grip_now(*self._mj, self._ids, self._jac, qpos, qvel, site_xpos, self._hand_home,
+                      self.grip.stiffness, self.grip.damping, f, self._scratch3)  # fmt: skip
+            self._f_sur = f
+        elif self._compiled:
             f = np.empty(3)
             self._grip_compiled(_ZERO3, f, self._scratch3)
             self._f_sur = f
@@ -205,6 +211,18 @@ def _grip_kernel(p, v, home, hand_q, hand_v, k, c, push, stylus_xfrc, hand_xfrc)
         f = k * (home[i] + hand_q[i] - p[i]) + c * (hand_v[i] - v[i])
         stylus_xfrc[i] = f
         hand_xfrc[i] = push[i] - f
+
+
+@jit.kernel
+def _grip_now(m, d, ids, jac, qpos, qvel, site_xpos, home, k, c, f, scratch):  # type: ignore[no-untyped-def]
+    """``LabMaster._grip_compiled(0, f, scratch)`` with its Jacobian (mj_jacSite) called from
+    here: f_grip of the current kinematics into f; ids as ``_master_round``'s."""
+    ee, adr = ids[0], ids[3]
+    mjc.mj_jacSite(m, d, jac.ctypes.data, 0, ee)
+    v = np.empty(3)
+    ordered.matvec_k(jac, qvel, v)
+    _grip_kernel(site_xpos[ee], v, home, qpos[adr : adr + 3], qvel[adr : adr + 3], k, c,
+                 np.zeros(3), f, scratch)  # fmt: skip
 
 
 @jit.kernel
@@ -274,10 +292,8 @@ class LabSlave(_StribeckJoints, SimSlave):
         m, d, h = self.model, self.data, self.dt / self.substeps
         if self._round:  # the loop below, compiled whole (same calls, same order)
             # the heart is a function of time alone: its stage states at the substeps' ends first
-            t, hx, hv = self.t, self._hx, self._hv
-            for i in range(self.substeps):
-                t += h
-                hx[i], hv[i], _ = self.heart.state(t)
+            hx, hv = self._hx, self._hv
+            self.heart.stage_states(self.t, h, hx, hv)
             qpos, qvel, site_xpos = self._arrays
             self.t, f = _slave_round(*self._mj, self.substeps, self.t, h, self._w_dist, tau,
                                      self._ctrl_n, self._phases, self._fric, self._qfrc_n,

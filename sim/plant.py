@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from common import ordered
+from common import jit, ordered
 from common.devices import Reading
 from sim.heart import HeartMotion
 from sim.robots import MASTER, SLAVE
@@ -82,6 +82,7 @@ class _Plant:
         self._qpos_n, self._qvel_n = d.qpos[:n], d.qvel[:n]
         self._ctrl_n, self._qfrc_n = d.ctrl[:n], d.qfrc_applied[:n]
         self._sensor_views: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        self._sensor_compiled = jit.enabled()  # BHT_KERNELS (common.jit)
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         """ctrl = tau; qfrc_applied = -fv v - fc tanh(v / V_EPS) + d(t) (friction, disturbance)."""
@@ -96,6 +97,10 @@ class _Plant:
         if views is None:
             R = self.data.site(site).xmat.reshape(3, 3)
             views = self._sensor_views[(sensor, site)] = (R, self.data.sensor(sensor).data)
+        if self._sensor_compiled:  # the same sums, compiled
+            out = np.empty(3)
+            ordered.matvec_k(views[0], views[1], out)
+            return out
         return np.array(ordered.matvec(views[0], views[1]))
 
     def _noise(self, k: int) -> np.ndarray:

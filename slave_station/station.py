@@ -257,7 +257,9 @@ class SlaveStation:
         ):
             return self._fault(t, reading)
         f_env = f_sensed if self.trocar is None else self._without_trocar(reading)
-        f_axis = ordered.dot(f_env, self._approach)
+        # (the fused path's f_env is the reading's float array: the same sum, compiled)
+        dot = ordered.dot_k if self._ops is not None else ordered.dot
+        f_axis = dot(f_env, self._approach)
         self.hr_state = self.heart_rate.step(self.hr_state, f_axis)
         hr = self.hr_state
         warned = self.band_state.warning

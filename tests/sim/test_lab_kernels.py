@@ -1,7 +1,7 @@
 """The lab plant's compiled kernels (sim.lab, sim.lab_plant; common.jit) against their references
 on random inputs: encoder quantisation (half steps included), the driver's velocity filter, the
 force sensor's chain (the same noise drawn), the Stribeck joints with the disturbance, the grip,
-the heart's harmonic sums and the surgeon's tremor."""
+the heart's harmonic sums (and a period's substep states) and the surgeon's tremor."""
 
 from __future__ import annotations
 
@@ -81,6 +81,28 @@ def test_heart_state_compiled_equals_reference(t, rate, resp, seed):
         fast = HeartMotion(cfg, seed)
     assert fast._compiled and not ref._compiled
     assert fast.state(t) == ref.state(t)
+
+
+@SETTINGS
+@given(t=st.floats(0.0, 600.0), rate=st.floats(40.0, 180.0), resp=st.floats(0.0, 5.0),
+       hrv=st.sampled_from([0.0, 0.1]), n=st.integers(1, 8), seed=st.integers(0, 99))  # fmt: skip
+def test_heart_stage_states_compiled_equal_the_reference_loop(t, rate, resp, hrv, n, seed):
+    """One period's substep states in one call (a regular rhythm compiled whole; an irregular one
+    through ``state``) against the reference loop of ``state`` calls, bit for bit."""
+    from sim.heart import HeartConfig, HeartMotion
+
+    cfg, h = HeartConfig(rate_bpm=rate, respiration_mm=resp, hrv_fraction=hrv), DT / n
+    with jit.using("reference"):
+        ref = HeartMotion(cfg, seed)
+    with jit.using("compiled"):
+        fast = HeartMotion(cfg, seed)
+    x, v = np.empty(n), np.empty(n)
+    fast.stage_states(t, h, x, v)
+    want, ti = [], t
+    for _ in range(n):
+        ti += h
+        want.append(ref.state(ti)[:2])
+    assert list(zip(x.tolist(), v.tolist(), strict=True)) == want
 
 
 @SETTINGS
