@@ -395,6 +395,12 @@ class Surgeon:
             config.approach_distance_m * axis + np.asarray(config.lateral_offset_m)
         ).tolist()
         self._tremor = Tremor(config, rng)
+        self._axis_a = axis.copy()  # the axis as an array, for _hand_kernel
+        if self._tremor._compiled:  # load (or compile) the kernel now, not on the first step
+            z = np.zeros(3)
+            tr = self._tremor
+            _hand_kernel(tr._w, tr.phases, tr._aw, tr.amplitude_m, 0.0, z, z, z, z, z, 0.0, 0.0,
+                         0.0, 0.0, np.empty(3), np.empty(3))  # fmt: skip
         n_delay = int(round(config.reaction_delay_s / dt))
         self._delay = [0.0] * n_delay  # ring buffer of f_felt, oldest at _head
         self._head = 0
@@ -494,8 +500,17 @@ class Surgeon:
 
         if self._sight is not None:
             self._compensate(t, ph)
-        tremor_pos, tremor_vel = self._tremor.offset_floats(t)
         k_h, c_h = cfg.hand_stiffness_n_per_m, cfg.hand_damping_ns_per_m
+        tr = self._tremor
+        if tr._compiled:  # the tremor and the loop below in one kernel
+            out, intent_a = np.empty(3), np.empty(3)
+            _hand_kernel(tr._w, tr.phases, tr._aw, tr.amplitude_m, t, np.array(self._base),
+                         np.asarray(handle_pos, dtype=float), np.array(self._base_vel),
+                         np.asarray(handle_vel, dtype=float), self._axis_a, self._comp,
+                         self._comp_vel, k_h, c_h, intent_a, out)  # fmt: skip
+            self._intent = intent_a.tolist()
+            return out
+        tremor_pos, tremor_vel = tr.offset_floats(t)
         intent, force = [], []  # intent = base + tremor; k_h (intent - x) + c_h (v_intent - v)
         comp, comp_v = self._comp, self._comp_vel
         for b, tp, x, bv, tv, v, a in zip(
@@ -625,3 +640,16 @@ def _tremor_kernel(w, phases, aw, amplitude, t):  # type: ignore[no-untyped-def]
         out[j] = amplitude * sp
         out[3 + j] = sv
     return (out[0], out[1], out[2], out[3], out[4], out[5])
+
+
+@jit.kernel
+def _hand_kernel(w, phases, aw, amplitude, t, base, x, base_vel, v, axis, comp, comp_v, k_h, c_h,  # type: ignore[no-untyped-def]
+                 intent, force):  # fmt: skip
+    """The end of ``Surgeon.step`` (its reference loop, with ``Tremor.offset_floats``): intent =
+    base + tremor + comp axis and the muscle force k_h (intent - x) + c_h (v_intent - v), (3,)
+    each, into intent and force."""
+    tr = _tremor_kernel(w, phases, aw, amplitude, t)
+    for i in range(3):
+        xi = base[i] + tr[i] + comp * axis[i]
+        intent[i] = xi
+        force[i] = k_h * (xi - x[i]) + c_h * (base_vel[i] + tr[3 + i] + comp_v * axis[i] - v[i])

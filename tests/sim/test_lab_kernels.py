@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common import jit
@@ -231,3 +231,40 @@ def test_a_plant_that_changes_a_substep_keeps_the_python_loop():
         args = (plant.heart, plant.dt, np.random.default_rng(0))
         assert LabSlave(*args, lab=plant.lab)._round  # the same build, not overridden
         assert not Pushed(*args, lab=plant.lab)._round
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 99), wall=st.floats(0.061, 0.07), comp=st.sampled_from([0.0, 0.5]))
+def test_surgeon_step_compiled_equals_reference_through_its_phases(seed, wall, comp):
+    """The surgeon's compiled hand force (tremor, intent and muscle force in one kernel) against
+    its reference loop: both are given the same handle states and felt forces (a hand mass pushed
+    by the reference's force into a spring wall along the approach axis) through approach,
+    contact, hold, retract, idle and reposition, with and without manual compensation; force,
+    intent and phase agree bit for bit every period."""
+    from sim.surgeon import Surgeon, SurgeonConfig
+
+    # the wall lies past the approach move (0.06 m): the creep meets it once sensing is armed
+    cfg = SurgeonConfig(start_delay_s=0.05, approach_s=0.2, contact_timeout_s=3.0,
+                        creep_speed_m_s=0.02,
+                        settle_s=0.05, settle_window_s=0.02, settle_max_s=0.15, hold_s=0.1,
+                        retract_s=0.1, idle_s=0.05, reposition_s=0.1, cycles=2,
+                        reaction_delay_s=0.01, contact_threshold_n=0.05,
+                        manual_compensation=comp)  # fmt: skip
+    axis = np.asarray(cfg.approach_axis, dtype=float)
+    sight = lambda t: 0.003 * math.sin(2 * math.pi * 1.2 * t)  # noqa: E731
+    with jit.using("reference"):
+        ref = Surgeon(cfg, np.random.default_rng(seed), DT, np.zeros(3), sight=sight)
+    with jit.using("compiled"):
+        fast = Surgeon(cfg, np.random.default_rng(seed), DT, np.zeros(3), sight=sight)
+    x, v, m, phases = np.zeros(3), np.zeros(3), cfg.hand_mass_kg, set()
+    for i in range(2200):
+        t = i * DT
+        depth = float(x @ axis) - wall
+        felt = -300.0 * max(depth, 0.0) * axis  # the wall's force on the hand, along -axis
+        f_ref = ref.step(t, x, v, felt)
+        assert fast.step(t, x.copy(), v.copy(), felt.copy()).tolist() == f_ref.tolist(), i
+        assert fast._intent == ref._intent and fast.phase == ref.phase, i
+        phases.add(ref.phase)
+        v = v + DT * (f_ref + felt) / m
+        x = x + DT * v
+    assert {"approach", "contact", "hold", "retract", "idle"} <= phases, phases
