@@ -1,11 +1,20 @@
-"""The library-call floor of one lockstep tick on the lab plant (docs/benchmarks.md).
+"""The library-call floor of one lockstep tick on the lab plant, and the ceilings that the
+present parts of a tick leave (docs/benchmarks.md).
 
-Only the MuJoCo and Pinocchio calls a table1 tick makes, on the real models of a lockstep run,
-timed in a loop: the master plant's substeps (mj_jacSite, mj_step2, mj_step1, and the last
-Jacobian), the slave plant's (mj_step2, mj_step1, mj_jacSite, and the final acceleration
-stage), and each station's Pinocchio calls (the frame Jacobian and its time variation, the two
-regressor calls). Whatever a tick costs above this sum is the Python and the kernels' dispatch
-around the calls: the ceiling on the realtime factor while those calls stay library calls.
+1. Only the MuJoCo and Pinocchio calls a table1 tick makes, on the real models of a lockstep
+   run, timed in a loop: the master plant's substeps (mj_jacSite, mj_step2, mj_step1, and the
+   last Jacobian), the slave plant's (mj_step2, mj_step1, mj_jacSite, and the final
+   acceleration stage), and each station's Pinocchio calls (the frame Jacobian and its time
+   variation, the two regressor calls). Whatever a tick costs above this sum is the Python and
+   the kernels' dispatch around the calls: the ceiling on the realtime factor while those calls
+   stay library calls.
+2. Each part of a tick as the code has it, called alone in a loop on the run's last state (warm
+   caches, nothing else between two calls): the two station steps, the two driver reads and the
+   two driver writes (the plants, with their surgeon and heart), and the codec (encode, tag,
+   verify and decode of one sample each way). Their sum against the same run's tick, in the
+   loop: the ratio is what the rest of the tick (the other parts' code and data) costs each part
+   in the caches. The ceilings printed are what one process (the sum) and ``--parallel`` (the
+   larger of the two stations' own parts) would reach if everything else cost nothing.
 
     python scripts/lockstep_floor.py [--reps N]
 """
@@ -20,6 +29,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from common.messages import OperatingState
 from sim import lockstep
 from sim.scenario import load_config
 
@@ -44,7 +54,9 @@ def main() -> None:
     def keep(_k, console, slave):  # type: ignore[no-untyped-def]
         loops["console"], loops["slave"] = console, slave
 
-    lockstep.run(load_config("table1", ["duration_s=2"]), tick_hook=keep)
+    seconds = 4.0
+    run = lockstep.run(load_config("table1", [f"duration_s={seconds}"]), tick_hook=keep)
+    tick_us = run.wall_s / (seconds * 1e3) * 1e6
     mp, sp = loops["console"].device.plant, loops["slave"].device.plant
 
     def master() -> None:
@@ -84,11 +96,68 @@ def main() -> None:
         "console station (Pinocchio)": station("console"),
         "slave station (Pinocchio)": station("slave"),
     }
+    # the parts first, on the run's last state (part 1 steps the plants with no controller);
+    # part 2's writes hold one torque, so part 1 starts again from that state
+    inputs = ("qpos", "qvel", "ctrl", "qfrc_applied", "xfrc_applied")
+    saved = [{k: getattr(p.data, k).copy() for k in inputs} for p in (mp, sp)]
+    reps = max(args.reps // 10, 100)
+    own = {
+        "console": _parts(loops["console"], loops["slave"], reps),
+        "slave": _parts(loops["slave"], loops["console"], reps),
+    }
+    for state, p in zip(saved, (mp, sp), strict=True):
+        for k, value in state.items():
+            getattr(p.data, k)[:] = value
+        mujoco.mj_forward(p.model, p.data)
     got = {name: _time(f, args.reps) for name, f in parts.items()}
     total = sum(got.values())
+    print("1. the library calls of a tick")
     for name, us in got.items():
         print(f"  {name:<28} {us:6.1f} µs")
     print(f"library calls per tick {total:.1f} µs: realtime factor ceiling {1e3 / total:.1f}x")
+    print("2. the present parts of a tick, each alone")
+    for role, part in own.items():
+        for name, us in part.items():
+            print(f"  {role + ' ' + name:<28} {us:6.1f} µs")
+    alone = sum(sum(p.values()) for p in own.values())
+    print(f"sum alone {alone:.1f} µs per tick, ceiling {1e3 / alone:.1f}x in one process; in the "
+          f"loop a tick takes {tick_us:.1f} µs ({tick_us / alone:.2f}x the sum)")  # fmt: skip
+    for name in ("step", "step + write"):
+        keys = name.split(" + ")
+        one = sum(own[r][k] for r in own for k in keys)
+        two = max(sum(own[r][k] for k in keys) for r in own)
+        print(f"  {name + ' alone':<28} ceiling {1e3 / one:5.1f}x in one process, "
+              f"{1e3 / two:5.1f}x with --parallel")  # fmt: skip
+
+
+def _parts(loop, peer, reps: int) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """One station's parts of a tick, each called alone (µs per call): its step on its last
+    reading, its driver's read and write (the plant advancing under the step's torque), and its
+    codec: its own sample encoded and tagged, the peer's verified and decoded."""
+    tau, out, reading, t = _step(loop)
+    _, peer_out, _, _ = _step(peer)
+    role = loop.role
+    peer_buf = peer.role.encode(peer_out, peer.station_id, peer.wire_epoch, peer.key)
+
+    def codec() -> None:
+        role.encode(out, loop.station_id, loop.wire_epoch, loop.key)
+        role.decode(peer_buf, peer.station_id, key=loop.peer_key)
+
+    if loop.station.state == OperatingState.FAULT:
+        raise SystemExit(f"the {role.name} station is in FAULT: its step would not be the tick's")
+    return {
+        "step": _time(lambda: loop.station.step(t, reading, None), reps),
+        "read": _time(loop.device.read, reps),
+        "write": _time(lambda: loop.device.write(tau), reps),
+        "codec": _time(codec, reps),
+    }
+
+
+def _step(loop):  # type: ignore[no-untyped-def]
+    """(torque, sample, reading, time) of one more step of the loop's station."""
+    reading, t = loop.device.read(), loop.device.t
+    tau, out, _ = loop.station.step(t, reading, None)
+    return tau, out, reading, t
 
 
 if __name__ == "__main__":
