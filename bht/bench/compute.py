@@ -457,7 +457,7 @@ def lockstep_split(cfg) -> dict[str, float]:  # type: ignore[no-untyped-def]
 
     parts = {  # station: its parts; device: its parts (key prefix, attribute path)
         "console": (("impedance", "braic"), "master", (("surgeon", "step"),)),
-        "slave": (("impedance", "braic"), "slave", (("heart", "state"),)),
+        "slave": (("impedance", "braic"), "slave", (("heart", "stage_states"),)),
     }
 
     def instrumented(build, role: str):  # type: ignore[no-untyped-def]
