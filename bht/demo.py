@@ -152,45 +152,9 @@ def run_demo(args: argparse.Namespace) -> int:
         key_file = write_key_file(key_dir / "session.key")
         if args.viewer:
             viewer, connect = _start_viewer_if_display(connect)
-        pc, ps = args.ports or free_ports(2)
-        common = [
-            "--duration",
-            str(args.duration),
-            "--session",
-            session,
-            "--config",
-            args.config,
-            "--recording-id",
-            recording_id,
-            "--out",
-            str(out),
-            "--wait-peer",
-            "60",
-            "--key-file",
-            str(key_file),
-        ]
-        for item in args.overrides:
-            common += ["--set", item]
-        if connect:
-            common += ["--connect", connect]
-        if args.spin_wait:
-            common.append("--spin-wait")
-        endpoints = {
-            "console": ["--zenoh-listen", f"tcp/127.0.0.1:{pc}"],
-            "slave": ["--zenoh-listen", f"tcp/127.0.0.1:{ps}",
-                      "--zenoh-connect", f"tcp/127.0.0.1:{pc}"],
-        }  # fmt: skip
-        for role in ROLES:
-            cmd = [
-                sys.executable,
-                "-m",
-                "bht.cli",
-                role,
-                *common,
-                *endpoints[role],
-                "--save",
-                str(out / f"{role}.rrd"),
-            ]
+        ports = args.ports or free_ports(2)
+        cmds = station_commands(args, session, recording_id, out, key_file, connect, ports)
+        for role, cmd in cmds.items():
             proc = children.start(role, cmd)
             write_line(f"bht demo: started {role} (pid {proc.pid})")
         deadline = time.monotonic() + args.duration + 120.0
@@ -216,6 +180,40 @@ def run_demo(args: argparse.Namespace) -> int:
     if bad:
         raise BhtError(f"station(s) failed: {bad} (see their messages above)")
     return 0
+
+
+def station_commands(
+    args: argparse.Namespace,
+    session: str,
+    recording_id: str,
+    out: Path,
+    key_file: Path,
+    connect: str | None,
+    ports: tuple[int, int],
+) -> dict[str, list[str]]:
+    """The two station processes' command lines (`bht console`, `bht slave`): the demo's
+    options, the session, its key and recording, and each station's Zenoh endpoints (the slave
+    connects to the console's port)."""
+    pc, ps = ports
+    common = [
+        "--duration", str(args.duration), "--session", session, "--config", args.config,
+        "--recording-id", recording_id, "--out", str(out), "--wait-peer", "60",
+        "--key-file", str(key_file),
+    ]  # fmt: skip
+    for item in args.overrides:
+        common += ["--set", item]
+    if connect:
+        common += ["--connect", connect]
+    if args.spin_wait:
+        common.append("--spin-wait")
+    endpoints = {
+        "console": ["--zenoh-listen", f"tcp/127.0.0.1:{pc}"],
+        "slave": ["--zenoh-listen", f"tcp/127.0.0.1:{ps}",
+                  "--zenoh-connect", f"tcp/127.0.0.1:{pc}"],
+    }  # fmt: skip
+    head = [sys.executable, "-m", "bht.cli"]
+    save = {role: ["--save", str(out / f"{role}.rrd")] for role in ROLES}
+    return {role: [*head, role, *common, *endpoints[role], *save[role]] for role in ROLES}
 
 
 def _wait(children: _Children, stop: threading.Event, deadline: float) -> bool:
