@@ -97,19 +97,24 @@ def port_step(
       (impedance type, the master's) or "flow" (admittance type, the slave's); keep: energy that
       enters at this port this tick goes to e_kept (this port's own budget) instead of e_in.
     """
-    if e_peer is not None and e_peer > state.e_peer:
-        state = state._replace(e_peer=e_peer)
-    p = ordered.total(e * f for e, f in zip(effort, flow, strict=True))
+    e_in, e_out, e_pr, e_diss, e_kept = state
+    if e_peer is not None and e_peer > e_pr:
+        e_pr = e_peer
+    p = 0.0  # ordered.total of the products, written out (a generator costs a call per item)
+    for e, f in zip(effort, flow, strict=True):
+        p += e * f
+    # (each new state is built whole: NamedTuple._replace costs about 1 µs of keyword handling)
     if p <= 0.0:
-        into = (
-            state._replace(e_kept=state.e_kept - p * dt)
-            if keep
-            else state._replace(e_in=state.e_in - p * dt)
-        )
-        return into, PortOutput(list(effort), list(flow), 0.0)
-    avail = max(0.0, state.observed)
+        if keep:
+            e_kept = e_kept - p * dt
+        else:
+            e_in = e_in - p * dt
+        out = PortState(e_in, e_out, e_pr, e_diss, e_kept)
+        return out, PortOutput(list(effort), list(flow), 0.0)
+    avail = max(0.0, e_pr + e_kept - e_out)  # the observer W (PortState.observed)
     if p * dt <= avail:
-        return state._replace(e_out=state.e_out + p * dt), PortOutput(list(effort), list(flow), 0.0)
+        out = PortState(e_in, e_out + p * dt, e_pr, e_diss, e_kept)
+        return out, PortOutput(list(effort), list(flow), 0.0)
     p_new = avail / dt
     if modify == "effort":
         effort, gain = _lower(effort, flow, p - p_new)
@@ -117,7 +122,7 @@ def port_step(
         flow, gain = _lower(flow, effort, p - p_new)
     else:
         raise ValueError(f"modify must be 'effort' or 'flow', got {modify!r}")
-    out = state._replace(e_out=state.e_out + avail, e_diss=state.e_diss + (p - p_new) * dt)
+    out = PortState(e_in, e_out + avail, e_pr, e_diss + (p - p_new) * dt, e_kept)
     return out, PortOutput(effort, flow, gain)
 
 
