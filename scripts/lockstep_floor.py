@@ -96,8 +96,8 @@ def main() -> None:
         "console station (Pinocchio)": station("console"),
         "slave station (Pinocchio)": station("slave"),
     }
-    # the parts first, on the run's last state (part 1 steps the plants with no controller);
-    # part 2's writes hold one torque, so part 1 starts again from that state
+    # part 2 runs first, on the run's last state (part 1 steps the plants with no controller);
+    # its writes hold one torque for a while, so the plants are put back before part 1
     inputs = ("qpos", "qvel", "ctrl", "qfrc_applied", "xfrc_applied")
     saved = [{k: getattr(p.data, k).copy() for k in inputs} for p in (mp, sp)]
     reps = max(args.reps // 10, 100)
@@ -132,7 +132,7 @@ def main() -> None:
 
 def _parts(loop, peer, reps: int) -> dict[str, float]:  # type: ignore[no-untyped-def]
     """One station's parts of a tick, each called alone (µs per call): its step on its last
-    reading, its driver's read and write (the plant advancing under the step's torque), and its
+    reading (without a new peer sample), its driver's read and write (the plant advancing under the step's torque), and its
     codec: its own sample encoded and tagged, the peer's verified and decoded."""
     tau, out, reading, t = _step(loop)
     _, peer_out, _, _ = _step(peer)
