@@ -1,7 +1,8 @@
 """The lab plant's compiled kernels (sim.lab, sim.lab_plant; common.jit) against their references
 on random inputs: encoder quantisation (half steps included), the driver's velocity filter, the
 force sensor's chain (the same noise drawn), the Stribeck joints with the disturbance, the grip,
-the heart's harmonic sums (and a period's substep states) and the surgeon's tremor."""
+the heart's harmonic sums (and a period's substep states), the surgeon's tremor and its hand
+force."""
 
 from __future__ import annotations
 
@@ -239,8 +240,8 @@ def test_surgeon_step_compiled_equals_reference_through_its_phases(seed, wall, c
     """The surgeon's compiled hand force (tremor, intent and muscle force in one kernel) against
     its reference loop: both are given the same handle states and felt forces (a hand mass pushed
     by the reference's force into a spring wall along the approach axis) through approach,
-    contact, hold, retract, idle and reposition, with and without manual compensation; force,
-    intent and phase agree bit for bit every period."""
+    contact, hold, retract and idle, with and without manual compensation; force, intent and
+    phase agree bit for bit every period."""
     from sim.surgeon import Surgeon, SurgeonConfig
 
     # the wall lies past the approach move (0.06 m): the creep meets it once sensing is armed
