@@ -161,8 +161,9 @@ class LabMaster(_StribeckJoints, SimMaster):
         if self._round:  # the two calls below in one (mj_jacSite from the kernel)
             f = np.empty(3)
             qpos, qvel, site_xpos, _ = self._arrays
-            _grip_now(*self._mj, self._ids, self._jac, qpos, qvel, site_xpos, self._hand_home,
-                      self.grip.stiffness, self.grip.damping, f, self._scratch3)  # fmt: skip
+            _grip_at(*self._mj, self._ids, self._jac, qpos, qvel, site_xpos, self._hand_home,
+                     self.grip.stiffness, self.grip.damping, _ZERO3, np.empty(3), f,
+                     self._scratch3)  # fmt: skip
             self._f_sur = f
         elif self._compiled:
             f = np.empty(3)
@@ -214,33 +215,31 @@ def _grip_kernel(p, v, home, hand_q, hand_v, k, c, push, stylus_xfrc, hand_xfrc)
 
 
 @jit.kernel
-def _grip_now(m, d, ids, jac, qpos, qvel, site_xpos, home, k, c, f, scratch):  # type: ignore[no-untyped-def]
-    """``LabMaster._grip_compiled(0, f, scratch)`` with its Jacobian (mj_jacSite) called from
-    here: f_grip of the current kinematics into f; ids as ``_master_round``'s."""
+def _grip_at(m, d, ids, jac, qpos, qvel, site_xpos, home, k, c, push, v, stylus_xfrc, hand_xfrc):  # type: ignore[no-untyped-def]
+    """``LabMaster._grip_compiled`` with its Jacobian (mj_jacSite) called from here, on the
+    model and data at the addresses m, d: the handle's velocity into v (3,), f_grip of the
+    current kinematics into stylus_xfrc and push - f_grip into hand_xfrc; ids as
+    ``_master_round``'s."""
     ee, adr = ids[0], ids[3]
     mjc.mj_jacSite(m, d, jac.ctypes.data, 0, ee)
-    v = np.empty(3)
     ordered.matvec_k(jac, qvel, v)
-    _grip_kernel(site_xpos[ee], v, home, qpos[adr : adr + 3], qvel[adr : adr + 3], k, c,
-                 np.zeros(3), f, scratch)  # fmt: skip
+    _grip_kernel(site_xpos[ee], v, home, qpos[adr : adr + 3], qvel[adr : adr + 3], k, c, push,
+                 stylus_xfrc, hand_xfrc)  # fmt: skip
 
 
 @jit.kernel
 def _master_round(m, d, n_sub, t, h, w_dist, ids, jac, qpos, qvel, site_xpos, xfrc, home, k, c,  # type: ignore[no-untyped-def]
                   push, tau, ctrl, phases, fric, qfrc):  # fmt: skip
-    """``LabMaster.write``'s substep loop, compiled whole: per substep the handle's Jacobian
-    (mj_jacSite), the grip forces (``_grip_kernel``), the command and the joint friction
+    """``LabMaster.write``'s substep loop, compiled whole: per substep the grip forces from the
+    handle's Jacobian (``_grip_at``), the command and the joint friction
     (``_StribeckJoints._apply_torque``), then ``mj_step2`` and ``mj_step1`` on the model and
     data at the addresses m, d. ids = (handle site, stylus body, hand body, the hand's first
     dof); ctrl and qfrc are the first n entries of d.ctrl and d.qfrc_applied. Returns t."""
-    ee, stylus, hand, adr = ids[0], ids[1], ids[2], ids[3]
-    jp = jac.ctypes.data
+    stylus, hand = ids[1], ids[2]
     v = np.empty(3)  # the handle's velocity
     for _ in range(n_sub):
-        mjc.mj_jacSite(m, d, jp, 0, ee)
-        ordered.matvec_k(jac, qvel, v)
-        _grip_kernel(site_xpos[ee], v, home, qpos[adr : adr + 3], qvel[adr : adr + 3],
-                     k, c, push, xfrc[stylus, :3], xfrc[hand, :3])  # fmt: skip
+        _grip_at(m, d, ids, jac, qpos, qvel, site_xpos, home, k, c, push, v, xfrc[stylus, :3],
+                 xfrc[hand, :3])  # fmt: skip
         ctrl[:] = tau
         _stribeck_packed(qvel[: ctrl.shape[0]], phases, w_dist * t, fric, qfrc)
         mjc.mj_step2(m, d)

@@ -61,17 +61,13 @@ class Garbage:
     """
 
     # valid samples first, so that the receiver's link filter holds a timely reference before the
-    # replays come: a reference taken from a late-delivered first sample would make the next valid
-    # ones "clock" until a run of three confirms a new one, and replays interleaved in that run keep
-    # it from confirming (common/linkfilter.py), so "duplicate" and "out_of_order" went unseen.
-    # 3 s of them at 200 Hz: a fresh clone once saw the whole first 50 ms (10 samples) arrive
-    # late in one burst, so the burst set the reference and nothing after it was timely enough;
-    # valid samples after the burst confirm a timely reference in three. And the slave's loop
-    # starts only once its process is up (imports, kernels): about 2 s after this peer's token
-    # appeared, even on a quiet machine (it received 1012 of 1400 puts in its 5 s). With 0.5 s of
-    # them (100) the slave always started after the warm-up; a fresh clone's live pass once had
-    # its reference come from a late sample amid replays, and 'duplicate' and 'out_of_order' went
-    # unseen
+    # replays come: a reference taken from a late-delivered sample would make the next valid ones
+    # "clock" until a run of three confirms a new one, and replays interleaved in that run keep it
+    # from confirming (common/linkfilter.py), so "duplicate" and "out_of_order" went unseen (twice
+    # in fresh clones). 3 s of them at 200 Hz: the slave's loop starts only once its process is up
+    # (imports, kernels), about 2 s after this peer's token appears even on a quiet machine (it
+    # received 1012 of 1400 puts in its 5 s), and a first burst can arrive late (a fresh clone once
+    # got the first 50 ms in one); the valid samples after it confirm a timely reference in three
     WARMUP = 600
 
     def __init__(self) -> None:
