@@ -9,7 +9,11 @@ Writes into DIR (mode 0700; file names are part of the deployment contract, docs
     ca.pem                the development CA certificate (give it to every host)
     <identity>.pem        the identity's certificate, CN = the identity name
     <identity>.key        its private key, PKCS#8 PEM, mode 0600
-    session.key           the session key of the wire authentication, mode 0600
+    session.key           the session key of the wire authentication, mode 0600 (stations)
+    operator.key          the operator root key and the stations' public keys, mode 0600 (the
+                          hosts of `bht operator`: no key in it can forge a station's message)
+    stations.pub          the stations' Ed25519 public keys, mode 0644 (readers that are no
+                          station: they check the signed operating_state, bht.keys)
 
 for the identities console, slave, router and viewer, and into CA_DIR (default DIR-ca, mode
 0700, never referenced by a generated config; `bht certs` refuses a CA_DIR that is, holds or
@@ -50,7 +54,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bht.keys import write_key_file
+from bht.keys import (
+    read_key_file,
+    write_key_file,
+    write_operator_key_file,
+    write_public_key_file,
+)
 from bht.paths import check_output_dir, output_dir
 from common import wire
 from common.errors import BhtError, ConfigError
@@ -315,22 +324,25 @@ def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> d
 def station_keys(role: str, session: str = "*") -> dict[str, list[str]]:
     """The exact keys of identity `role` (console or slave) in `session` ("*": any one):
 
-    put      its sample, its operating_state, and its own operator key (`bht operator` at that
-             station holds the station's identity)
+    put      its sample, its operating_state, its own operator key (`bht operator` at that
+             station holds the station's identity), and the slave its heart_rate
     receive  the peer's sample and operating_state, its own operator key (the station takes
              the commands) and its own operating_state (`bht operator` reads the station's
-             epoch from it); never the peer's operator key
+             epoch and acknowledgement from it), and the console the slave's heart_rate; never
+             the peer's operator key
     token    its liveliness token; watch: the peer's
     """
     peer, b = _PEER[role], f"bht/{session}"
+    heart = [f"{b}/slave/heart_rate"]
     return {
         "put": [
             f"{b}/{role}/{_SAMPLE_KEY[role]}", f"{b}/{role}/operating_state",
-            f"{b}/{role}/operator",
+            f"{b}/{role}/operator", *(heart if role == "slave" else []),
         ],
         "receive": [
             f"{b}/{peer}/{_SAMPLE_KEY[peer]}", f"{b}/{peer}/operating_state",
             f"{b}/{role}/operator", f"{b}/{role}/operating_state",
+            *(heart if role == "console" else []),
         ],
         "token": [f"{b}/alive/{role}"],
         "watch": [f"{b}/alive/{peer}"],
@@ -389,6 +401,7 @@ def access_control(session: str = "*", udp_samples: bool = False) -> dict:
     seen = [
         *station_keys("console", session)["put"][:2],
         *station_keys("slave", session)["put"][:2],
+        f"bht/{session}/slave/heart_rate",
     ]
     tokens = [f"bht/{session}/alive/console", f"bht/{session}/alive/slave"]
     viewer = [
@@ -597,13 +610,23 @@ def write_zenoh_configs(
     if existing and not force:
         raise CertError(f"{existing[0]} exists; pass --force to overwrite")
     out.mkdir(parents=True, exist_ok=True)
+    _private_dir(out)  # 0700 whatever the umask: the router's config is its access control
     certs = Path(certs).resolve()
     for role, path in files.items():
         cfg = zenoh_config(role, certs, router, session, sample_link)
-        path.write_text(render_json5(role, cfg))
+        _write_config(path, render_json5(role, cfg), 0o600 if role == "router" else 0o644)
     for role, path in udp.items():
-        path.write_text(render_json5(f"{role}-samples", samples_config(role, router)))
+        _write_config(path, render_json5(f"{role}-samples", samples_config(role, router)), 0o644)
     return {**files, **{f"{r}-samples": p for r, p in udp.items()}}
+
+
+def _write_config(path: Path, text: str, mode: int) -> None:
+    """`text` in `path` with exactly `mode`, whatever the umask (replacing any old file)."""
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    os.fchmod(fd, mode)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
 
 
 def write_templates(folder: Path) -> dict[str, Path]:
@@ -727,9 +750,13 @@ def run(args: argparse.Namespace) -> int:
     kept = key_file.exists() and not args.force
     if not kept:
         write_key_file(key_file, force=True)
+    session_key = read_key_file(key_file)
+    op_file = write_operator_key_file(args.out / "operator.key", session_key, force=True)
+    pub_file = write_public_key_file(args.out / "stations.pub", session_key, force=True)
     print(
         f"bht certs: {'kept' if kept else 'new'} session key {key_file} (0600; give it to both "
-        "stations as --key-file)"
+        f"stations as --key-file); operator key {op_file} (0600; for bht operator --key-file, "
+        f"in place of the session key); public keys {pub_file} (0644; for readers)"
     )
     print(
         f"bht certs: {made} CA {paths.ca_cert} (key {paths.ca_key}: keep that folder offline, "

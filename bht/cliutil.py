@@ -39,3 +39,8 @@ def write_line(msg: str) -> None:
     and print's separate write of the newline let their lines run into each other."""
     sys.stderr.write(msg + "\n")
     sys.stderr.flush()
+
+
+RECORDING_ID_ENV = (
+    "BHT_RECORDING_ID"  # the stations' shared Rerun recording id, off the command line
+)

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from bht.cliutil import write_line
+from bht.cliutil import RECORDING_ID_ENV, write_line
 from bht.configio import add_override_argument, check_duration
 from bht.keys import write_key_file
 from bht.paths import output_dir
@@ -107,8 +107,10 @@ class _Children:
     def __init__(self) -> None:
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, role: str, cmd: list[str]) -> subprocess.Popen:
-        self.procs[role] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+    def start(
+        self, role: str, cmd: list[str], env: dict[str, str] | None = None
+    ) -> subprocess.Popen:
+        self.procs[role] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=env)
         return self.procs[role]
 
     def running(self) -> list[str]:
@@ -153,9 +155,10 @@ def run_demo(args: argparse.Namespace) -> int:
         if args.viewer:
             viewer, connect = _start_viewer_if_display(connect)
         ports = args.ports or free_ports(2)
-        cmds = station_commands(args, session, recording_id, out, key_file, connect, ports)
+        cmds = station_commands(args, session, out, key_file, connect, ports)
+        env = station_env(recording_id)
         for role, cmd in cmds.items():
-            proc = children.start(role, cmd)
+            proc = children.start(role, cmd, env)
             write_line(f"bht demo: started {role} (pid {proc.pid})")
         deadline = time.monotonic() + args.duration + 120.0
         failed = _wait(children, stop, deadline)
@@ -182,22 +185,27 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def station_env(recording_id: str) -> dict[str, str]:
+    """The stations' environment: this one, with the shared Rerun recording id (in the
+    environment, not on the command line, where any local user's `ps` reads it)."""
+    return {**os.environ, RECORDING_ID_ENV: recording_id}
+
+
 def station_commands(
     args: argparse.Namespace,
     session: str,
-    recording_id: str,
     out: Path,
     key_file: Path,
     connect: str | None,
     ports: tuple[int, int],
 ) -> dict[str, list[str]]:
     """The two station processes' command lines (`bht console`, `bht slave`): the demo's
-    options, the session, its key and recording, and each station's Zenoh endpoints (the slave
-    connects to the console's port)."""
+    options, the session, its key file and recordings, and each station's Zenoh endpoints (the
+    slave connects to the console's port); the recording id goes in station_env."""
     pc, ps = ports
     common = [
         "--duration", str(args.duration), "--session", session, "--config", args.config,
-        "--recording-id", recording_id, "--out", str(out), "--wait-peer", "60",
+        "--out", str(out), "--wait-peer", "60",
         "--key-file", str(key_file),
     ]  # fmt: skip
     for item in args.overrides:

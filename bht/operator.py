@@ -1,23 +1,28 @@
-"""`bht operator`: send an operator command (the console's pedal and buttons, the slave's reset).
+"""`bht operator`: send an operator command (the console's pedal and buttons, the slave's reset)
+and wait for the station's acknowledgement.
 
     bht operator --session S console engage|clutch|reset (--key-file F | --insecure)
                  [--zenoh-config F | --connect EP] [--wait S]
     bht operator --session S slave reset (--key-file F | --insecure) ...
 
-The command is one kind-4 wire message put on `bht/<session>/<station>/operator`
-(docs/protocol.md, Operator commands): tagged under the key of `<station>-operator` derived from
-the session key file (the stations' --key-file), addressed to the station run whose authenticated
-operating_state it has just received (that message's epoch and station id), with an epoch of
-its own, seq 1 and the station's clock as estimated from that message. The station applies it at
-the start of its next control period. A copy replayed later, for another run of the station or
-after another `bht operator` run, is refused by the station. With the secure deployment only the
-station's own identity may put on its operator key (deploy/secure, docs/deploy.md).
+--key-file is the operator key file that `bht certs` writes (operator.key: the operator root key
+and the stations' public keys, nothing that could forge a station's message) or, on a station's
+own host, the session key file. The command is one kind-4 wire message put on
+`bht/<session>/<station>/operator` (docs/protocol.md, Operator commands): tagged under the key of
+`<station>-operator`, addressed to the station run whose signed operating_state it has just
+received (that message's epoch and station id), with an epoch of its own and the station's clock
+as estimated from that message. If states of more than one run arrive (a replay of an earlier
+run's beside the live one), one command goes to each, with its own seq: only a running station
+can apply the one addressed to it. A copy replayed later, for another run of the station or after
+another `bht operator` run, is refused by the station.
 
 A pedal press must not vanish: the command is sent only once Zenoh reports a subscriber on the
-station's operator key and a fresh operating_state of the station has arrived (the station is up
-and the route to it, through a router if any, is known), with reliable, blocking delivery at
-the interactive priority. If no station answers within --wait seconds nothing is sent and the
-command fails (exit code 2), saying so.
+station's operator key and a fresh, validly signed operating_state of the station has arrived,
+with reliable, blocking delivery at the interactive priority. Then the tool waits for a signed
+operating_state that acknowledges it (the station echoes the sender epoch and seq of the last
+command it took, and whether it applied it): it prints the acknowledgement and exits 0; a
+station that refused the command (engage with no hand on the handle) exits 1; no station within
+--wait, or no acknowledgement within --wait after sending, exits 2 with the reason.
 """
 
 from __future__ import annotations
@@ -29,9 +34,10 @@ import time
 from pathlib import Path
 
 from bht.cliutil import write_line
-from bht.keys import read_key_file
+from bht.keys import read_operator_keys
 from common import auth, wire
 from common.errors import BhtError, ConfigError
+from common.messages import OperatingState
 
 # Zenoh is imported when a command is really sent: bht/cli.py imports this module to build every
 # command's parser, and `bht --help` should not start loading Zenoh.
@@ -57,7 +63,8 @@ def add_arguments(p: argparse.ArgumentParser):
         type=Path,
         default=None,
         metavar="FILE",
-        help="the stations' session key (0600): the command is tagged with a key derived from it",
+        help="operator.key from `bht certs` (or the session key, 0600): the command is tagged with "
+        "a key derived from it and the acknowledgement checked against the station's public key",
     )
     p.add_argument(
         "--insecure",
@@ -69,23 +76,25 @@ def add_arguments(p: argparse.ArgumentParser):
 
 def command_keys(
     station: str, session: str, key_file: Path | None, insecure: bool
-) -> tuple[auth.SenderKey | None, auth.SenderKey | None]:
-    """(the key that tags `station`'s operator commands, the station's own sample key, which
-    verifies its operating_state) from the key file, or (None, None) with --insecure."""
+) -> tuple[auth.SenderKey | None, auth.Verifier | None]:
+    """(the key that tags `station`'s operator commands, the verifier of the station's signed
+    operating_state) from the key file, or (None, None) with --insecure."""
     if key_file is None:
         if not insecure:
             raise BhtError(
-                "no --key-file: refusing to send an unauthenticated command (give the stations' "
-                "session key file, or --insecure for stations run with --insecure)"
+                "no --key-file: refusing to send an unauthenticated command (give operator.key "
+                "from bht certs, or --insecure for stations run with --insecure)"
             )
         write_line("bht operator: WARNING: --insecure: the command is NOT authenticated")
         return None, None
     if insecure:
         raise BhtError("--key-file and --insecure exclude each other")
-    session_key = read_key_file(key_file)
+    keys = read_operator_keys(key_file)
+    wire.validate_session(session)
+    role = wire.operator_role(station)
     return (
-        auth.SenderKey(auth.sender_key(session_key, session, wire.operator_role(station))),
-        auth.SenderKey(auth.sender_key(session_key, session, station)),
+        auth.SenderKey(auth.operator_key(keys.root, session, role)),
+        auth.Verifier(keys.public[station], session, station),
     )
 
 
@@ -102,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         key = wire.key_operator(args.session, args.station)
     except wire.WireError as exc:
         raise ConfigError(str(exc)) from None
-    op_key, station_key = command_keys(args.station, args.session, args.key_file, args.insecure)
+    op_key, verifier = command_keys(args.station, args.session, args.key_file, args.insecure)
     if args.zenoh_config:
         try:
             conf = zenoh.Config.from_file(args.zenoh_config)
@@ -118,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         ep = args.connect or DEFAULT_CONNECT[args.station]
         conf.insert_json5("connect/endpoints", f'["{ep}"]')
     session = open_session(conf, "operator")
-    state = _StateWatch(args.station, station_key)
+    state = StateWatch(args.station, verifier)
     try:
         pub = session.declare_publisher(
             key,
@@ -135,51 +144,93 @@ def run(args: argparse.Namespace) -> int:
                 f"on {key} after {args.wait:g} s; nothing was sent (is it running, with this "
                 "--session, and is the endpoint or config the one it uses?)"
             )
-        got = state.wait_fresh(end)
-        if got is None:
+        t0 = time.monotonic()
+        if not state.wait_fresh(t0, end):
             raise BhtError(state.why_none(args.session, args.wait))
-        buf, t_local = got
-        msg = wire.decode_state(buf, args.station, key=station_key)
-        station_id = wire.HEADER.unpack_from(buf)[3]
-        t_station = msg.t_send + (time.monotonic() - t_local)  # the station's clock, now
-        payload = wire.encode_operator(
-            word, args.station, 1, t_station, station_id, secrets.randbits(64) or 1,
-            wire.epoch_of(buf), op_key,
-        )  # fmt: skip
-        pub.put(payload)
-        time.sleep(0.1)  # the put leaves before the session closes
+        epoch = secrets.randbits(64) or 1
+        sent = send_commands(pub, word, args.station, epoch, op_key, state.runs(t0))
+        ack = state.wait_ack(epoch, sent, max(end, time.monotonic() + ACK_WAIT_MIN_S))
         sub.undeclare()
     finally:
         session.close()
-    print(f"sent {word!r} to {args.station} on {key}")
+    if ack is None:
+        runs = ", ".join(f"{e:#018x}" for e in sent)
+        raise BhtError(
+            f"no acknowledgement of {word!r} from the {args.station} station within "
+            f"{args.wait:g} s: it was sent to the station run(s) {runs} whose operating_state "
+            "arrived, and none took it (the station stopped, or that state was a replay of an "
+            "earlier run); check the station and send it again"
+        )
+    msg = ack
+    how = "applied" if msg.ack_result == wire.ACK_APPLIED else "refused"
+    line = (
+        f"{args.station} {how} {word!r} (station run {msg.epoch:#018x}, now "
+        f"{OperatingState(int(msg.state)).name})"
+    )
+    if how == "refused":
+        reason = ": no hand on the handle (the hand-presence sensor)" if word == "engage" else ""
+        write_line(f"bht operator: {line}{reason}")
+        return 1
+    print(line)
     return 0
 
 
-class _StateWatch:
-    """The newest operating_state of the station that verifies under its key, with its local
-    receive time (Zenoh's thread writes, the main thread reads one tuple)."""
+ACK_WAIT_MIN_S = 1.0  # [s] the acknowledgement is waited for at least this long after sending
+RUNS_MAX = 8  # station runs addressed at most by one press
 
-    def __init__(self, station: str, key: auth.SenderKey | None) -> None:
-        self.station, self.key = station, key
-        self.latest: tuple[bytes, float] | None = None
+
+def send_commands(pub, word: str, station: str, epoch: int, key, runs) -> dict[int, int]:  # type: ignore[no-untyped-def]
+    """One command to each station run (newest state first), seq 1, 2, ... of sender `epoch`:
+    {station epoch: seq}."""
+    sent: dict[int, int] = {}
+    for seq, (target, (msg, sid, t_local)) in enumerate(runs[:RUNS_MAX], 1):
+        t_station = msg.t_send + (time.monotonic() - t_local)  # that station's clock, now
+        pub.put(wire.encode_operator(word, station, seq, t_station, sid, epoch, target, key))
+        sent[target] = seq
+    return sent
+
+
+class StateWatch:
+    """The station's operating_state messages that verify under its public key (any with
+    --insecure), newest per station run, with their local receive times (Zenoh's thread writes
+    one dict entry per message, the main thread copies the dict)."""
+
+    def __init__(self, station: str, verifier: auth.Verifier | None) -> None:
+        self.station, self.verifier = station, verifier
+        self.latest: dict[int, tuple[wire.StateMessage, int, float]] = {}  # epoch -> (msg, sid, t)
         self.bad = 0  # messages that did not decode (a wrong key, mostly)
 
     def callback(self, sample) -> None:
         buf, t = sample.payload.to_bytes(), time.monotonic()
         try:
-            wire.decode_state(buf, self.station, key=self.key)
+            msg = wire.decode_state(buf, self.station, verifier=self.verifier)
         except wire.WireError:
             self.bad += 1
             return
-        self.latest = (buf, t)
+        if len(self.latest) >= 64 and msg.epoch not in self.latest:
+            return  # (a flood of made-up runs: the ones seen first are kept)
+        self.latest[msg.epoch] = (msg, wire.HEADER.unpack_from(buf)[3], t)
 
-    def wait_fresh(self, end: float) -> tuple[bytes, float] | None:
-        """A state message received from now on (so its epoch is the running station's)."""
-        t0 = time.monotonic()
+    def runs(self, since: float) -> list[tuple[int, tuple[wire.StateMessage, int, float]]]:
+        """The station runs whose state arrived after `since`, newest first."""
+        got = [(e, v) for e, v in self.latest.copy().items() if v[2] >= since]
+        return sorted(got, key=lambda ev: -ev[1][2])
+
+    def wait_fresh(self, since: float, end: float) -> bool:
+        """Whether a state message arrives after `since` (so its epoch is a running station's)."""
         while time.monotonic() < end:
-            got = self.latest
-            if got is not None and got[1] >= t0:
-                return got
+            if self.runs(since):
+                return True
+            time.sleep(0.01)
+        return False
+
+    def wait_ack(self, epoch: int, sent: dict[int, int], end: float) -> wire.StateMessage | None:
+        """The first state of an addressed run that acknowledges its command, or None by `end`."""
+        while time.monotonic() < end:
+            for target, seq in sent.items():
+                got = self.latest.get(target)
+                if got is not None and (got[0].ack_epoch, got[0].ack_seq) == (epoch, seq):
+                    return got[0]
             time.sleep(0.01)
         return None
 
@@ -187,8 +238,8 @@ class _StateWatch:
         what = f"no operating_state from the {self.station} station of session {session!r}"
         if self.bad:
             return (
-                f"{what} verifies under the key of --key-file ({self.bad} did not: another "
-                "session key, or --insecure on one side only); nothing was sent"
+                f"{what} verifies under the public key of --key-file ({self.bad} did not: "
+                "another session key, or --insecure on one side only); nothing was sent"
             )
         return f"{what} within {wait_s:g} s; nothing was sent"
 

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bht.cliutil import OneLineParser, report_errors, write_line
+from bht.cliutil import RECORDING_ID_ENV, OneLineParser, report_errors, write_line
 from bht.configio import add_override_argument, check_duration
 from bht.keys import read_key_file
 from bht.paths import check_output_dir, output_dir, output_file
@@ -153,7 +153,9 @@ def add_station_arguments(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument(
         "--recording-id",
         default=None,
-        help="shared Rerun recording id (give both stations the same one)",
+        help="shared Rerun recording id (give both stations the same one; the environment "
+        f"variable {RECORDING_ID_ENV} does the same off the command line, which other local "
+        "users can read)",
     )
     p.add_argument(
         "--out",
@@ -255,11 +257,14 @@ def _rt_priority(text: str) -> int:
     return n
 
 
-def wire_keys(
-    role: str, args: argparse.Namespace
-) -> tuple[auth.SenderKey | None, auth.SenderKey | None, auth.SenderKey | None]:
-    """(own sending key, the peer's key, the key of this station's operator commands) from
-    --key-file, or (None, None, None) with --insecure."""
+Keys = tuple[
+    auth.SenderKey | None, auth.SenderKey | None, auth.SenderKey | None, auth.Signer | None
+]
+
+
+def wire_keys(role: str, args: argparse.Namespace) -> Keys:
+    """(own sending key, the peer's key, the key of this station's operator commands, its
+    operating_state's Ed25519 signer) from --key-file, or four Nones with --insecure."""
     if args.key_file is None:
         if not args.insecure:
             raise BhtError(
@@ -271,7 +276,7 @@ def wire_keys(
             "that reaches this Zenoh session can forge, replay or inject samples and operator "
             "commands"
         )
-        return None, None, None
+        return None, None, None, None
     if args.insecure:
         raise BhtError("--key-file and --insecure exclude each other")
     session_key = read_key_file(args.key_file)
@@ -281,6 +286,7 @@ def wire_keys(
         auth.SenderKey(auth.sender_key(session_key, args.session, role)),
         auth.SenderKey(auth.sender_key(session_key, args.session, peer)),
         auth.SenderKey(auth.sender_key(session_key, args.session, wire.operator_role(role))),
+        auth.Signer(auth.signing_seed(session_key, role), args.session, role),
     )
 
 
@@ -399,10 +405,10 @@ class _Run:
     """The station's StationLoop paced by the real-time Ticker, and what the process reports."""
 
     def __init__(
-        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None,) * 3
+        self, role, args, cfg, station, device, tp, stop: threading.Event, sink, keys=(None,) * 4
     ) -> None:
         self.spec, self.args, self.tp, self.stop = ROLES[role], args, tp, stop
-        self.keys = keys  # (own sender key, the peer's, the operator's), Nones with --insecure
+        self.keys = keys  # (own sender key, the peer's, the operator's, signer), Nones: --insecure
         self.station, self.device, self.sink = station, device, sink
         # --spin-wait: spin the whole period instead of sleeping (docs/benchmarks.md)
         self.ticker = Ticker(cfg.dt, spin_s=cfg.dt) if args.spin_wait else Ticker(cfg.dt)
@@ -414,7 +420,7 @@ class _Run:
         self.loop = loop = StationLoop(
             self.spec, self.station, self.device, self.tp, n,
             station_id=self.args.station_id, peer_id=self.args.peer_id, clock=tk.clock,
-            key=self.keys[0], peer_key=self.keys[1], operator_key=self.keys[2],
+            key=self.keys[0], peer_key=self.keys[1], operator_key=self.keys[2], signer=self.keys[3],
             sink=self.sink, scene=SceneSampler(self.spec.name, self.device) if self.sink else None,
             warn=write_line, info=lambda m: _log(self.args, m),
         )  # fmt: skip
@@ -475,7 +481,8 @@ def _open_sink(role: str, args, station, device):
     spec = ROLES[role]
     sink = TelemetrySink(
         args.session, role, [*spec.layout.fields, *LINK_FIELDS],
-        recording_id=args.recording_id or str(uuid.uuid4()), connect=args.connect,
+        recording_id=args.recording_id or os.environ.get(RECORDING_ID_ENV) or str(uuid.uuid4()),
+        connect=args.connect,
         save=args.save, send_blueprint=spec.send_blueprint, offsets=spec.sink_offsets(station),
         scene=SceneSampler(role, device).layout,
     )  # fmt: skip

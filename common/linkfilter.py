@@ -24,21 +24,37 @@ A rejected sample never changes the reference. It only feeds a *candidate*: a st
 samples of one epoch whose seq rises by 1..seq_jump_max per message and whose delays agree within
 timeout_s. A candidate of `confirm` consecutive such samples replaces the reference (a peer
 restarted with a new epoch, its clock jumped, the link came back after a long gap) and its last
-sample is accepted; a replaced epoch is retired, so its messages are replays from then on. The seq
-of one epoch never goes back: once the reference is established (below), a sample of its epoch
-with seq <= last never feeds a candidate. Any accepted sample clears the candidate, so isolated forged or glitched messages
-interleaved with the real stream never confirm one. A candidate that is only late (stale) does
-not replace an established reference (one that has accepted `confirm` samples): a queue that
-delays every sample is not the peer restarting. When nothing was accepted for `window_s` the time
-reference lapses: the next sample of the same epoch with a higher seq starts a new one, tentatively
-(until it has accepted `confirm` samples a confirmed candidate of any kind replaces it); a new
-epoch still needs confirming. The very first sample (or the first after `reset()`) is taken
-tentatively the same way, so one forged sample at start-up costs the real stream at most
-`confirm` samples.
+sample is accepted, but only once the reference has been *silent*, nothing accepted for
+timeout_s / 2 (SILENCE): a reference that is still delivering is never replaced by a newcomer,
+whatever it holds (the key holder's burst of issue 27, a second stream of a glitching peer).
+The seq of one epoch never goes back: once the reference is established (below), a sample of its
+epoch with seq <= last never feeds a candidate. Any accepted sample clears the candidate, so
+isolated forged or glitched messages interleaved with the real stream never confirm one. A
+candidate that is only late (stale) does not replace an established reference (one that has
+accepted `confirm` samples): a queue that delays every sample is not the peer restarting.
+
+The reference a confirmed candidate replaced is kept as the *previous* one for window_s: if its
+stream resumes (samples of its epoch with seq above its last, timely against its own delay
+minimum) and `confirm` of them arrive with nothing accepted in between, the replacement is undone
+(a seq jump or a stream adopted in error, once it falls silent, costs the real stream `confirm`
+samples) and the replacement's epoch is retired. Only after window_s without a sample of its own
+is the previous epoch retired: its messages are replays from then on (the last RETIRED_KEPT are
+remembered).
+
+When nothing was accepted for `window_s` the time reference lapses: the next sample of the same
+epoch with a higher seq starts a new one, tentatively (until it has accepted `confirm` samples a
+confirmed candidate of any kind replaces it at once, and its epoch is retired); a new epoch still
+needs confirming. The very first sample (or the first after `reset()`) is taken tentatively the
+same way, so one forged sample at start-up costs the real stream at most `confirm` samples.
+
+`admissible(epoch, seq)` is the part of these checks a receive callback can make before it stores
+a payload (retired epochs, and seqs an established reference can never take again), so that
+copies of genuine samples cannot displace the newest valid one in a one-slot mailbox.
 
 Without message authentication a forger who sends `confirm` consistent samples in a row (or one
 inside the bounds) is indistinguishable from the peer; the bounds only stop a single message from
-locking the real peer out.
+locking the real peer out. Against replays from another run of the *receiver* the filter needs no
+help: such messages are addressed to that run (the header's to_epoch) and never reach it.
 """
 
 from __future__ import annotations
@@ -87,33 +103,56 @@ class LinkFilter:
         self.bounds = bounds
         self.gaps = gaps  # messages skipped between accepted ones of one reference
         self.adopted = 0  # times a confirmed candidate replaced the reference
+        self.reverted = 0  # times a replacement was undone (the previous stream resumed)
         self._retired: deque[int] = deque(maxlen=self.RETIRED_KEPT)
         self.reset()
 
     def reset(self) -> None:
-        """Forget the reference and any candidate; retired epochs stay retired."""
+        """Forget the reference, the previous one and any candidate; retired epochs stay."""
         self.epoch = 0  # the reference's epoch (0: no reference)
         self.last = 0  # last accepted seq
         # (t_recv, delay) of accepted samples with increasing delay: front is the window minimum
         self._mins: deque[tuple[float, float]] = deque()
         self._n_ref = 0  # samples accepted since the reference was set
+        self._t_last = -math.inf  # receive time of the last accepted sample
         self._cand: tuple[int, int, float, int] | None = None  # (epoch, last seq, min delay, n)
+        # the replaced reference (epoch, last, mins, t_last) and its resuming run's length
+        self._prev: tuple[int, int, deque[tuple[float, float]], float] | None = None
+        self._prev_run = (0, 0)  # (last seq, n) of consecutive resuming samples
 
     @property
     def retired(self) -> tuple[int, ...]:
-        """Epochs replaced by a confirmed new one: their messages are replays."""
+        """Epochs replaced for good: their messages are replays."""
         return tuple(self._retired)
+
+    @property
+    def previous(self) -> int:
+        """The epoch of the replaced reference still kept for a revert (0: none)."""
+        return self._prev[0] if self._prev is not None else 0
 
     def offset_s(self, t_recv: float) -> float:
         """The reference's minimum delay at receive time t_recv (inf when it has lapsed) [s]."""
-        for t, d in self._mins:
-            if t >= t_recv - self.bounds.window_s:
-                return d
-        return math.inf
+        return _window_min(self._mins, t_recv - self.bounds.window_s)
+
+    def admissible(self, epoch: int, seq: int) -> str | None:
+        """None if (epoch, seq) could still be accepted or feed a candidate, else the reason
+        check() would give: cheap, for a receive callback (reads the filter's state only)."""
+        if epoch in self._retired:
+            return "replay"
+        if epoch == self.epoch and seq <= self.last and self._n_ref >= self.bounds.confirm:
+            p = self._prev
+            if p is None or p[0] != epoch or seq <= p[1]:
+                return "duplicate" if seq == self.last else "out_of_order"
+        return None
 
     def check(self, epoch: int, seq: int, t_send: float, t_recv: float) -> float:
         """Accept (returning the excess delay over the reference minimum, s) or raise WireError."""
         b, d = self.bounds, t_recv - t_send
+        p = self._prev
+        if p is not None and t_recv - p[3] > b.window_s:  # the previous stream stayed away
+            if p[0] != self.epoch:
+                self._retire(p[0])
+            p = self._prev = None
         if epoch in self._retired:
             raise WireError("replay", f"epoch {epoch:#018x} was replaced by a newer one")
         if not self.epoch:  # no reference: this sample starts one, tentatively
@@ -130,17 +169,26 @@ class LinkFilter:
                 "clock" if d < ref - b.timeout_s else "stale" if d > ref + b.timeout_s else None
             )
         if seq_why is None and time_why is None:
-            self._cand = None
+            self._cand, self._prev_run = None, (0, 0)
             return self._take(epoch, seq, d, t_recv, new_ref=d if lapsed else None)
         reason: str = seq_why or time_why or ""
+        if p is not None and epoch == p[0] and seq > p[1] and self._resumes(seq, d, t_recv, p):
+            return self._revert(epoch, seq, d, t_recv)
+        established = self._n_ref >= b.confirm
         # the seq of an epoch never goes back, once its reference is established
-        if not same or seq > self.last or self._n_ref < b.confirm:
+        if not same or seq > self.last or not established:
             cand_min = self._candidate(epoch, seq, d)
-            if cand_min is not None and (time_why != "stale" or self._n_ref < b.confirm):
+            silent = t_recv - self._t_last >= b.timeout_s * SILENCE
+            if (
+                cand_min is not None
+                and (time_why != "stale" or not established)
+                and (silent or not established)
+            ):
                 self.adopted += 1
-                if not same:
-                    self._retired.append(self.epoch)
+                self._replace(established, same, t_recv)
                 return self._take(epoch, seq, d, t_recv, new_ref=cand_min)
+        if p is not None and epoch == p[0] and not same:
+            reason = "replay"  # the replaced stream, late or behind: not (yet) resuming
         raise WireError(reason, _detail(reason, seq, self.last, d - ref))
 
     def _candidate(self, epoch: int, seq: int, d: float) -> float | None:
@@ -158,12 +206,53 @@ class LinkFilter:
         self._cand = c
         return c[2] if c[3] >= b.confirm else None
 
+    def _replace(self, established: bool, same: bool, t_recv: float) -> None:
+        """A confirmed candidate replaces the reference: an established one is kept as the
+        previous reference (a tentative one, and an older previous, are retired)."""
+        old = self._prev
+        if established:
+            if old is not None and old[0] != self.epoch:
+                self._retire(old[0])
+            self._prev = (self.epoch, self.last, deque(self._mins), self._t_last)
+        elif not same:
+            self._retire(self.epoch)
+        self._prev_run = (0, 0)
+
+    def _resumes(self, seq: int, d: float, t_recv: float, p) -> bool:
+        """Whether a sample of the previous reference continues it (timely against its own
+        minimum, seq rising within the jump bound) for `confirm` in a row."""
+        b = self.bounds
+        ref = _window_min(p[2], t_recv - b.window_s)
+        if not (ref - b.timeout_s <= d <= ref + b.timeout_s):
+            self._prev_run = (0, 0)
+            return False
+        last, n = self._prev_run
+        n = n + 1 if n and 0 < seq - last <= b.seq_jump_max else 1
+        self._prev_run = (seq, n)
+        return n >= b.confirm
+
+    def _revert(self, epoch: int, seq: int, d: float, t_recv: float) -> float:
+        """Undo the last replacement: the previous reference is restored and takes `seq`."""
+        assert self._prev is not None
+        p_epoch, p_last, mins, t_last = self._prev
+        if p_epoch != self.epoch:
+            self._retire(self.epoch)
+        self.reverted += 1
+        self._prev, self._cand, self._prev_run = None, None, (0, 0)
+        self.epoch, self.last, self._mins, self._t_last = p_epoch, p_last, mins, t_last
+        self._n_ref = self.bounds.confirm
+        return self._take(epoch, seq, d, t_recv)
+
+    def _retire(self, epoch: int) -> None:
+        if epoch and epoch not in self._retired:
+            self._retired.append(epoch)
+
     def _take(
         self, epoch: int, seq: int, d: float, t_recv: float, new_ref: float | None = None
     ) -> float:
         mins = self._mins
         if new_ref is not None:
-            mins.clear()
+            mins = self._mins = deque()
             mins.append((t_recv, new_ref))
             self._n_ref, self._cand = 0, None
         elif self.last:
@@ -173,9 +262,19 @@ class LinkFilter:
         mins.append((t_recv, d))
         while mins[0][0] < t_recv - self.bounds.window_s:
             mins.popleft()
-        self.epoch, self.last = epoch, seq
+        self.epoch, self.last, self._t_last = epoch, seq, t_recv
         self._n_ref += 1
         return d - mins[0][1]
+
+
+SILENCE = 0.5  # a reference is replaced only after timeout_s * SILENCE without an accepted sample
+
+
+def _window_min(mins: deque[tuple[float, float]], t_from: float) -> float:
+    for t, d in mins:
+        if t >= t_from:
+            return d
+    return math.inf
 
 
 def _seq_reason(seq: int, last: int, jump_max: int) -> str | None:

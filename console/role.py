@@ -21,6 +21,7 @@ CONSOLE = RoleSpec(
     layout=LAYOUT,
     encode=wire.encode_master,
     decode=wire.decode_slave,
+    peer_kind=wire.Kind.SLAVE,
     station_id=1,
     peer_id=2,
     send_blueprint=True,  # one blueprint per recording: the console's

@@ -3,12 +3,19 @@ drives it (the lockstep simulation or a real-time process) and whatever carries 
 
 One tick (`StationLoop.tick`, or `sense` then `actuate` where a driver interleaves two loops):
 
-    take the newest peer payload (if any) -> decode + validate (common.wire: codec, tag, bounds)
-    -> link filter (common.linkfilter: epoch, sequence, clock, age) -> peer liveliness ->
-    operator commands (each waiting one, in order: tag, station run, sequence, age) -> read the
-    device ->
-    station.step(now, reading, sample) -> encode and publish its own sample -> write the device
-    -> telemetry row (station row + link row) -> sink (Rerun), if any
+    take the newest peer payload (if any; the transport's callback stored it only once it passed
+    common.admission: size, addressed to this run, tag, not a copy) -> decode + validate
+    (common.wire: codec, bounds) -> link filter (common.linkfilter: epoch, sequence, clock, age)
+    -> peer liveliness -> operator commands (each waiting one, in order: station run, sequence,
+    age) -> read the device -> station.step(now, reading, sample) -> encode and publish its own
+    sample, addressed to the peer run it is bound to (common.admission.PeerBinding) -> write the
+    device -> telemetry row (station row + link row) -> sink (Rerun), if any
+
+The operating_state (every STATE_PERIOD_TICKS, and on the tick an operator command was taken)
+carries the peer run this station addresses, which is how each side learns the other's run, and
+the last operator command taken (its sender epoch and seq, applied or refused): `bht operator`
+waits for that acknowledgement. With a `signer` it is also signed (Ed25519) for readers that hold
+no HMAC key.
 
 The loop is handed its parts: the role (`RoleSpec`, from console/ or slave_station/), the station
 (the control law), the device (common.devices.Device), the transport (runtime.transport.Transport)
@@ -17,6 +24,8 @@ keeps no wall-clock state of its own: the driver passes `now`, so a fake clock d
 
 A rejected message is counted by reason (common.wire.WireError.REASONS) and logged at most once
 per second per reason; it never reaches the station, which then sees no new sample this tick.
+What the callbacks' admission checks reject is counted in the receive thread and merged into
+these counts every STATE_PERIOD_TICKS (and at the end).
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from common import auth, wire
+from common.admission import Admission, PeerBinding
 from common.linkfilter import LinkBounds, LinkFilter, OperatorFilter
 from common.messages import OperatingState
 from common.telemetry import Layout
@@ -82,6 +92,7 @@ class RoleSpec:
     encode: Callable[[Any, int, int, auth.SenderKey | None], bytes]
     # (peer's bytes, peer id, key=...) -> sample; raises WireError
     decode: Callable[..., Any]
+    peer_kind: int  # the wire kind of the peer's samples (common.wire.Kind)
     station_id: int  # default station id on the wire
     peer_id: int  # default id expected of the peer
     send_blueprint: bool = False  # this station's Rerun sink sends the viewer layout
@@ -119,6 +130,7 @@ class StationLoop:
       with None their tags are not checked (--insecure).
     wire_epoch: this run's epoch on the wire (default: random), so that the peer rejects the
       messages of an earlier run of this station as replays.
+    signer: common.auth.Signer of this station: its operating_state is signed (None: not).
     warn: where rejections are reported (one line each, rate-limited); info: other notices.
     """
 
@@ -140,6 +152,7 @@ class StationLoop:
         peer_key: auth.SenderKey | None = None,
         operator_key: auth.SenderKey | None = None,
         wire_epoch: int | None = None,
+        signer: auth.Signer | None = None,
         warn: Callable[[str], None] = _quiet,
         info: Callable[[str], None] = _quiet,
     ) -> None:
@@ -151,8 +164,25 @@ class StationLoop:
         self.key, self.peer_key, self.operator_key = key, peer_key, operator_key
         self.wire_epoch = (secrets.randbits(64) or 1) if wire_epoch is None else wire_epoch
         self.warn, self.info = warn, info
+        self.signer = signer
         self.filter = LinkFilter(LinkBounds.of(station.safety))
         self.operator_filter = OperatorFilter(self.wire_epoch)
+        self.binding = PeerBinding()
+        self._seen: dict[int, float] = {}  # peer epochs of verified states (the handshake)
+        own, tp = self.wire_epoch, transport
+        self._admissions = (
+            Admission(role.peer_kind, own, peer_key, self.filter.admissible),
+            Admission(wire.Kind.STATE, own, peer_key, seen=self._seen),
+            Admission(wire.Kind.OPERATOR, own, operator_key),
+            Admission(wire.Kind.HEART, own, peer_key),
+        )
+        self._boxes = (tp.sample_in, tp.state_in, tp.operator_in, tp.heart_in)
+        for box, adm in zip(self._boxes, self._admissions, strict=True):
+            box.admit = adm
+        self._merged: Counter = Counter()  # the callbacks' counts already in self.counters
+        self._merged_n = 0
+        self.ack: tuple[int, int, str, int] = (0, 0, "", 0)  # the last operator command taken
+        self._ack_new = False  # announce the state this tick (a command was taken)
         self._operator_dropped = 0  # queue overflows already counted
         self.counters = LinkCounters()
         self.n_station = role.layout.width
@@ -188,28 +218,34 @@ class StationLoop:
 
     def sense(self, k: int, now: float) -> np.ndarray:
         """Everything of tick k up to the device write: returns the joint torques to apply."""
-        sample, lat = self._receive()
+        sample, lat = self._receive(now + self.wire_offset_s)
         if self._supervise_peer():
             sample, lat = None, math.nan  # it predates the loss: the station must not refresh on it
         reading = self.device.read()
         tau, out, srow = self.station.step(now, reading, sample)
+        t_wire = now + self.wire_offset_s
+        period = k % STATE_PERIOD_TICKS == 0
+        if period:
+            self.binding.turn(t_wire, self._seen)
+        to = self.binding.address(t_wire, self._seen)
         if self.wire_offset_s:
             out = _with_t_send(out, out.t_send + self.wire_offset_s)
-        self.tp.publish(self.role.encode(out, self.station_id, self.wire_epoch, self.key))
-        if k % STATE_PERIOD_TICKS == 0:
+        self.tp.publish(self.role.encode(out, self.station_id, self.wire_epoch, self.key, to))
+        if period or self._ack_new:
+            self._ack_new = False
             self.state_seq += 1
-            t_wire = now + self.wire_offset_s
             self.tp.publish_state(
                 wire.encode_state(
-                    self.state_seq, t_wire, out.state, self.station_id, self.wire_epoch, self.key
+                    self.state_seq, t_wire, out.state, self.station_id, self.wire_epoch, self.key,
+                    to_epoch=to, ack=self.ack, signer=self.signer,
                 )
-            )
+            )  # fmt: skip
         heart = self._heart_out
         if heart is not None and k % HEART_PERIOD_TICKS == 0:
             self.heart_seq += 1
-            msg = heart(self.heart_seq, now + self.wire_offset_s)
+            msg = heart(self.heart_seq, t_wire)
             self.tp.publish_heart(
-                wire.encode_heart(msg, out.state, self.station_id, self.wire_epoch, self.key)
+                wire.encode_heart(msg, out.state, self.station_id, self.wire_epoch, self.key, to)
             )
         self.table[k] = srow
         lr = self.link[k]
@@ -226,19 +262,24 @@ class StationLoop:
         self.device.write(tau)
 
     # ------------------------------------------------------------------------------ receive
-    def _receive(self) -> tuple[Any, float]:
+    def _receive(self, t_wire: float) -> tuple[Any, float]:
+        a = self._admissions
+        if a[0].n + a[1].n + a[2].n + a[3].n != self._merged_n:
+            self._merge_admissions(t_wire)
         got = self.tp.sample_in.take()
         self._receive_state()
         self._receive_heart()
         if got is None:
             return None, math.nan
         buf, t_recv = got
-        try:
-            sample = self.role.decode(buf, self.peer_id, key=self.peer_key)
-            self.filter.check(wire.epoch_of(buf), sample.seq, sample.t_send, t_recv)
+        try:  # the tag was checked on receipt (common.admission)
+            sample = self.role.decode(buf, self.peer_id)
+            epoch = wire.epoch_of(buf)
+            self.filter.check(epoch, sample.seq, sample.t_send, t_recv)
         except wire.WireError as exc:
             self._reject(exc, t_recv)
             return None, math.nan
+        self.binding.fresh(epoch, t_recv)
         self.counters.accepted += 1
         lat = t_recv - sample.t_send
         if self.wire_offset_s:
@@ -280,16 +321,21 @@ class StationLoop:
             if got is None:
                 return
             buf, t_recv = got  # t_recv on the wire's time base, as the command's t_send
-            try:
-                cmd = wire.decode_operator(buf, self.role.name, self.station_id, self.operator_key)
+            try:  # the tag was checked on receipt (common.admission)
+                cmd = wire.decode_operator(buf, self.role.name, self.station_id)
                 self.operator_filter.check(cmd.epoch, cmd.seq, cmd.target_epoch, cmd.t_send, t_recv)
             except wire.WireError as exc:
                 self._reject(exc, t_recv)
                 continue
             getattr(self.station, cmd.command)()
             self.commands.append(cmd.command)
+            result = wire.ACK_APPLIED
             if cmd.command == "engage" and getattr(self.station, "presence", None) is False:
+                result = wire.ACK_REFUSED
                 self.info("engage refused: the hand-presence sensor reports no hand on the handle")
+            else:
+                self.info(f"operator command {cmd.command!r} applied (sender {cmd.epoch:#018x})")
+            self.ack, self._ack_new = (cmd.epoch, cmd.seq, cmd.command, result), True
 
     def _receive_heart(self) -> None:
         """The slave's heart-rate message -> the console (``peer_heart``); a change of the band
@@ -300,12 +346,21 @@ class StationLoop:
         got = self.tp.heart_in.take()
         if got is None:
             return
-        try:
-            msg = wire.decode_heart(got[0], self.peer_id, self.peer_key)
+        buf, t_recv = got
+        try:  # tag, run and seq were checked on receipt (common.admission)
+            if wire.epoch_of(buf) != self.binding.epoch:
+                raise wire.WireError("new_epoch", "heart rate of a slave run this console is not "
+                                     "bound to")  # fmt: skip
+            msg = wire.decode_heart(buf, self.peer_id)
+            before = take(msg)
         except wire.WireError as exc:
-            self._reject(exc, got[1])
+            self._reject(exc, t_recv)
             return
-        before = take(msg)
+        except Exception as exc:  # the peer-heart path never kills the loop: the message is ignored
+            self._reject(
+                wire.WireError("heart", f"not taken ({type(exc).__name__}: {exc})"), t_recv
+            )
+            return
         if msg.warning != before:
             self.info(heart_notice(msg))
 
@@ -313,12 +368,32 @@ class StationLoop:
         got = self.tp.state_in.take()
         if got is None:
             return
-        try:
-            msg = wire.decode_state(got[0], self.tp.peer, self.peer_id, self.peer_key)
+        try:  # stored only if addressed to this run, with a valid tag (common.admission)
+            msg = wire.decode_state(got[0], self.tp.peer, self.peer_id)
         except wire.WireError as exc:
             self._reject(exc, got[1])
             return
+        self.binding.fresh(msg.epoch, got[1])
         self.counters.peer_state = int(msg.state)
+
+    def bind(self, peer_epoch: int) -> None:
+        """Address the peer run `peer_epoch` from the first tick on, for a driver that knows it
+        (the lockstep simulation: both loops are its own), as a pair over Zenoh does once their
+        states have met."""
+        self.binding.fresh(peer_epoch, math.inf)
+
+    def _merge_admissions(self, now: float) -> None:
+        """Move what the receive callbacks rejected since the last call into the counts (and the
+        rate-limited log), by reason."""
+        self._merged_n = sum(a.n for a in self._admissions)  # (more may come while we copy)
+        total: Counter = Counter()
+        for adm in self._admissions:
+            total.update(adm.rejected.copy())
+        for reason, n in total.items():
+            new = n - self._merged[reason]
+            if new > 0:
+                self._merged[reason] = n
+                self._reject(wire.WireError(reason, "rejected on receipt"), now, new)
 
     # ------------------------------------------------------------------------------ results
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +402,7 @@ class StationLoop:
 
     def link_summary(self) -> dict[str, Any]:
         """Link figures of the run: latency percentiles, message counts, rejections by reason."""
+        self._merge_admissions(math.inf)
         link = self.link[: self.done]
         lat = link[:, 2] if link.size else np.zeros(0)
         lat = lat[np.isfinite(lat)] * 1e3  # [us]
@@ -342,6 +418,8 @@ class StationLoop:
             "messages_overwritten": tp.sample_in.overwritten,
             "seq_gaps": self.filter.gaps,
             "streams_adopted": self.filter.adopted,
+            "streams_reverted": self.filter.reverted,
+            "peer_epoch": f"{self.binding.epoch:#018x}",
             "rejected_total": c.rejected_total,
             "rejected": dict(c.rejected),
             "peer_alive_at_end": tp.peer_alive,
@@ -361,6 +439,12 @@ class StationLoop:
                 OperatingState(int(v)).name: float(np.mean(states == v)) for v in np.unique(states)
             }
         return out
+
+
+def bind_pair(a: StationLoop, b: StationLoop) -> None:
+    """Two loops of one process (the lockstep simulation) address each other's run from tick 0."""
+    a.bind(b.wire_epoch)
+    b.bind(a.wire_epoch)
 
 
 def _with_t_send(msg: Any, t_send: float) -> Any:

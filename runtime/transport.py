@@ -8,44 +8,80 @@ with its receive time in a one-slot mailbox: a newer one overwrites an unread ol
 value wins; the overwritten ones are counted, never queued). Operator commands are different: each
 press counts, so they wait in a bounded first-in-first-out queue, and what does not fit is
 dropped and counted.
+
+Both run the station's `admit` check (common.admission.Admission, installed by the station loop)
+on each payload before they store it, in the receiving thread: what fails it (wrong size, not
+addressed to this run, a tag that does not verify, a copy of a sample already taken) is counted
+by the check and never stored, so it cannot displace a valid message or fill the queue. A
+payload longer than common.wire.MAX_SIZE is dropped before it is even copied out of Zenoh.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
+import threading
 import time
 from collections import deque
 from typing import Any, Protocol
 
+from common import wire
 from common.linkmodel import LinkModel
+
+
+class Admit(Protocol):
+    """What a transport's boxes run on each payload (common.admission.Admission)."""
+
+    def __call__(self, payload: bytes, t_recv: float) -> bool: ...  # store it?
+
+    def reject(self, why: str) -> None: ...  # count a payload the box itself dropped
 
 
 class Mailbox:
     """Latest raw payload of one key, written by Zenoh's receive thread, read by the control thread.
 
     The callback publishes one tuple (payload, t_recv, n) by a single attribute store (atomic
-    under the GIL); the reader compares n with the last one it took. No lock, no queue.
+    under the GIL); the reader compares n with the last one it took. No lock, no queue. With an
+    `admit` check only payloads that pass it are stored, and one of the same sender epoch as the
+    unread stored one replaces it only with a higher seq (so a re-put copy cannot push a newer
+    sample out).
     """
 
-    __slots__ = ("_latest", "_taken", "received", "taken", "clock")
+    __slots__ = ("_latest", "_taken", "received", "stored", "taken", "clock", "admit")
 
-    def __init__(self, clock=time.monotonic) -> None:
+    def __init__(self, clock=time.monotonic, admit: Admit | None = None) -> None:
         self._latest: tuple[bytes, float, int] | None = None
         self._taken = 0
         self.received = 0  # messages delivered by Zenoh
+        self.stored = 0  # messages that passed `admit` and were kept
         self.taken = 0  # messages handed to the control thread
         self.clock = clock
+        self.admit = admit
 
     def callback(self, sample: Any) -> None:  # a zenoh.Sample
-        n = self.received + 1
-        self.received = n
-        self._latest = (sample.payload.to_bytes(), self.clock(), n)
+        p = sample.payload
+        if len(p) > wire.MAX_SIZE and self.admit is not None:
+            self.received += 1
+            self.admit.reject("length")  # not even copied
+            return
+        self.put(p.to_bytes(), self.clock())
 
     def put(self, payload: bytes, t_recv: float) -> None:
-        """Store a payload directly (tests, in-process transports)."""
-        n = self.received + 1
-        self.received = n
+        """Store a payload (the callback; tests and in-process transports call it directly)."""
+        self.received += 1
+        admit = self.admit
+        if admit is not None:
+            if not admit(payload, t_recv):
+                return
+            v = self._latest
+            if (  # an unread sample of the same sender run with a seq at least as high stays
+                v is not None and v[2] != self._taken and v[0][32:40] == payload[32:40]
+                and wire.seq_of(v[0]) >= wire.seq_of(payload)
+            ):  # fmt: skip
+                admit.reject("duplicate")
+                return
+        n = self.stored + 1
+        self.stored = n
         self._latest = (payload, t_recv, n)
 
     def take(self) -> tuple[bytes, float] | None:
@@ -59,41 +95,71 @@ class Mailbox:
 
     @property
     def overwritten(self) -> int:
-        """Messages replaced by a newer one before the control thread took them."""
+        """Stored messages replaced by a newer one before the control thread took them."""
         return self._latest[2] - self.taken if self._latest else 0
 
 
 class CommandQueue:
-    """Operator commands of one key in arrival order, at most `bound` waiting (more are dropped
-    and counted in `dropped`). Written by Zenoh's receive thread, read by the control thread:
-    deque.append and popleft are atomic under the GIL, so no lock (the bound may be exceeded by
-    one when two threads put at once)."""
+    """Operator commands of one key in arrival order, at most `bound` waiting and at most
+    `per_sender` of one sender epoch (more are dropped and counted in `dropped`), each having
+    passed `admit` first. Written by Zenoh's receive thread, read by the control thread, under a
+    lock (commands are rare; a flood fails `admit` before it)."""
 
-    __slots__ = ("_q", "bound", "received", "dropped", "clock")
+    __slots__ = ("_q", "bound", "per_sender", "received", "dropped", "clock", "admit", "_lock",
+                 "_waiting")  # fmt: skip
 
-    def __init__(self, bound: int = 64, clock=time.monotonic) -> None:
-        if bound < 1:
-            raise ValueError(f"a command queue holds at least 1 command, got bound {bound}")
+    def __init__(
+        self, bound: int = 64, clock=time.monotonic, admit: Admit | None = None,
+        per_sender: int = 4,
+    ) -> None:  # fmt: skip
+        if bound < 1 or per_sender < 1:
+            raise ValueError(
+                f"a command queue holds at least 1 command (of each sender), got bound {bound}, "
+                f"per_sender {per_sender}"
+            )
         self._q: deque[tuple[bytes, float]] = deque()
-        self.bound = bound
+        self.bound, self.per_sender = bound, per_sender
         self.received = 0  # payloads delivered
-        self.dropped = 0  # payloads dropped because `bound` were waiting
+        self.dropped = 0  # admitted payloads dropped: `bound` (or `per_sender`) were waiting
         self.clock = clock
+        self.admit = admit
+        self._lock = threading.Lock()
+        self._waiting: dict[bytes, int] = {}  # sender epoch (header bytes 32-39) -> waiting
 
     def callback(self, sample: Any) -> None:  # a zenoh.Sample
-        self.put(sample.payload.to_bytes(), self.clock())
+        p = sample.payload
+        if len(p) > wire.MAX_SIZE and self.admit is not None:
+            self.received += 1
+            self.admit.reject("length")  # not even copied (a 60 KB flood costs a length check)
+            return
+        self.put(p.to_bytes(), self.clock())
 
     def put(self, payload: bytes, t_recv: float) -> None:
-        """Queue a payload (tests, in-process transports); dropped if the queue is full."""
+        """Queue a payload (the callback; tests and in-process transports call it directly);
+        dropped if it fails `admit` (counted there) or the queue is full (counted here)."""
         self.received += 1
-        if len(self._q) >= self.bound:
-            self.dropped += 1
+        if self.admit is not None and not self.admit(payload, t_recv):
             return
-        self._q.append((payload, t_recv))
+        sender = payload[32:40]
+        with self._lock:
+            n = self._waiting.get(sender, 0)
+            if len(self._q) >= self.bound or n >= self.per_sender:
+                self.dropped += 1
+                return
+            self._waiting[sender] = n + 1
+            self._q.append((payload, t_recv))
 
     def take(self) -> tuple[bytes, float] | None:
         """The oldest waiting payload and its receive time, or None."""
-        return self._q.popleft() if self._q else None
+        if not self._q:
+            return None
+        with self._lock:
+            got = self._q.popleft()
+            sender = got[0][32:40]
+            n = self._waiting.pop(sender, 1) - 1
+            if n > 0:
+                self._waiting[sender] = n
+            return got
 
     def __len__(self) -> int:
         return len(self._q)

@@ -24,7 +24,7 @@ import numpy as np
 
 from common import auth, linkmodel, wire
 from console.role import CONSOLE
-from runtime.loop import StationLoop
+from runtime.loop import StationLoop, bind_pair
 from runtime.transport import InProcessTransport
 from sim.metrics import compute_metrics
 from sim.replay import InputRecorder
@@ -142,6 +142,7 @@ def run(
                      operator_key=op_key)  # fmt: skip
     sl = StationLoop(SLAVE, slave, sdev, to_s, n, wire_offset_s=WIRE_OFFSET_S,
                      key=keys["slave"], peer_key=keys["console"])  # fmt: skip
+    bind_pair(cl, sl)
     truth = np.empty((n, len(TRUTH_FIELDS)))
     f_sur_true = np.empty((n, 3))
     s_truth, m_truth, dt = sdev.truth, mdev.true_force, cfg.dt

@@ -23,6 +23,7 @@ import mmap
 import multiprocessing as mp
 import os
 import platform
+import secrets
 import signal
 import time
 import traceback
@@ -163,7 +164,8 @@ def run_parallel(
                           "in one process (without --parallel)")  # fmt: skip
     d = delay_ticks(cfg)
     sh = _Shared(n, 2 * d + 2)  # a slot is rewritten only after its reader took it (skew <= d)
-    keys = ephemeral_keys()  # before the fork: both sides hold them
+    keys = ephemeral_keys()  # before the fork: both sides hold them, and know each other's run
+    keys["epochs"] = (secrets.randbits(64) or 1, secrets.randbits(64) or 1)  # console, slave
     ctx = mp.get_context("fork")
     child = ctx.Process(target=_slave_side, args=(cfg, sh, n, d, keys), daemon=True)
     console, mdev = build_console(cfg)
@@ -204,8 +206,10 @@ def run_parallel(
 def _console_side(cfg, sh, n, d, console, mdev, c_tab, alive, progress, keys, f_true) -> None:  # type: ignore[no-untyped-def]
     tp = _RingTransport("slave", sh.to_slave, sh.to_slave_len, sh.to_console, sh.to_console_len,
                         sh.ctrl, 1, d, alive)  # fmt: skip
+    own, peer = keys["epochs"]
     loop = StationLoop(CONSOLE, console, mdev, tp, n, wire_offset_s=WIRE_OFFSET_S,
-                       key=keys["console"], peer_key=keys["slave"])  # fmt: skip
+                       key=keys["console"], peer_key=keys["slave"], wire_epoch=own)  # fmt: skip
+    loop.bind(peer)
     loop.table = c_tab  # rows land in the caller's table
     ctrl, dt = sh.ctrl, cfg.dt
     for i in range(n):
@@ -232,8 +236,10 @@ def _slave_side(cfg: ExperimentConfig, sh: _Shared, n: int, d: int, keys: dict) 
 
         tp = _RingTransport("console", sh.to_console, sh.to_console_len, sh.to_slave,
                             sh.to_slave_len, ctrl, 0, d, alive)  # fmt: skip
+        peer, own = keys["epochs"]
         loop = StationLoop(SLAVE, slave, sdev, tp, n, wire_offset_s=WIRE_OFFSET_S,
-                           key=keys["slave"], peer_key=keys["console"])  # fmt: skip
+                           key=keys["slave"], peer_key=keys["console"], wire_epoch=own)  # fmt: skip
+        loop.bind(peer)
         loop.table = sh.slave
         truth, t_tab, dt = sdev.truth, sh.truth, cfg.dt
         for i in range(n):

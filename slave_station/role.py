@@ -23,6 +23,7 @@ SLAVE = RoleSpec(
     layout=LAYOUT,
     encode=wire.encode_slave,
     decode=wire.decode_master,
+    peer_kind=wire.Kind.MASTER,
     station_id=2,
     peer_id=1,
     sink_offsets=_sink_offsets,

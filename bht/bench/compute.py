@@ -121,7 +121,7 @@ def _speedup(per_path: dict[str, list[float]]) -> dict[str, float] | None:
 def _one_station_run(cfg, n: int) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
     """Each station's step durations [s] over one lockstep run of cfg (n ticks)."""
     from console.role import CONSOLE
-    from runtime.loop import StationLoop
+    from runtime.loop import StationLoop, bind_pair
     from runtime.transport import InProcessTransport
     from sim.lockstep import WIRE_OFFSET_S, ephemeral_keys
     from sim.scenario import build_console, build_slave
@@ -138,6 +138,7 @@ def _one_station_run(cfg, n: int) -> tuple[np.ndarray, np.ndarray]:  # type: ign
     sl = StationLoop(SLAVE, _TimedStep(slave, ts), sdev, to_s, n,
                      wire_offset_s=WIRE_OFFSET_S, key=keys["slave"],
                      peer_key=keys["console"])  # fmt: skip
+    bind_pair(cl, sl)
     for i in range(n):
         t = i * cfg.dt
         to_c.deliver(i, t + WIRE_OFFSET_S)

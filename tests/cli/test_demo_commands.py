@@ -7,13 +7,15 @@ from pathlib import Path
 import pytest
 
 from bht.cli import build_parser
-from bht.demo import station_commands
+from bht.cliutil import RECORDING_ID_ENV
+from bht.demo import station_commands, station_env
 
 
 def _stations(demo_argv: list[str]) -> dict:
     parser = build_parser()
     demo = parser.parse_args(["demo", *demo_argv])
-    cmds = station_commands(demo, "s1", "rid", Path("out"), Path("k.key"), None, (7001, 7002))
+    cmds = station_commands(demo, "s1", Path("out"), Path("k.key"), None, (7001, 7002))
+    assert not any("rid" in part for cmd in cmds.values() for part in cmd)
     assert {role: cmd[1:4] for role, cmd in cmds.items()} == {
         "console": ["-m", "bht.cli", "console"], "slave": ["-m", "bht.cli", "slave"],
     }  # fmt: skip
@@ -30,9 +32,14 @@ def test_the_demo_options_and_endpoints_reach_the_stations():
     got = _stations(["--duration", "7", "--set", "seed=3", "--config", "table2"])
     for role, args in got.items():
         assert (args.duration, args.config, args.session, args.recording_id) == (
-            7.0, "table2", "s1", "rid",
+            7.0, "table2", "s1", None,
         ), role  # fmt: skip
         assert "seed=3" in args.overrides and str(args.save) == f"out/{role}.rrd"
     assert got["slave"].zenoh_connect == ["tcp/127.0.0.1:7001"]
     assert got["console"].zenoh_listen == ["tcp/127.0.0.1:7001"]
     assert got["slave"].zenoh_listen == ["tcp/127.0.0.1:7002"]
+
+
+def test_the_recording_id_reaches_the_stations_in_their_environment_only():
+    env = station_env("rid-123")
+    assert env[RECORDING_ID_ENV] == "rid-123" and env["PATH"]

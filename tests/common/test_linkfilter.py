@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from common import wire
 from common.auth import SenderKey, sender_key
-from common.linkfilter import LinkBounds, LinkFilter, OperatorFilter
+from common.linkfilter import SILENCE, LinkBounds, LinkFilter, OperatorFilter
 from common.messages import MasterSample, OperatingState
 from common.safety import SafetyConfig
 from common.wire import WireError
@@ -82,14 +82,56 @@ def test_a_restarted_peer_is_accepted_after_confirm_samples_and_its_old_run_is_a
     t0 = 0.45
     got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005, E2) for s in range(1, 21)]
     assert got == ["new_epoch"] * (B.confirm - 1) + [None] * (21 - B.confirm)
-    assert f.adopted == 1 and f.last == 20 and f.epoch == E2 and f.retired == (E1,)
-    # the previous run's messages, replayed now (fresh t_send, next seq): rejected, forever
-    t = 0.5
-    assert [reason(f, 400 + k, t + k * DT, t + k * DT + 0.0005, E1) for k in range(50)] == [
+    assert f.adopted == 1 and f.last == 20 and f.epoch == E2 and f.previous == E1
+    # the previous run's messages, replayed now (fresh t_send, next seq) between the new run's:
+    # rejected, and the new run goes on
+    for k in range(50):
+        t = t0 + (21 + k) * DT
+        assert reason(f, 400 + k, t - 0.0004, t - 0.0004 + 0.0005, E1) == "replay"
+        assert reason(f, 21 + k, t, t + 0.0005, E2) is None
+    # once nothing of the old run was accepted for window_s, it is retired for good
+    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005, E2) for s in range(71, 600)]
+    assert got == [None] * len(got) and f.retired == (E1,) and f.previous == 0
+    t = t0 + 600 * DT
+    assert [reason(f, 500 + k, t + k * DT, t + k * DT + 0.0005, E1) for k in range(9)] == [
         "replay"
-    ] * 50
-    got = [reason(f, s, t0 + s * DT, t0 + s * DT + 0.0005, E2) for s in range(21, 30)]
-    assert got == [None] * 9
+    ] * 9
+
+
+def test_a_live_reference_is_never_replaced_by_a_newcomer():
+    """A key holder's burst beside the live stream (a new epoch, or the same epoch with a seq
+    jump), each burst sample between two real ones: the burst is never adopted, however long,
+    since the reference never falls silent for SILENCE * timeout_s."""
+    for burst_epoch, burst_seq in ((E2, 1), (E1, 10**9)):
+        f = LinkFilter(B)
+        genuine(f, range(1, 100))
+        for k in range(200):
+            s, t = 100 + k, (100 + k) * DT
+            for j in range(5):  # five consecutive, consistent burst samples per real period
+                bs = burst_seq + 5 * k + j
+                assert reason(f, bs, t + j * 1e-4, t + j * 1e-4 + 0.0005, burst_epoch) is not None
+            assert reason(f, s, t + 0.0006, t + 0.0011) is None
+        assert f.adopted == 0 and f.epoch == E1 and f.last == 299
+
+
+@pytest.mark.parametrize("burst_epoch, burst_seq", [(E2, 1), (E1, 10**9)])
+def test_a_stream_adopted_in_error_is_undone_when_the_real_one_resumes(burst_epoch, burst_seq):
+    """The real stream stalls for 0.1 s (longer than the silence), a key holder's burst of 57
+    samples (a new epoch, or the seq jump of issue 27) is adopted, then falls silent; the real
+    stream resumes where it was: re-adopted after confirm samples, the burst's epoch retired."""
+    f = LinkFilter(B)
+    genuine(f, range(1, 100))
+    t_b = 0.2
+    got = [reason(f, burst_seq + j, t_b + j * 1e-4, t_b + j * 1e-4 + 0.0005, burst_epoch)
+           for j in range(57)]  # fmt: skip
+    assert got[B.confirm - 1 :] == [None] * (57 - B.confirm + 1)
+    assert f.adopted == 1 and f.epoch == burst_epoch and f.previous == E1
+    # the real stream resumes 1 ms after the burst's end (it kept counting while stalled)
+    got = [reason(f, s, s * DT, s * DT + 0.0005) for s in range(207, 230)]
+    assert got == [got[0]] * (B.confirm - 1) + [None] * (23 - B.confirm + 1)
+    assert f.epoch == E1 and f.last == 229 and f.reverted == 1
+    assert f.retired == ((burst_epoch,) if burst_epoch != E1 else ())
+    assert f.previous == 0
 
 
 def test_the_seq_of_one_epoch_never_goes_back():
@@ -112,10 +154,16 @@ def test_one_forged_new_epoch_retires_nothing():
 
 
 def test_a_new_clock_epoch_ahead_is_confirmed_like_a_restart():
+    """The peer's clock jumps 30 s ahead: its samples are "clock" until the reference has been
+    silent for SILENCE * timeout_s (25 ms here, half the link timeout: the station does not
+    pause), then the consistent candidate is adopted."""
     f = LinkFilter(B)
     genuine(f, range(1, 100))
-    got = genuine(f, range(100, 110), offset=-30.0)  # the peer's clock jumped 30 s ahead
-    assert got == ["clock"] * (B.confirm - 1) + [None] * (10 - B.confirm + 1)
+    got = [reason(f, k, k * DT + 30.0, k * DT + 0.0005) for k in range(100, 140)]
+    t_last = 99 * DT + 0.0005  # the receive time of the last accepted sample
+    first = next(k for k in range(40) if (100 + k) * DT + 0.0005 - t_last >= SILENCE * B.timeout_s)
+    assert 23 <= first <= 25  # about 25 ms
+    assert got == ["clock"] * first + [None] * (40 - first)
     assert f.retired == ()  # the same run: its epoch stays
 
 
@@ -266,10 +314,17 @@ def test_a_restarted_peer_is_re_accepted(n_old, start, offset, new_offset, pause
         got.append(reason(f, start + k, tr - new_offset - offset - 0.0005, tr, E2))
         t_recv.append(tr)
     assume(abs(new_offset - B.timeout_s) > 1e-6)  # not on the boundary, where rounding decides
+    silence = B.timeout_s * SILENCE
+    assume(all(abs(tr - t_last - silence) > 1e-9 for tr in t_recv[:60]))
     late = new_offset > B.timeout_s  # its delay exceeds the old reference's by the timeout
-    first = B.confirm - 1
-    if late:  # a new epoch is confirmed by confirm samples after the old reference lapsed
-        first += next(k for k, tr in enumerate(t_recv) if tr > t_last + B.window_s + 1e-6)
+    # a new epoch is adopted once confirmed and once the old stream has been silent long enough
+    first = max(B.confirm - 1, next(k for k, tr in enumerate(t_recv) if tr - t_last > silence))
+    if late:  # ... and if late, by confirm samples after the old reference lapsed
+        first = (
+            B.confirm
+            - 1
+            + next(k for k, tr in enumerate(t_recv) if tr > t_last + B.window_s + 1e-6)
+        )
     assert set(got[first:]) == {None}, (got[first - 2 : first + 3], first)
     assert f.last == start + 999 and f.epoch == E2 and f.retired == (E1,)
     # a replay of the old run, now, with any seq and any plausible t_send: rejected
@@ -348,7 +403,7 @@ def keyless_message(draw) -> bytes:
     x = draw(st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9))
     state = draw(st.integers(0, 4))
     body = wire.MASTER.pack(
-        b"BHTW", wire.SCHEMA_VERSION, 1, 1, state, seq, t_send, epoch, *x, 0.0, bytes(16)
+        b"BHTW", wire.SCHEMA_VERSION, 1, 1, state, seq, t_send, epoch, 0, *x, 0.0, bytes(16)
     )[:-16]
     key = draw(st.one_of(st.none(), st.sampled_from(WRONG_KEYS)))
     tag = key.tag(body) if key is not None else draw(st.binary(min_size=16, max_size=16))
@@ -465,3 +520,16 @@ def test_no_forged_or_replayed_command_is_applied(extra):
         mixed.insert(slot, (buf, t))
     got = applied(mixed)
     assert got == PRESSES, got
+
+
+def test_a_seq_jump_after_a_long_gap_keeps_its_own_epoch_alive():
+    """The link back after 0.3 s (within window_s: a seq jump beyond the bound, adopted once
+    confirmed): the replaced reference is of the same epoch, so when it is dropped window_s later
+    nothing is retired and the stream goes on (found by tests/sim/test_safety.py: with a 4 s cut
+    and a 10 s window both stations paused again 10 s after it)."""
+    f = LinkFilter(B)
+    genuine(f, range(1, 100))
+    got = genuine(f, range(400, 1500))  # 0.3 s later, 1.1 s of samples (window_s is 0.5 s)
+    assert got[: B.confirm - 1] == ["seq_jump"] * (B.confirm - 1)
+    assert set(got[B.confirm - 1 :]) == {None}
+    assert f.retired == () and f.previous == 0 and f.epoch == E1

@@ -42,6 +42,7 @@ from .conftest import (
 )
 
 pytestmark = pytest.mark.slow
+PEER = {"console": "slave", "slave": "console"}
 DURATION = 15.0  # table1's surgeon starts holding at ~11.8 s
 SESSION = "livetest"
 
@@ -49,7 +50,7 @@ SESSION = "livetest"
 class ThirdParty:
     """A monitor that knows only docs/protocol.md: raw Zenoh, struct, the documented offsets."""
 
-    HEADER = "<4sBBHB7xQdQ"  # schema 2: ... seq, t_send, epoch
+    HEADER = "<4sBBHB7xQdQQ"  # schema 4: ... seq, t_send, epoch, to_epoch
 
     def __init__(self, ports: tuple[int, int]) -> None:
         conf = listener_config(ports)
@@ -71,16 +72,16 @@ class ThirdParty:
 
     @classmethod
     def decode(cls, buf: bytes) -> dict:
-        assert len(buf) == 136
-        magic, version, kind, station, state, seq, t_send, epoch = struct.unpack_from(
+        assert len(buf) == 144
+        magic, version, kind, station, state, seq, t_send, epoch, to_epoch = struct.unpack_from(
             cls.HEADER, buf, 0
         )
-        a = struct.unpack_from("<3d", buf, 40)
-        b = struct.unpack_from("<3d", buf, 64)
-        c = struct.unpack_from("<3d", buf, 88)
+        a = struct.unpack_from("<3d", buf, 48)
+        b = struct.unpack_from("<3d", buf, 72)
+        c = struct.unpack_from("<3d", buf, 96)
         return dict(magic=magic, version=version, kind=kind, station=station, state=state,
-                    seq=seq, t_send=t_send, epoch=epoch, a=a, b=b, c=c,
-                    e_in=struct.unpack_from("<d", buf, 112)[0], tag=buf[120:136])  # fmt: skip
+                    seq=seq, t_send=t_send, epoch=epoch, to_epoch=to_epoch, a=a, b=b, c=c,
+                    e_in=struct.unpack_from("<d", buf, 120)[0], tag=buf[128:144])  # fmt: skip
 
 
 DEMO_SETTINGS = (
@@ -300,12 +301,17 @@ def test_third_party_subscriber_decodes_live_stream(live):
     cf = [ThirdParty.decode(b) for b in mon.raw["measured_cf"]]
     assert len(cp) > 0.5 * DURATION * 1000 and len(cf) > 0.5 * DURATION * 1000
     for msgs, kind, station in ((cp, 1, 1), (cf, 2, 2)):
-        assert all(m["magic"] == b"BHTW" and m["version"] == 3 for m in msgs)
+        assert all(m["magic"] == b"BHTW" and m["version"] == 4 for m in msgs)
         assert all(m["kind"] == kind and m["station"] == station for m in msgs)
         # one non-zero epoch per run of a station, the one it reports
         role = "console" if kind == 1 else "slave"
         want = int(json.loads((out / f"{role}.json").read_text())["wire_epoch"], 16)
         assert want != 0 and {m["epoch"] for m in msgs} == {want}
+        # addressed to the peer's run from the handshake on (0 before: until the peer's loop
+        # started and its first state arrived), and never to anything else
+        peer = int(json.loads((out / f"{PEER[role]}.json").read_text())["wire_epoch"], 16)
+        to = [m["to_epoch"] for m in msgs]
+        assert set(to[to.index(peer) :]) == {peer} and set(to) <= {0, peer}
         assert all(m["tag"] != bytes(16) for m in msgs)  # the demo authenticates (ephemeral key)
         # ENABLED until the slave engages, then ENGAGED; the station that stops second sees its
         # peer's liveliness go and publishes PAUSED (3) for its last ticks, nothing else (how

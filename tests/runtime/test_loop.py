@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from common import auth, wire
+from common.linkfilter import SILENCE
 from common.messages import MasterSample
 from common.messages import OperatingState as S
 from console.role import CONSOLE
-from runtime.loop import StationLoop
+from runtime.loop import StationLoop, bind_pair
 from runtime.transport import InProcessTransport
 from sim.lockstep import ephemeral_keys
 from sim.scenario import build_console, build_slave, load_config
@@ -40,6 +41,7 @@ class Pair:
         self.sl = StationLoop(SLAVE, self.slave, sdev, self.ts, self.n, wire_offset_s=OFFSET,
                               key=self.keys["slave"], peer_key=self.keys["console"],
                               operator_key=self.keys["slave-operator"])  # fmt: skip
+        bind_pair(self.cl, self.sl)  # as sim.lockstep: the handshake has its own tests
         self.i = 0
         self.warnings: list[str] = []
         self.sl.warn = self.cl.warn = self.warnings.append
@@ -72,11 +74,11 @@ class Pair:
 def _master(seq: int, t_send: float, x=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0),
             station: int = 1, state: int = int(S.ENGAGED), version: int = wire.SCHEMA_VERSION,
             kind: int = int(wire.Kind.MASTER), magic: bytes = wire.MAGIC, epoch: int = 0,
-            key: auth.SenderKey | None = None) -> bytes:  # fmt: skip
+            key: auth.SenderKey | None = None, to_epoch: int = 0) -> bytes:  # fmt: skip
     """A master sample's wire bytes packed by hand (docs/protocol.md), any field settable, signed
     with `key` (a sender with the right key whose content is wrong: a glitch, not a forgery)."""
-    body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, *x, *v, *a, 0.0,
-                            bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
+    body = wire.MASTER.pack(magic, version, kind, station, state, seq, t_send, epoch, to_epoch, *x,
+                            *v, *a, 0.0, bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
     return body + (key.tag(body) if key is not None else bytes(auth.TAG_SIZE))
 
 
@@ -108,35 +110,44 @@ def _last_seq(p: Pair) -> int:
 
 
 # each: reason -> payload from (the pair, the last accepted seq, wire time now); signed with the
-# console's key unless the case is about the tag
+# console's key unless the case is about the tag; seq last + 2 where the case is the content, so
+# that it is newer than the genuine sample (last + 1) delivered in the same tick
 def _m(p: Pair, seq: int, t: float, **kw) -> bytes:
     kw.setdefault("epoch", p.cl.wire_epoch)
     kw.setdefault("key", p.keys["console"])
+    kw.setdefault("to_epoch", p.sl.wire_epoch)
     return _master(seq, t, **kw)
 
 
 CASES = {
-    "length": lambda p, s, t: _m(p, s + 1, t)[:-1],
-    "magic": lambda p, s, t: _m(p, s + 1, t, magic=b"XXXX"),
-    "version": lambda p, s, t: _m(p, s + 1, t, version=wire.SCHEMA_VERSION + 1),
-    "mac": lambda p, s, t: _m(p, s + 1, t, key=p.keys["slave"]),  # another sender's key
-    "kind": lambda p, s, t: _m(p, s + 1, t, kind=int(wire.Kind.SLAVE)),
-    "station": lambda p, s, t: _m(p, s + 1, t, station=7),
-    "state": lambda p, s, t: _m(p, s + 1, t, state=9),
+    "length": lambda p, s, t: _m(p, s + 2, t)[:-1],
+    "magic": lambda p, s, t: _m(p, s + 2, t, magic=b"XXXX"),
+    "version": lambda p, s, t: _m(p, s + 2, t, version=wire.SCHEMA_VERSION + 1),
+    "peer_epoch": lambda p, s, t: _m(p, s + 2, t, to_epoch=p.sl.wire_epoch ^ 1),  # another run's
+    "mac": lambda p, s, t: _m(p, s + 2, t, key=p.keys["slave"]),  # another sender's key
+    "kind": lambda p, s, t: _m(p, s + 2, t, kind=int(wire.Kind.SLAVE)),
+    "station": lambda p, s, t: _m(p, s + 2, t, station=7),
+    "state": lambda p, s, t: _m(p, s + 2, t, state=9),
     "seq": lambda p, s, t: _m(p, 0, t),
-    "time": lambda p, s, t: _m(p, s + 1, float("nan")),
-    "epoch": lambda p, s, t: _m(p, s + 1, t, epoch=0),
-    "nonfinite": lambda p, s, t: _m(p, s + 1, t, x=(float("nan"), 0.0, 0.0)),
-    "position": lambda p, s, t: _m(p, s + 1, t, x=(2.0, 0.0, 0.0)),
-    "velocity": lambda p, s, t: _m(p, s + 1, t, v=(0.0, 10.0, 0.0)),
-    "acceleration": lambda p, s, t: _m(p, s + 1, t, a=(0.0, 0.0, 2000.0)),
-    "new_epoch": lambda p, s, t: _m(p, s + 1, t, epoch=p.cl.wire_epoch ^ 1),
+    "time": lambda p, s, t: _m(p, s + 2, float("nan")),
+    "epoch": lambda p, s, t: _m(p, s + 2, t, epoch=0),
+    "nonfinite": lambda p, s, t: _m(p, s + 2, t, x=(float("nan"), 0.0, 0.0)),
+    "position": lambda p, s, t: _m(p, s + 2, t, x=(2.0, 0.0, 0.0)),
+    "velocity": lambda p, s, t: _m(p, s + 2, t, v=(0.0, 10.0, 0.0)),
+    "acceleration": lambda p, s, t: _m(p, s + 2, t, a=(0.0, 0.0, 2000.0)),
+    "new_epoch": lambda p, s, t: _m(p, s + 2, t, epoch=p.cl.wire_epoch ^ 1),
     "duplicate": lambda p, s, t: _m(p, s, t),
     "out_of_order": lambda p, s, t: _m(p, s - 1, t),
     "seq_jump": lambda p, s, t: _m(p, s + 10**6, t),
-    "clock": lambda p, s, t: _m(p, s + 1, t + 1.0),  # stamped 1 s in the receiver's future
-    "stale": lambda p, s, t: _m(p, s + 1, t - 1.0),  # sent 1 s before now: far beyond 50 ms
+    "clock": lambda p, s, t: _m(p, s + 2, t + 1.0),  # stamped 1 s in the receiver's future
+    "stale": lambda p, s, t: _m(p, s + 2, t - 1.0),  # sent 1 s before now: far beyond 50 ms
 }
+
+
+# rejected by the receive callback (common.admission) before it is stored: the genuine sample of
+# the same tick stays in the mailbox and reaches the slave
+ON_RECEIPT = {"length", "magic", "version", "peer_epoch", "mac", "seq", "epoch", "duplicate",
+              "out_of_order"}  # fmt: skip
 
 
 @pytest.mark.parametrize("reason", list(CASES))
@@ -154,8 +165,10 @@ def test_a_bad_master_sample_is_rejected_by_its_reason_and_never_reaches_the_sla
     assert p.sl.counters.rejected[reason] == 1
     assert p.sl.counters.rejected_total == before + 1
     age = p.slave_col("master_age")
-    # the station saw no new sample at tick k: its newest is one period old, not fresh
-    assert age[k - 1] == 0.0 and age[k] == pytest.approx(DT)
+    if reason in ON_RECEIPT:  # it never displaced the genuine sample delivered before it
+        assert age[k - 1] == 0.0 and age[k] == 0.0
+    else:  # it replaced it (latest value wins) and was rejected: no new sample at tick k
+        assert age[k - 1] == 0.0 and age[k] == pytest.approx(DT)
     assert p.warnings and f"({reason})" in p.warnings[-1]
 
 
@@ -166,9 +179,10 @@ def test_a_bad_slave_force_is_rejected_by_the_console():
 
     def inject(pp: Pair) -> None:
         if pp.i == k:
-            s = pp.cl.filter.last + 1
+            s = pp.cl.filter.last + 2  # newer than the genuine sample delivered this tick
             body = wire.SLAVE.pack(wire.MAGIC, wire.SCHEMA_VERSION, int(wire.Kind.SLAVE), 2,
-                                   int(S.ENGAGED), s, pp.t_wire(), pp.sl.wire_epoch, 100.0,
+                                   int(S.ENGAGED), s, pp.t_wire(), pp.sl.wire_epoch,
+                                   pp.cl.wire_epoch, 100.0,
                                    *[0.0] * 9, bytes(auth.TAG_SIZE))[: -auth.TAG_SIZE]  # fmt: skip
             pp.tc.sample_in.put(body + pp.keys["slave"].tag(body), pp.t_wire())
 
@@ -223,10 +237,11 @@ def test_a_replayed_or_out_of_order_or_late_command_is_rejected():
     _press(p, _command(p, "reset", 1, epoch=OP_EPOCH + 1))
     _press(p, _command(p, "engage", 4))
     assert p.cl.counters.rejected["replay"] == 1
-    # an engage for an earlier run of the console, and one held back 1.2 s before its release
+    # an engage for an earlier run of the console (refused on receipt: not addressed to this run),
+    # and one held back 1.2 s before its release
     _press(p, _command(p, "engage", 2, epoch=OP_EPOCH + 1, target=p.cl.wire_epoch ^ 1))
     _press(p, _command(p, "engage", 3, epoch=OP_EPOCH + 1, t_send=p.t_wire() - 1.2))
-    assert p.cl.counters.rejected["replay"] == 2, p.cl.counters.rejected
+    assert p.cl.counters.rejected["peer_epoch"] == 1, p.cl.counters.rejected
     assert p.cl.counters.rejected["stale"] == 1, p.cl.counters.rejected
     assert p.cl.commands == ["clutch", "engage", "clutch", "reset"]
     assert p.console.state == S.PAUSED  # no replayed or late engage acted
@@ -250,15 +265,29 @@ def test_an_unsigned_or_wrongly_signed_command_is_rejected():
 
 
 def test_a_full_operator_queue_drops_the_newest_and_counts_them():
+    """bound + 5 commands of as many `bht operator` runs in one tick: the newest 5 dropped."""
     p = Pair(1.0)
     p.run_to(0.5)
     bound = p.tc.operator_in.bound
     words = ["clutch", "engage"] * bound
-    _press(p, *(_command(p, w, k) for k, w in enumerate(words[: bound + 5], 1)))
+    _press(p, *(_command(p, w, 1, epoch=OP_EPOCH + k) for k, w in enumerate(words[: bound + 5])))
     assert p.cl.counters.rejected["overflow"] == 5
     p.run_to(p.i * DT + bound * DT)  # at most OPERATOR_PER_TICK taken per tick
     assert p.cl.commands == words[:bound]  # the first `bound` of them, in order
+    # (each later sender epoch retires the one before: the order is the arrival order)
     assert p.cl.counters.rejected_total == 5
+
+
+def test_one_sender_holds_at_most_per_sender_places_in_the_operator_queue():
+    """A key holder's burst of one sender epoch cannot crowd out the other senders' commands."""
+    p = Pair(1.0)
+    p.run_to(0.5)
+    per = p.tc.operator_in.per_sender
+    burst = [_command(p, w, k) for k, w in enumerate(["clutch", "engage"] * 20, 1)]
+    _press(p, *burst, _command(p, "clutch", 1, epoch=OP_EPOCH + 1))
+    p.run_to(p.i * DT + 3 * DT)  # at most OPERATOR_PER_TICK taken per tick
+    assert p.cl.counters.rejected["overflow"] == len(burst) - per
+    assert p.cl.commands == ["clutch", "engage", "clutch", "engage"][:per] + ["clutch"]
 
 
 def test_link_loss_pauses_the_slave_at_the_timeout_and_only_an_explicit_reengage_resumes():
@@ -303,9 +332,11 @@ def test_liveliness_loss_pauses_at_once_and_a_restarted_console_is_taken_once_co
     p.tc.cut = False
     p.ts.peer_alive = True  # its token appears
     p.run_to(1.5)
-    confirm = p.slave.safety.link_confirm
-    # its first samples are a new stream: refused until `confirm` consecutive ones agree, then taken
-    assert p.sl.counters.rejected["new_epoch"] == confirm - 1
+    confirm, timeout = p.slave.safety.link_confirm, p.slave.safety.link_timeout_s
+    # its first samples are a new stream: refused until `confirm` consecutive ones agree and the
+    # old stream has been silent for SILENCE * link_timeout_s (a live stream is never replaced)
+    n_silent = round(SILENCE * timeout / DT)
+    assert max(confirm, n_silent) - 2 <= p.sl.counters.rejected["new_epoch"] <= n_silent
     assert p.sl.filter.adopted == 1 and p.sl.filter.epoch == p.cl.wire_epoch
     assert p.slave_col("master_age")[-1] == 0.0  # following the new console's samples
     assert p.slave.state == S.PAUSED  # but it needs an explicit re-engage
@@ -350,7 +381,113 @@ def test_the_slave_band_warning_reaches_the_console_and_is_printed_once():
         "bht tune --design --hr-min 60 --hr-max 160"
     ]
     assert p.slave.advised_design().heart_band.hr_max_bpm == 160.0
-    msg = wire.HeartRateMessage(1, p.t_wire(), 70.0, True, False, 0.0, 0.0, 60.0, 100.0)
-    p.tc.heart_in.put(wire.encode_heart(msg, S.ENGAGED, 2, p.sl.wire_epoch), p.t_wire())
+    msg = wire.HeartRateMessage(10**6, p.t_wire(), 70.0, True, False, 0.0, 0.0, 60.0, 100.0)
+    p.tc.heart_in.put(wire.encode_heart(msg, S.ENGAGED, 2, p.sl.wire_epoch,
+                                        to_epoch=p.cl.wire_epoch), p.t_wire())  # fmt: skip
     p.run_to(0.6 + DT)
     assert p.cl.counters.rejected["mac"] == 1
+
+
+# ------------------------------------------------------------ binding to the receiver's run
+
+
+class Unbound(Pair):
+    """A Pair whose loops learn each other's run over the link, as two processes do."""
+
+    def __init__(self, duration_s: float, overrides: tuple[str, ...] = ()) -> None:
+        super().__init__(duration_s, overrides)
+        for loop in (self.cl, self.sl):
+            loop.binding = type(loop.binding)()  # forget what bind_pair told them
+
+
+def test_two_loops_bind_to_each_others_run_within_a_few_ticks():
+    p = Unbound(0.3)
+    p.run_to(0.3)
+    assert p.sl.binding.epoch == p.cl.wire_epoch and p.cl.binding.epoch == p.sl.wire_epoch
+    # only the first sample (sent before the peer's first state arrived), the peer's first state
+    # (sent before it knew this station) and, to the console, the slave's first heart-rate
+    # message (tick 0) were not addressed to this run
+    assert p.sl.counters.rejected == {"peer_epoch": 2}
+    assert p.cl.counters.rejected == {"peer_epoch": 3}
+    assert p.slave.state == S.ENGAGED
+
+
+def test_a_recording_of_an_earlier_run_neither_binds_nor_drives_the_slave():
+    """Everything the console of an earlier run sent (its samples and states, recorded with the
+    same session key) is put beside a new console's, every tick, from the slave's start: the slave
+    binds to the new console only, takes none of the old samples (each refused on receipt as
+    addressed to another slave run) and follows the new console."""
+    old = Pair(0.5)
+    recorded: list[tuple[bytes, bytes | None]] = []
+
+    def record(pp: Pair) -> None:
+        sample = pp.ts.sample_in._latest
+        state = pp.ts.state_in._latest
+        recorded.append((sample[0] if sample else b"", state[0] if state else None))
+
+    old.run_to(0.5, record)
+    p = Unbound(0.6)
+    p.keys.update(old.keys)  # the same session key: the old messages' tags verify
+    p.cl.key, p.cl.peer_key = old.keys["console"], old.keys["slave"]
+    p.sl.key, p.sl.peer_key = old.keys["slave"], old.keys["console"]
+    for loop, peer in ((p.cl, "slave"), (p.sl, "console")):
+        for adm in loop._admissions[:2] + loop._admissions[3:]:
+            adm.key = old.keys[peer]
+    k = [0]
+
+    def replay(pp: Pair) -> None:
+        sample, state = recorded[k[0] % len(recorded)]
+        k[0] += 1
+        if sample:
+            pp.ts.sample_in.put(sample, pp.t_wire())
+        if state is not None:
+            pp.ts.state_in.put(state, pp.t_wire())
+
+    p.run_to(0.6, replay)
+    assert p.sl.binding.epoch == p.cl.wire_epoch  # never the old console's
+    assert old.cl.wire_epoch not in p.sl.filter.retired and p.sl.filter.epoch == p.cl.wire_epoch
+    assert p.sl.counters.rejected["peer_epoch"] >= 500  # every old sample, refused on receipt
+    assert p.sl.filter.adopted == 0 and p.slave.state == S.ENGAGED
+    age = p.slave_col("master_age")
+    assert age[10:].max() <= DT  # the new console's samples were never displaced
+
+
+def test_a_heart_rate_band_out_of_range_is_refused_and_the_console_keeps_running():
+    """A signed kind-5 message of the bound slave with a designed band below any HeartBand's, and
+    one the console's station fails on (its re-design raises): each counted as `heart`, nothing
+    else changes, and the console's loop goes on (heart_band.schedule on, as in issue 27)."""
+    p = Pair(0.5, ("heart_band.schedule=true",))
+    p.run_to(0.2)
+    bad = wire.HeartRateMessage(10**6, p.t_wire(), 70.0, True, False, 0.0, 0.0, 5.0, 500.0)
+    with pytest.raises(wire.WireError) as e:  # no encoder check: the decoder is the guard
+        wire.decode_heart(wire.encode_heart(bad, S.ENGAGED, 2, 1))
+    assert e.value.reason == "heart"
+    p.tc.heart_in.put(wire.encode_heart(bad, S.ENGAGED, 2, p.sl.wire_epoch, p.keys["slave"],
+                                        p.cl.wire_epoch), p.t_wire())  # fmt: skip
+    p.run_to(0.2 + 2 * DT)
+    assert p.cl.counters.rejected["heart"] == 1
+
+    def fails(msg):
+        raise ValueError("the re-design refuses this band")
+
+    p.console.peer_heart = fails
+    p.cl._heart_in = fails
+    ok = wire.HeartRateMessage(10**6 + 1, p.t_wire(), 70.0, True, False, 0.0, 0.0, 120.0, 180.0)
+    p.tc.heart_in.put(wire.encode_heart(ok, S.ENGAGED, 2, p.sl.wire_epoch, p.keys["slave"],
+                                        p.cl.wire_epoch), p.t_wire())  # fmt: skip
+    p.run_to(0.5)
+    assert p.cl.counters.rejected["heart"] == 2
+    assert p.cl.done == p.n and p.console.state == S.ENGAGED  # the loop went on to the end
+
+
+def test_an_applied_command_is_acknowledged_in_the_next_state():
+    """The console's state on the tick it took a command echoes its sender epoch and seq."""
+    p = Pair(1.0)
+    p.run_to(0.5)
+    _press(p, _command(p, "clutch", 7))
+    p.run_to((p.i + 1) * DT)  # the state published on that tick arrives at the next
+    got = wire.decode_state(p.ts.state_in._latest[0], "console", 1, p.keys["console"])
+    assert (got.ack_epoch, got.ack_seq, got.ack_command, got.ack_result) == (
+        OP_EPOCH, 7, "clutch", wire.ACK_APPLIED,
+    )  # fmt: skip
+    assert got.to_epoch == p.sl.wire_epoch and got.epoch == p.cl.wire_epoch

@@ -11,7 +11,8 @@ watches through one with the second (the viewer's certificate, which may read th
 `slave/operating_state` until the slave announces ENGAGED, waits a second, then puts on
 `console/measured_cp`, REPEAT times each, 20 ms apart and each right after a real console sample
 arrived (so it sits alone between two real samples and is the newest when the slave next ticks), well-formed ENGAGED master samples of the console's station id and
-of the console's own epoch (copied from its stream) carrying a forged position of 5 cm:
+of the console's own epoch, addressed to the slave's run (both copied from its stream), carrying a
+forged position of 5 cm:
 
     seq_jump   seq = 2^63, t_send = now                  (once took over the sequence filter)
     clock      seq = last real seq + 5, t_send = 1e9 s   (once poisoned the staleness minimum)
@@ -20,7 +21,8 @@ of the console's own epoch (copied from its stream) carrying a forged position o
     mac        seq = last + 5, t_send = now, an all-zero tag (a forger without the key), and
                the same tagged with a valid key of another identity: the slave's, and the
                console's of another session (both derived from KEY_FILE if given)
-    replay     a real console sample seen about 0.2 s before, byte for byte (this run)
+    replay     a real console sample seen about 0.2 s before, byte for byte (this run: the
+               slave refuses it on receipt as out_of_order)
 
 With KEY_FILE (the session key) the first three carry a valid tag under the console's key (a
 glitching console, or one whose key was stolen); without it they carry a zero tag. Then, without
@@ -46,11 +48,13 @@ from collections import Counter, deque
 
 import zenoh
 
-HEADER = "<4sBBHB7xQdQ"  # magic, version, kind, station id, state, reserved, seq, t_send, epoch
-MASTER = HEADER + "10d"  # + x(3) v(3) a(3) E_in, then the 16-byte tag (schema 3)
+# magic, version, kind, station id, state, reserved, seq, t_send, epoch, to_epoch
+HEADER = "<4sBBHB7xQdQQ"
+MASTER = HEADER + "10d"  # + x(3) v(3) a(3) E_in, then the 16-byte tag (schema 4)
 TAG = 16
-ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 3
-OPERATOR = HEADER + "QB7x"  # + target epoch, command code (1 engage, 2 clutch, 3 reset), then tag
+ENGAGED, CONSOLE_ID, KIND_MASTER, VERSION = 2, 1, 1, 4
+OPERATOR = HEADER + "B7x"  # + command code (1 engage, 2 clutch, 3 reset), then the tag
+STATE_SIZE = 152  # kind 3: header, acknowledgement, signature, tag
 KIND_OPERATOR, CLUTCH = 4, 2
 FORGED_X = (0.05, 0.05, 0.0)  # [m]
 
@@ -67,17 +71,21 @@ def sender_key(key_file: str, session: str, role: str) -> bytes:
     return hmac.digest(prk, f"bht wire v2|{session}|{role}".encode() + b"\x01", "sha256")
 
 
+TO = {"epoch": 0}  # the slave's run, copied from the console's samples
+
+
 def forged(seq: int, t_send: float, epoch: int, key: bytes | None) -> bytes:
     zeros = (0.0,) * 7  # v, a, E_in
     body = struct.pack(
         MASTER, b"BHTW", VERSION, KIND_MASTER, CONSOLE_ID, ENGAGED, seq, t_send, epoch,
-        *FORGED_X, *zeros,
+        TO["epoch"], *FORGED_X, *zeros,
     )  # fmt: skip
     return body + (hmac.digest(key, body, "sha256")[:TAG] if key else bytes(TAG))
 
 
 def forged_command(t_send: float, target_epoch: int) -> bytes:
-    """A kind-4 clutch for the console's run `target_epoch`, without the key (a zero tag)."""
+    """A kind-4 clutch for the console's run `target_epoch` (the header's to_epoch), without the
+    key (a zero tag)."""
     fields = (b"BHTW", VERSION, KIND_OPERATOR, CONSOLE_ID, 0, 1, t_send, 0x0F0F, target_epoch)
     return struct.pack(OPERATOR, *fields, CLUTCH) + bytes(TAG)
 
@@ -110,20 +118,20 @@ def main(session: str, first: str, second: str, repeat: int, wait_s: float, key_
 
     def on_state(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(HEADER) + TAG:
+        if len(b) == STATE_SIZE:
             seen["slave_state"] = b[8]
 
     def on_console_state(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(HEADER) + TAG:
+        if len(b) == STATE_SIZE:
             h = struct.unpack_from(HEADER, b)
             seen["console_epoch"], seen["console_t"] = h[7], h[6] - time.monotonic()
 
     def on_master(sample) -> None:
         b = sample.payload.to_bytes()
-        if len(b) == struct.calcsize(MASTER) + TAG and struct.unpack_from("<3d", b, 40) != FORGED_X:
+        if len(b) == struct.calcsize(MASTER) + TAG and struct.unpack_from("<3d", b, 48) != FORGED_X:
             h = struct.unpack_from(HEADER, b)  # a real sample
-            seen["seq"], seen["epoch"] = max(seen["seq"], h[5]), h[7]
+            seen["seq"], seen["epoch"], TO["epoch"] = max(seen["seq"], h[5]), h[7], h[8]
             recent.append(b)
             real.set()
 

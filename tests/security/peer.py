@@ -14,8 +14,10 @@ delivery inside one session skips the router's access control).
     python tests/security/peer.py CONFIG.json5 pub KEY COUNT RATE_HZ KIND [MARKER_UM [TOKEN]]
         put COUNT payloads at RATE_HZ. KIND "master": valid ENGAGED MasterSamples of station id 1
         with x[2] = MARKER_UM µm; "garbage": the cycle GARBAGE (malformed, implausible and
-        replayed samples). TOKEN: declare that liveliness token first. Prints
-        {"sent": n, "put_errors": m, "expected": {reason: n}} (reasons the decoder should give).
+        replayed samples), addressed to the slave's run (its epoch read from its
+        operating_state first, as a console does). TOKEN: declare that liveliness token first.
+        Prints {"sent": n, "put_errors": m, "expected": {reason: n}} (reasons the decoder
+        should give).
 
 Every exit path closes the session (a process with callback subscribers whose session is never
 closed does not exit). The caller bounds the whole process with a timeout.
@@ -40,10 +42,14 @@ STATION_ID = 1  # the console's default wire id, which a forger would copy
 EPOCH = 0xF0F0_0000_0000_0001  # this forger's wire epoch
 
 
+TO = {"epoch": 0}  # the slave run addressed (garbage: read from its operating_state)
+
+
 def master(seq: int, marker_um: float = 0.0, state=OperatingState.ENGAGED, sid=STATION_ID) -> bytes:
     z = np.zeros(3)
     x = np.array([0.0, 0.0, marker_um * 1e-6])
-    return wire.encode_master(MasterSample(seq, time.monotonic(), state, x, z, z), sid, EPOCH)
+    m = MasterSample(seq, time.monotonic(), state, x, z, z)
+    return wire.encode_master(m, sid, EPOCH, to_epoch=TO["epoch"])
 
 
 def _patched(seq: int, fmt: str, offset: int, value) -> bytes:
@@ -91,11 +97,11 @@ class Garbage:
             ("seq", lambda: _patched(s, "<Q", 16, 0)),
             ("time", lambda: _patched(s, "<d", 24, -1.0)),
             ("epoch", lambda: _patched(s, "<Q", 32, 0)),
-            ("nonfinite", lambda: _patched(s, "<d", 40, float("nan"))),
-            ("nonfinite", lambda: _patched(s, "<d", 72, float("inf"))),
-            ("position", lambda: _patched(s, "<d", 40, 3.0)),
-            ("velocity", lambda: _patched(s, "<d", 64, 40.0)),
-            ("acceleration", lambda: _patched(s, "<d", 88, 1e6)),
+            ("nonfinite", lambda: _patched(s, "<d", 48, float("nan"))),
+            ("nonfinite", lambda: _patched(s, "<d", 80, float("inf"))),
+            ("position", lambda: _patched(s, "<d", 48, 3.0)),
+            ("velocity", lambda: _patched(s, "<d", 72, 40.0)),
+            ("acceleration", lambda: _patched(s, "<d", 96, 1e6)),
             ("accepted", self._valid),
             ("duplicate", lambda: master(self.accepted, state=OperatingState.ENABLED)),
             ("accepted", self._valid),
@@ -142,7 +148,9 @@ def _sub(session, key: str, seconds: float) -> None:
     time.sleep(seconds)
     sub.undeclare()
     per = Counter(
-        str(round(struct.unpack_from("<d", b, 56)[0] * 1e6)) if len(b) == 136 else "other"
+        str(round(struct.unpack_from("<d", b, 64)[0] * 1e6))
+        if len(b) == wire.MASTER.size
+        else "other"
         for b in got
     )
     print(json.dumps({"received": len(got), "per_marker": dict(per)}), flush=True)
@@ -184,6 +192,20 @@ def _pub(session, key, count, rate, kind, marker, token) -> None:
     keep = [session.liveliness().declare_token(t) for t in token]
     pub = session.declare_publisher(key, express=True)
     time.sleep(0.3)  # let the router learn the declarations
+    if kind == "garbage":  # address the slave's run, as a console learns it: its state
+        got = threading.Event()
+
+        def on_state(s) -> None:
+            b = s.payload.to_bytes()
+            if len(b) == wire.STATE.size:
+                TO["epoch"] = wire.epoch_of(b)
+                got.set()
+
+        sub = session.declare_subscriber(key.replace("console/measured_cp", "slave/operating_state"),
+                                         on_state)  # fmt: skip
+        if not got.wait(60):
+            raise SystemExit("no slave operating_state within 60 s")
+        sub.undeclare()
     sent = errors = 0
     expected: Counter = Counter()
     garbage = Garbage()

@@ -38,10 +38,29 @@ def test_keys_and_their_folders_are_the_owners_only(tmp_path):
     assert r.returncode == 0, r.stderr
     assert mode(out) == DIR and mode(ca_dir) == DIR
     keys = sorted(p.name for p in out.glob("*.key"))
-    assert keys == sorted([*(f"{n}.key" for n in certs.IDENTITIES), "session.key"])
+    assert keys == sorted([*(f"{n}.key" for n in certs.IDENTITIES), "session.key", "operator.key"])
     for k in keys:
         assert mode(out / k) == KEY, k
+    assert mode(out / "stations.pub") == 0o644  # public keys: readable, writable by the owner only
     assert mode(ca_dir / "ca.key") == KEY
+
+
+def test_the_zenoh_config_folder_is_0700_and_the_router_acl_0600_whatever_the_umask(tmp_path):
+    """Issue 27: under umask 000 the configs were 0666 in a 0777 folder, so any local user could
+    rewrite the router's access control. Now the folder is 0700, router.json5 0600 and the
+    clients' configs 0644, also when the folder existed before (--force rewrites)."""
+    out, zdir = tmp_path / "pki", tmp_path / "zenoh"
+    for extra in ([], ["--force"]):
+        r = bht_umask_000("certs", "--out", str(out), "--zenoh-configs", str(zdir),
+                          "--sample-link", "udp", *extra)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        assert mode(zdir) == DIR
+        assert mode(zdir / "router.json5") == KEY
+        for f in zdir.glob("*.json5"):
+            if f.name != "router.json5":
+                assert mode(f) == 0o644, f.name
+        assert len(list(zdir.glob("*.json5"))) == 6  # four identities, two UDP sample configs
+        os.chmod(zdir, 0o777)  # as the old code left it: the rerun must close it again
 
 
 def test_a_new_output_folder_is_the_owners_only_and_an_existing_one_keeps_its_mode(tmp_path):
