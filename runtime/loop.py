@@ -25,7 +25,7 @@ keeps no wall-clock state of its own: the driver passes `now`, so a fake clock d
 A rejected message is counted by reason (common.wire.WireError.REASONS) and logged at most once
 per second per reason; it never reaches the station, which then sees no new sample this tick.
 What the callbacks' admission checks reject is counted in the receive thread and merged into
-these counts every STATE_PERIOD_TICKS (and at the end).
+these counts at the next tick (and at the end).
 """
 
 from __future__ import annotations
@@ -88,8 +88,8 @@ class RoleSpec:
     name: str  # "console" or "slave"
     peer: str
     layout: Layout  # the station's telemetry row
-    # (own sample, station id, epoch, key) -> wire bytes
-    encode: Callable[[Any, int, int, auth.SenderKey | None], bytes]
+    # (own sample, station id, epoch, key, the peer run addressed) -> wire bytes
+    encode: Callable[[Any, int, int, auth.SenderKey | None, int], bytes]
     # (peer's bytes, peer id, key=...) -> sample; raises WireError
     decode: Callable[..., Any]
     peer_kind: int  # the wire kind of the peer's samples (common.wire.Kind)
@@ -179,6 +179,7 @@ class StationLoop:
         self._boxes = (tp.sample_in, tp.state_in, tp.operator_in, tp.heart_in)
         for box, adm in zip(self._boxes, self._admissions, strict=True):
             box.admit = adm
+            box.discard()  # what arrived before the loop was built was checked by nobody
         self._merged: Counter = Counter()  # the callbacks' counts already in self.counters
         self._merged_n = 0
         self.ack: tuple[int, int, str, int] = (0, 0, "", 0)  # the last operator command taken
@@ -218,12 +219,12 @@ class StationLoop:
 
     def sense(self, k: int, now: float) -> np.ndarray:
         """Everything of tick k up to the device write: returns the joint torques to apply."""
-        sample, lat = self._receive(now + self.wire_offset_s)
+        t_wire = now + self.wire_offset_s
+        sample, lat = self._receive(t_wire)
         if self._supervise_peer():
             sample, lat = None, math.nan  # it predates the loss: the station must not refresh on it
         reading = self.device.read()
         tau, out, srow = self.station.step(now, reading, sample)
-        t_wire = now + self.wire_offset_s
         period = k % STATE_PERIOD_TICKS == 0
         if period:
             self.binding.turn(t_wire, self._seen)

@@ -84,6 +84,11 @@ class Mailbox:
         self.stored = n
         self._latest = (payload, t_recv, n)
 
+    def discard(self) -> None:
+        """Forget what was stored so far (it passed no `admit`: the loop installs that first)."""
+        v = self._latest
+        self._taken = v[2] if v is not None else 0
+
     def take(self) -> tuple[bytes, float] | None:
         """The newest payload and its receive time if one arrived since the last take, else None."""
         v = self._latest
@@ -148,6 +153,12 @@ class CommandQueue:
                 return
             self._waiting[sender] = n + 1
             self._q.append((payload, t_recv))
+
+    def discard(self) -> None:
+        """Forget what is waiting (it passed no `admit`: the loop installs that first)."""
+        with self._lock:
+            self._q.clear()
+            self._waiting.clear()
 
     def take(self) -> tuple[bytes, float] | None:
         """The oldest waiting payload and its receive time, or None."""

@@ -11,6 +11,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from runtime.loop import STATE_PERIOD_TICKS
+
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 
@@ -51,15 +53,22 @@ def skip_if_cpu_starved(loops: dict[str, dict]) -> None:
             )
 
 
-def assert_only_late_rejections(link: dict) -> None:
+HANDSHAKE_MAX = 2 * STATE_PERIOD_TICKS + 10  # see assert_only_late_rejections
+
+
+def assert_only_late_rejections(link: dict, delay_ms: float = 0.0) -> None:
     """A live link between honest stations rejects nothing but, on a busy machine, samples that
     sat in a queue past the link timeout (`stale`, docs/protocol.md): that is this machine's
-    scheduling, not a fault, and is printed rather than asserted. Every other reason (format,
-    tag, sequence, clock) would be a bug."""
+    scheduling, not a fault, and is printed rather than asserted; and at start-up what the peer
+    sent before it knew this station's run (`peer_epoch`, docs/protocol.md, Binding): a sample or
+    two, the first state and heart-rate message, bounded here by two state periods of samples
+    and, over a link with a one-way delay, the samples of two round trips. Every other reason
+    (format, tag, sequence, clock) would be a bug."""
     rejected = {r: n for r, n in link["rejected"].items() if n}
     if rejected:
         print(f"rejected on a live link: {rejected}")
-    assert set(rejected) <= {"stale"}, rejected
+    assert set(rejected) <= {"stale", "peer_epoch"}, rejected
+    assert rejected.get("peer_epoch", 0) <= HANDSHAKE_MAX + 4 * delay_ms, rejected
 
 
 def listener_config(ports) -> dict:

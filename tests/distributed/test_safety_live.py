@@ -16,7 +16,7 @@ from bht.keys import write_key_file
 from common.messages import OperatingState as S
 from slave_station.station import LAYOUT as SL
 
-from .conftest import bht, free_ports, listener_config
+from .conftest import HANDSHAKE_MAX, bht, free_ports, listener_config
 from .test_signals import Lines
 
 pytestmark = pytest.mark.slow
@@ -264,4 +264,6 @@ def _clutch_restart_and_replay(tmp_path, reaper, pc, console, cl, slave, sl, rec
     assert link["streams_adopted"] == 1
     assert 1 <= link["rejected"]["replay"] <= len(old)
     assert link["rejected"].get("new_epoch", 0) <= 2  # link_confirm - 1
-    assert set(link["rejected"]) <= {"replay", "new_epoch"}, link["rejected"]
+    # (and at each console's start what it sent before it knew the slave's run: Binding)
+    assert set(link["rejected"]) <= {"replay", "new_epoch", "peer_epoch"}, link["rejected"]
+    assert link["rejected"].get("peer_epoch", 0) <= 2 * HANDSHAKE_MAX

@@ -30,11 +30,13 @@ OFFSET = 1.0  # wire time = test time + 1 s (send times must be > 0 on the wire)
 class Pair:
     """Console and slave loops over one in-process link, stepped like sim.lockstep."""
 
-    def __init__(self, duration_s: float, overrides: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, duration_s: float, overrides: tuple[str, ...] = (), keys: dict | None = None
+    ) -> None:
         self.cfg = load_config("table1", [f"duration_s={duration_s}", *overrides])
         self.n = int(round(duration_s / DT))
         self.tc, self.ts = InProcessTransport.pair("console", "slave", 1)
-        self.keys = ephemeral_keys()
+        self.keys = ephemeral_keys() if keys is None else keys
         self.console, mdev = build_console(self.cfg)
         self.slave, sdev = build_slave(self.cfg)
         self.cl = self.console_loop(self.console, mdev)
@@ -394,8 +396,10 @@ def test_the_slave_band_warning_reaches_the_console_and_is_printed_once():
 class Unbound(Pair):
     """A Pair whose loops learn each other's run over the link, as two processes do."""
 
-    def __init__(self, duration_s: float, overrides: tuple[str, ...] = ()) -> None:
-        super().__init__(duration_s, overrides)
+    def __init__(
+        self, duration_s: float, overrides: tuple[str, ...] = (), keys: dict | None = None
+    ) -> None:
+        super().__init__(duration_s, overrides, keys)
         for loop in (self.cl, self.sl):
             loop.binding = type(loop.binding)()  # forget what bind_pair told them
 
@@ -426,13 +430,7 @@ def test_a_recording_of_an_earlier_run_neither_binds_nor_drives_the_slave():
         recorded.append((sample[0] if sample else b"", state[0] if state else None))
 
     old.run_to(0.5, record)
-    p = Unbound(0.6)
-    p.keys.update(old.keys)  # the same session key: the old messages' tags verify
-    p.cl.key, p.cl.peer_key = old.keys["console"], old.keys["slave"]
-    p.sl.key, p.sl.peer_key = old.keys["slave"], old.keys["console"]
-    for loop, peer in ((p.cl, "slave"), (p.sl, "console")):
-        for adm in loop._admissions[:2] + loop._admissions[3:]:
-            adm.key = old.keys[peer]
+    p = Unbound(0.6, keys=old.keys)  # the same session key: the old messages' tags verify
     k = [0]
 
     def replay(pp: Pair) -> None:

@@ -13,7 +13,8 @@ delivery inside one session skips the router's access control).
         liveliness subscriber (with history) on KEY; after SECONDS print {"tokens": [keys seen]}
     python tests/security/peer.py CONFIG.json5 pub KEY COUNT RATE_HZ KIND [MARKER_UM [TOKEN]]
         put COUNT payloads at RATE_HZ. KIND "master": valid ENGAGED MasterSamples of station id 1
-        with x[2] = MARKER_UM µm; "garbage": the cycle GARBAGE (malformed, implausible and
+        with x[2] = MARKER_UM µm ("master-to-slave": the same addressed to the slave's run, read
+        from its samples or state first); "garbage": the cycle GARBAGE (malformed, implausible and
         replayed samples), addressed to the slave's run (its epoch read from its
         operating_state first, as a console does). TOKEN: declare that liveliness token first.
         Prints {"sent": n, "put_errors": m, "expected": {reason: n}} (reasons the decoder
@@ -192,26 +193,28 @@ def _pub(session, key, count, rate, kind, marker, token) -> None:
     keep = [session.liveliness().declare_token(t) for t in token]
     pub = session.declare_publisher(key, express=True)
     time.sleep(0.3)  # let the router learn the declarations
-    if kind == "garbage":  # address the slave's run, as a console learns it: its state
-        got = threading.Event()
+    if kind in ("garbage", "master-to-slave"):  # address the slave's run, as a console learns
+        got = threading.Event()  # it: its state (or, on the UDP link, its own samples' epoch)
 
-        def on_state(s) -> None:
+        def on_slave(s) -> None:
             b = s.payload.to_bytes()
-            if len(b) == wire.STATE.size:
+            if len(b) in (wire.STATE.size, wire.SLAVE.size):
                 TO["epoch"] = wire.epoch_of(b)
                 got.set()
 
-        sub = session.declare_subscriber(key.replace("console/measured_cp", "slave/operating_state"),
-                                         on_state)  # fmt: skip
+        base = key.rsplit("/", 2)[0]  # bht/<session>
+        subs = [session.declare_subscriber(f"{base}/slave/{k}", on_slave)
+                for k in ("operating_state", "measured_cf")]  # fmt: skip
         if not got.wait(60):
-            raise SystemExit("no slave operating_state within 60 s")
-        sub.undeclare()
+            raise SystemExit("no slave operating_state or sample within 60 s")
+        for sub in subs:
+            sub.undeclare()
     sent = errors = 0
     expected: Counter = Counter()
     garbage = Garbage()
     t0 = time.monotonic()
     for i in range(count):
-        if kind == "master":
+        if kind in ("master", "master-to-slave"):
             reason, payload = "accepted", master(i + 1, marker)
         else:
             reason, payload = garbage.next(i)

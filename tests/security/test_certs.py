@@ -15,11 +15,13 @@ from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from bht import certs
-from bht.keys import read_key_file
+from bht.keys import public_keys, read_key_file, read_operator_keys, read_public_keys
 
 from .conftest import PY, REPO
 
-FILES = ["ca.pem", "session.key"] + [f"{n}.{e}" for n in certs.IDENTITIES for e in ("pem", "key")]
+FILES = ["ca.pem", "session.key", "operator.key", "stations.pub"] + [
+    f"{n}.{e}" for n in certs.IDENTITIES for e in ("pem", "key")
+]
 
 
 def bht_certs(*args: str) -> subprocess.CompletedProcess:
@@ -56,8 +58,12 @@ def test_cli_writes_the_documented_files_with_names_chains_and_validity(tmp_path
         days = (c.not_valid_after_utc - dt.datetime.now(dt.UTC)).total_seconds() / 86400
         assert 29.9 < days <= 30.0
     assert "CN=console" in r.stdout
-    # the session key of the wire authentication, 0600, read back by the stations' loader
-    assert len(read_key_file(out / "session.key")) == 32
+    # the session key of the wire authentication, 0600, read back by the stations' loader; the
+    # operator key and the public keys derived from it, read back by their loaders
+    session_key = read_key_file(out / "session.key")
+    assert len(session_key) == 32
+    assert read_operator_keys(out / "operator.key") == read_operator_keys(out / "session.key")
+    assert read_public_keys(out / "stations.pub") == public_keys(session_key)
 
 
 def _eku(c: x509.Certificate) -> set:
@@ -201,8 +207,13 @@ def test_acl_default_deny_and_what_each_identity_may_do():
         f"{b}/console/measured_cp", f"{b}/console/operating_state", f"{b}/console/operator"
     ]  # fmt: skip
     assert _allowed(acl, "slave", "ingress", "put") == [
-        f"{b}/slave/measured_cf", f"{b}/slave/operating_state", f"{b}/slave/operator"
+        f"{b}/slave/measured_cf", f"{b}/slave/operating_state", f"{b}/slave/operator",
+        f"{b}/slave/heart_rate",
     ]  # fmt: skip
+    # the console (and the viewer, below) are sent the slave's heart rate: issue 27 found the
+    # console's estimate silently off behind the router
+    assert f"{b}/slave/heart_rate" in _allowed(acl, "console", "egress", "put")
+    assert f"{b}/slave/heart_rate" in _allowed(acl, "console", "ingress", "declare_subscriber")
     # the slave is sent the console's sample and state, its own operator key and state, and
     # never the console's operator key
     sent_to_slave = set(_allowed(acl, "slave", "egress", "put"))
@@ -218,7 +229,7 @@ def test_acl_default_deny_and_what_each_identity_may_do():
     assert _allowed(acl, "viewer", "ingress", "liveliness_token") == []
     assert set(_allowed(acl, "viewer", "ingress", "declare_subscriber")) == {
         f"{b}/console/measured_cp", f"{b}/console/operating_state", f"{b}/slave/measured_cf",
-        f"{b}/slave/operating_state",
+        f"{b}/slave/operating_state", f"{b}/slave/heart_rate",
     }  # fmt: skip
     assert _allowed(acl, "console", "ingress", "liveliness_token") == [f"{b}/alive/console"]
     assert _allowed(acl, "slave", "ingress", "liveliness_token") == [f"{b}/alive/slave"]
@@ -255,7 +266,9 @@ def test_rotation_reuses_the_ca_for_one_identity(tmp_path):
         "ca.pem",
         "console.key",
         "console.pem",
+        "operator.key",
         "session.key",
+        "stations.pub",
     ]
     fresh, before = load(new / "console.pem"), load(old / "console.pem")
     fresh.verify_directly_issued_by(load(old / "ca.pem"))

@@ -31,6 +31,7 @@ from bht import certs
 from bht.keys import write_key_file
 from common.safety import SafetyConfig
 from slave_station.station import LAYOUT as SL
+from tests.distributed.conftest import HANDSHAKE_MAX
 
 from .conftest import PY, free_port, wait_listening
 
@@ -101,11 +102,18 @@ def _attack(procs, tmp_path, session, console_net, slave_net, forger_net) -> Non
     assert info["stopped_by"] == "duration"
     # each forged sample was rejected by its reason or overwritten in the latest-value mailbox by
     # the next real sample before a tick took it; nothing else was rejected. The t_send = 1e9
-    # sample has seq = the last real seq the forger saw + 5: if the forger lagged the slave by
-    # more than that, the seq check rejects it first (out_of_order or duplicate).
+    # sample and the wrongly tagged ones have seq = the last real seq the forger saw + 5: if the
+    # forger lagged the slave by more than that, the seq check rejects them first (out_of_order
+    # or duplicate).
     got = dict(link["rejected"])
     late = sum(got.pop(r, 0) for r in ("out_of_order", "duplicate"))
-    assert late <= 2 * REPEAT  # the replays of this run, and late t_send = 1e9 samples
+    assert (
+        got.pop("peer_epoch", 0) <= HANDSHAKE_MAX
+    )  # the console's first, before it knew the slave
+    # the replays of this run, and the samples with seq = last + 5 (the t_send = 1e9 ones and the
+    # three with a wrong tag) when the forger lagged: the slave's receive callback checks the seq
+    # before the tag (a compare is cheaper than an HMAC), so those are out_of_order, not mac
+    assert late <= 5 * REPEAT
     # (a forged sample put between two real ones is often overwritten before a tick takes it, the
     # more so on a loaded machine: a reason may go uncounted here; tests/runtime/test_loop.py
     # counts every reason deterministically)

@@ -24,7 +24,11 @@ import pytest
 from bht import certs
 from console.station import LAYOUT as CL
 from slave_station.station import LAYOUT as SL
-from tests.distributed.conftest import assert_only_late_rejections, skip_if_cpu_starved
+from tests.distributed.conftest import (
+    HANDSHAKE_MAX,
+    assert_only_late_rejections,
+    skip_if_cpu_starved,
+)
 from tests.tools import netns
 from tests.tools.netns import ADDR, Impairment, TwoHosts
 
@@ -230,7 +234,7 @@ def test_one_percent_loss_meets_table1_bounds(backend, pki, tmp_path):
     skip_if_cpu_starved({r: i["loop"] for r, i in res["info"].items()})
     for role, i in res["info"].items():
         assert i["loop"]["cycles"] == int(duration * 1000), role
-        assert_only_late_rejections(i["link"])
+        assert_only_late_rejections(i["link"], imp.delay_ms)
         # the delay is really there: the median is not below the emulator's 5 - 1 ms minimum
         # (how far above it this machine delivers is printed, not asserted)
         assert i["link"]["latency_p50_us"] / 1e3 >= imp.delay_ms - imp.jitter_ms, i["link"]
@@ -276,8 +280,10 @@ def test_100_ms_delay_with_tdpa_keeps_both_observers_passive(backend, pki, tmp_p
         assert i["station"]["final_state"] != "FAULT"
         assert "FAULT" not in i["station"]["state_fraction"]
         late = {k for k, n in i["link"]["rejected"].items() if n}
-        # late, reordered by the jitter, or (over TLS) more than 1000 behind after a stall
-        assert late <= {"stale", "out_of_order", "seq_jump"}, late
+        # late, reordered by the jitter, or (over TLS) more than 1000 behind after a stall; and
+        # at start-up what the peer sent before it knew this run (two round trips of 200 ms)
+        assert late <= {"stale", "out_of_order", "seq_jump", "peer_epoch"}, late
+        assert i["link"]["rejected"].get("peer_epoch", 0) <= HANDSHAKE_MAX + 4 * imp.delay_ms
         assert i["link"]["messages_accepted"] > 0
     assert w_min >= -1e-9  # both observers stayed non-negative
     assert np.linalg.norm(SL.get(s, "f_env"), axis=1).max() <= 3.0

@@ -99,7 +99,7 @@ def test_the_slave_rejects_untagged_samples_from_the_udp_port(udp_router, procs,
             break
     assert any(": running " in ln for ln in head), "".join(head)[-2000:]
     sent = run_peer(udp_router["console-samples"], "pub", f"bht/{SESSION}/console/measured_cp",
-                    "600", "200", "master", "0", timeout=60)  # fmt: skip
+                    "600", "200", "master-to-slave", "0", timeout=90)  # fmt: skip
     _, err = slave.communicate(timeout=60)
     assert slave.returncode == 0, err[-2000:]
     info = json.loads((tmp_path / "slave.json").read_text())
