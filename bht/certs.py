@@ -60,7 +60,7 @@ from bht.keys import (
     write_operator_key_file,
     write_public_key_file,
 )
-from bht.paths import check_output_dir, output_dir
+from bht.paths import check_output_dir, output_dir, write_with_mode
 from common import wire
 from common.errors import BhtError, ConfigError
 
@@ -609,24 +609,14 @@ def write_zenoh_configs(
     existing = [p for p in [*files.values(), *udp.values()] if p.exists()]
     if existing and not force:
         raise CertError(f"{existing[0]} exists; pass --force to overwrite")
-    out.mkdir(parents=True, exist_ok=True)
     _private_dir(out)  # 0700 whatever the umask: the router's config is its access control
     certs = Path(certs).resolve()
     for role, path in files.items():
         cfg = zenoh_config(role, certs, router, session, sample_link)
-        _write_config(path, render_json5(role, cfg), 0o600 if role == "router" else 0o644)
+        write_with_mode(path, render_json5(role, cfg), 0o600 if role == "router" else 0o644)
     for role, path in udp.items():
-        _write_config(path, render_json5(f"{role}-samples", samples_config(role, router)), 0o644)
+        write_with_mode(path, render_json5(f"{role}-samples", samples_config(role, router)), 0o644)
     return {**files, **{f"{r}-samples": p for r, p in udp.items()}}
-
-
-def _write_config(path: Path, text: str, mode: int) -> None:
-    """`text` in `path` with exactly `mode`, whatever the umask (replacing any old file)."""
-    path.unlink(missing_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    os.fchmod(fd, mode)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
 
 
 def write_templates(folder: Path) -> dict[str, Path]:

@@ -21,12 +21,12 @@ file.
 
 from __future__ import annotations
 
-import os
 import secrets
 import stat
 from dataclasses import dataclass
 from pathlib import Path
 
+from bht.paths import write_with_mode
 from common import auth
 from common.auth import KEY_SIZE
 from common.errors import BhtError
@@ -45,16 +45,11 @@ def write_key_file(path: Path, force: bool = False) -> Path:
 
 
 def _write(path: Path, text: str, mode: int, force: bool) -> Path:
-    """`text` in a new file `path` created with `mode` whatever the umask (O_EXCL, then fchmod)."""
+    """`text` in a new file `path` with `mode` whatever the umask; an existing one only if force."""
     path = Path(path)
     if path.exists() and not force:
         raise KeyFileError(f"{path} exists; refusing to overwrite a key (--force to replace it)")
-    path.unlink(missing_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    os.fchmod(fd, mode)  # the umask may have taken bits off a 0644 file
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    return path
+    return write_with_mode(path, text, mode)
 
 
 def public_keys(session_key: bytes) -> dict[str, bytes]:

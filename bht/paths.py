@@ -68,3 +68,15 @@ def describe_os_error(exc: OSError) -> str:
     """One line for an OSError met while writing (disk full, permissions changed mid-run)."""
     where = f"{exc.filename}: " if exc.filename else ""
     return f"{where}{exc.strerror or exc}"
+
+
+def write_with_mode(path: str | Path, text: str, mode: int) -> Path:
+    """`text` in a new file `path` (an old one is replaced) with exactly `mode`, whatever the
+    umask: created O_EXCL with `mode`, then fchmod, since the umask may have taken bits off."""
+    path = Path(path)
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    os.fchmod(fd, mode)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    return path
