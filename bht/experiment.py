@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.lockstep import run as run_lockstep
 
     output_dir(args.out, "--out")  # before the run, so that a run is never lost
+    band_warning(cfg)
     if args.record_input is not None:
         output_file(args.record_input, "--record-input")
         if args.parallel:
@@ -153,7 +154,31 @@ def run(args: argparse.Namespace) -> int:
     written += [] if args.no_plots else ["figures"]
     written += [] if args.no_rrd else ["recording.rrd"]
     _print_summary(metrics, args.out, written)
+    if result.hold_window is None:
+        print(f"  n/a: {NO_HOLD}")
     return 130 if result.interrupted else 0
+
+
+# why the hold metrics are n/a: the scripted surgeon's hold is where they are taken
+NO_HOLD = (
+    "the hold metrics (f_env mean, contact loss, attenuation) are taken while the scripted "
+    "surgeon holds the stapler on the tissue, which had not begun when the run ended (in "
+    "table1 it begins about 12 s in; the scenarios' default duration_s is 40 s)"
+)
+
+
+def band_warning(cfg) -> None:  # type: ignore[no-untyped-def]
+    """One line on stderr when the heart's rate lies outside the band the config's impedances
+    were designed for (Sec. 3.3): e.g. a `bht tune --design` config run on the default heart."""
+    hb, hr = cfg.heart_band, cfg.heart.rate_bpm
+    if not hb.hr_min_bpm <= hr <= hb.hr_max_bpm:
+        print(
+            f"bht experiment: WARNING: the heart beats at {hr:g} bpm, outside the band the "
+            f"impedances were designed for ({hb.hr_min_bpm:g}-{hb.hr_max_bpm:g} bpm); set "
+            f"heart.rate_bpm (--set heart.rate_bpm=...) or design for this rate (bht tune "
+            f"--design)",
+            file=sys.stderr,
+        )
 
 
 def _print_summary(m: dict, out: Path, written: list[str]) -> None:

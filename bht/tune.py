@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,12 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, help="write the designed config here (TOML)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write Bode diagrams of both models (PNG)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 when a rule of Sec. 3.2-3.3 fails (default: report it and exit 0, as an "
+        "assessment of a design one may still want to run)",
+    )
     return run
 
 
@@ -189,4 +196,8 @@ def run(args: argparse.Namespace) -> int:
         args.out.write_text(bilateral_to_toml(cfg, header))
         if not args.json:
             print(f"config written to {args.out}")
+    if args.strict and not all(a.ok for a in result.values()):
+        failed = [f"{side} {r.name}" for side, a in result.items() for r in a.rules if not r.ok]
+        print(f"bht tune: --strict: rules fail: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0

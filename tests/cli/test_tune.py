@@ -37,6 +37,18 @@ def test_text_output_and_plot(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
 
 
+def test_strict_exits_non_zero_when_a_rule_fails_and_zero_when_all_hold():
+    """slave-sluggish fails the slave's bandwidth rule: with --strict, exit 1 naming it (without,
+    exit 0: the report is an assessment); table1 passes either way."""
+    r = run("--preset", "slave-sluggish", "--strict")
+    assert r.returncode == 1 and "[FAIL] slave_bandwidth" in r.stdout
+    assert r.stderr.strip().splitlines() == [
+        "bht tune: --strict: rules fail: slave slave_bandwidth"
+    ], r.stderr
+    assert run("--preset", "slave-sluggish").returncode == 0
+    assert run("--preset", "table1", "--strict").returncode == 0
+
+
 def test_design_writes_a_config_that_tune_reads_back(tmp_path):
     out = tmp_path / "design.toml"
     run(

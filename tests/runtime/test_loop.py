@@ -481,8 +481,11 @@ def test_a_heart_rate_band_out_of_range_is_refused_and_the_console_keeps_running
 def test_an_applied_command_is_acknowledged_in_the_next_state():
     """The console's state on the tick it took a command echoes its sender epoch and seq."""
     p = Pair(1.0)
+    notices: list[str] = []
+    p.cl.info = notices.append  # the station's terminal (bht console prints these lines)
     p.run_to(0.5)
     _press(p, _command(p, "clutch", 7))
+    assert notices == [f"operator command 'clutch' applied (sender {OP_EPOCH:#018x})"]
     p.run_to((p.i + 1) * DT)  # the state published on that tick arrives at the next
     got = wire.decode_state(p.ts.state_in._latest[0], "console", 1, p.keys["console"])
     assert (got.ack_epoch, got.ack_seq, got.ack_command, got.ack_result) == (
