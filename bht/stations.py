@@ -54,7 +54,7 @@ from console.role import CONSOLE
 from runtime.devices import resolve as resolve_device
 from runtime.loop import LINK_FIELDS, LINK_LAYOUT, StationLoop
 from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
-from runtime.rerun_sink import TelemetrySink
+from runtime.rerun_sink import TelemetrySink, viewer_reachable
 from sim.scene import SceneSampler
 from slave_station.role import SLAVE
 
@@ -339,7 +339,8 @@ def run_station(role: str, args: argparse.Namespace) -> int:
         "authenticated": keys[0] is not None,
     }
     run: _Run | None = None
-    sink = _open_sink(role, args, station, device) if (args.connect or args.save) else None
+    connect = live_view(role, args.connect, args.save)
+    sink = _open_sink(role, args, connect, station, device) if (connect or args.save) else None
     # After the logger process is started (it must not inherit it) and before Zenoh starts its
     # threads (they must): a receive thread holding the GIL must not be preempted by other load.
     result["rt_policy"] = raise_thread_priority(args.rt_priority)
@@ -477,12 +478,26 @@ def local_operator(tp, loop: StationLoop, key: auth.SenderKey | None, clock):  #
     return send
 
 
-def _open_sink(role: str, args, station, device):
+def live_view(role: str, connect: str | None, save) -> str | None:  # type: ignore[no-untyped-def]
+    """--connect if a Rerun viewer answers there; else one warning and None: the station runs
+    without the live view (and without a logger process at all when nothing is saved either)
+    rather than retrying for the whole run and waiting for the flush at its end."""
+    if connect and not viewer_reachable(connect):
+        keep = f"; --save {save} still records" if save is not None else ""
+        write_line(
+            f"bht {role}: WARNING: no Rerun viewer answers at {connect}: running without the live "
+            f"view (start `bht viewer` first, or leave out --connect){keep}"
+        )
+        return None
+    return connect
+
+
+def _open_sink(role: str, args, connect: str | None, station, device):
     spec = ROLES[role]
     sink = TelemetrySink(
         args.session, role, [*spec.layout.fields, *LINK_FIELDS],
         recording_id=args.recording_id or os.environ.get(RECORDING_ID_ENV) or str(uuid.uuid4()),
-        connect=args.connect,
+        connect=connect,
         save=args.save, send_blueprint=spec.send_blueprint, offsets=spec.sink_offsets(station),
         scene=SceneSampler(role, device).layout,
     )  # fmt: skip

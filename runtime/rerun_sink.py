@@ -27,10 +27,12 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+import urllib.parse
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -119,8 +121,10 @@ class TelemetrySink:
         }  # fmt: skip
         # the spec (ring path, recording id) goes through a pipe, not the command line, which
         # any local user can read
+        # the logger reports what fails in one line of its own: Rerun's log lines stay off
+        env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "off")}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "runtime.rerun_sink"], stdin=subprocess.PIPE
+            [sys.executable, "-m", "runtime.rerun_sink"], stdin=subprocess.PIPE, env=env
         )
         assert self.proc.stdin is not None
         self.proc.stdin.write(json.dumps(spec).encode())
@@ -177,6 +181,26 @@ class TelemetrySink:
         del self._ctrl, self._ring, self._mm  # unmapped when the last view goes
         self.path.unlink(missing_ok=True)
         return self.stats
+
+
+FLUSH_S = 10.0  # [s] the logger's final flush waits at most this long (a viewer that vanished)
+
+
+def viewer_reachable(uri: str, timeout_s: float = 1.0) -> bool:
+    """Whether anything accepts a TCP connection at the host and port of a Rerun gRPC URI
+    (rerun+http://HOST:PORT/proxy): without a listener Rerun's sink retries for the whole run
+    and the station's exit waits for its flush."""
+    u = urllib.parse.urlsplit(uri.removeprefix("rerun+"))
+    try:
+        port = u.port or (443 if u.scheme == "https" else 80)
+        socket.create_connection((u.hostname or "127.0.0.1", port), timeout_s).close()
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def _stderr_line(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
 def _remove_orphan_rings(base: Path) -> None:
@@ -241,7 +265,13 @@ class _Logger:
                 break
             time.sleep(poll)
         self.drain()
-        self.rec.flush(timeout_sec=60.0)
+        try:
+            self.rec.flush(timeout_sec=FLUSH_S)
+        except RuntimeError as exc:  # a viewer that went away during the run
+            _stderr_line(
+                f"bht {self.spec['role']}: WARNING: the Rerun recording did not flush within "
+                f"{FLUSH_S:g} s ({' '.join(str(exc).split())}): what was not yet sent is lost"
+            )
         if os.getppid() != parent:  # orphaned: nobody else will remove the ring
             Path(self.spec["ring"]).unlink(missing_ok=True)
 
