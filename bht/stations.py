@@ -31,6 +31,7 @@ error, 3 if the peer never appeared.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import math
@@ -55,6 +56,7 @@ from runtime.devices import resolve as resolve_device
 from runtime.loop import LINK_FIELDS, LINK_LAYOUT, StationLoop
 from runtime.realtime import Ticker, raise_thread_priority, tune_process_for_realtime
 from runtime.rerun_sink import TelemetrySink, viewer_reachable
+from runtime.transport import EmulatedLink
 from sim.scene import SceneSampler
 from slave_station.role import SLAVE
 
@@ -346,6 +348,11 @@ def run_station(role: str, args: argparse.Namespace) -> int:
     result["rt_policy"] = raise_thread_priority(args.rt_priority)
     try:
         with StationTransport(role, args.session, zcfg, scfg) as tp:
+            link = emulated_link(role, cfg)
+            if link is not None:
+                tp.emulate_link(link)
+                result["link_emulated"] = dataclasses.asdict(link.params)
+                _log(args, f"{tag}: {describe_link(role, link)}")
             _log(args, f"{tag}: session {args.session!r} open; waiting for the peer")
             if args.wait_peer > 0 and not tp.wait_for_peer(args.wait_peer, stop.event):
                 if stop.event.is_set():
@@ -360,6 +367,8 @@ def run_station(role: str, args: argparse.Namespace) -> int:
             stopped = "duration" if stop.signum is None else signal.Signals(stop.signum).name
             result["stopped_by"] = stopped
             result.update(run.summary())
+            if link is not None:
+                result["link_emulated"]["lost"] = link.lost
             if hasattr(device, "summary"):
                 result["device"].update(device.summary())
         return stop.code
@@ -476,6 +485,26 @@ def local_operator(tp, loop: StationLoop, key: auth.SenderKey | None, clock):  #
         tp.operator_in.put(cmd, t)
 
     return send
+
+
+def emulated_link(role: str, cfg) -> EmulatedLink | None:  # type: ignore[no-untyped-def]
+    """The link model of cfg's `link.*` on this station's receive direction (peer -> role),
+    seeded as the lockstep simulation seeds it; None when the config asks for no delay or
+    impairment (the real link as it is)."""
+    p = cfg.link.params()
+    if p.delay_ms <= 0.0 and not p.impaired:
+        return None
+    return EmulatedLink(p, f"{cfg.seed}:{ROLES[role].peer}->{role}")
+
+
+def describe_link(role: str, link: EmulatedLink) -> str:
+    p = link.params
+    loss = f", loss {100 * p.loss:g} %" + (f" in bursts of {p.burst_len:g}" if p.bursty else "")
+    return (
+        f"emulating link.* on what it receives from the {ROLES[role].peer}: "
+        f"{p.delay_ms:g} ms ± {p.jitter_ms:g} ms one way{loss if p.loss else ''} (on top of "
+        "the real link's latency)"
+    )
 
 
 def live_view(role: str, connect: str | None, save) -> str | None:  # type: ignore[no-untyped-def]

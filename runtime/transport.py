@@ -26,7 +26,7 @@ from collections import deque
 from typing import Any, Protocol
 
 from common import wire
-from common.linkmodel import LinkModel
+from common.linkmodel import LinkModel, LinkParams
 
 
 class Admit(Protocol):
@@ -47,7 +47,8 @@ class Mailbox:
     sample out).
     """
 
-    __slots__ = ("_latest", "_taken", "received", "stored", "taken", "clock", "admit")
+    __slots__ = ("_latest", "_taken", "received", "stored", "taken", "clock", "admit", "link",
+                 "_held")  # fmt: skip
 
     def __init__(self, clock=time.monotonic, admit: Admit | None = None) -> None:
         self._latest: tuple[bytes, float, int] | None = None
@@ -57,12 +58,17 @@ class Mailbox:
         self.taken = 0  # messages handed to the control thread
         self.clock = clock
         self.admit = admit
+        self.link: EmulatedLink | None = None  # an emulated link on receive (live link.*)
+        self._held: list[tuple[float, int, bytes]] = []  # (arrival, n, payload) while delayed
 
     def callback(self, sample: Any) -> None:  # a zenoh.Sample
         p = sample.payload
         if len(p) > wire.MAX_SIZE and self.admit is not None:
             self.received += 1
             self.admit.reject("length")  # not even copied
+            return
+        if self.link is not None:
+            self.link.hold(self._held, p.to_bytes(), self.clock())
             return
         self.put(p.to_bytes(), self.clock())
 
@@ -91,6 +97,9 @@ class Mailbox:
 
     def take(self) -> tuple[bytes, float] | None:
         """The newest payload and its receive time if one arrived since the last take, else None."""
+        if self.link is not None:  # what the emulated link delivers by now arrives, in order
+            for t_arrival, payload in self.link.due(self._held, self.clock()):
+                self.put(payload, t_arrival)
         v = self._latest
         if v is None or v[2] == self._taken:
             return None
@@ -102,6 +111,39 @@ class Mailbox:
     def overwritten(self) -> int:
         """Stored messages replaced by a newer one before the control thread took them."""
         return self._latest[2] - self.taken if self._latest else 0
+
+
+class EmulatedLink:
+    """The link model of `link.*` (common.linkmodel) applied on receive by a live station, as the
+    lockstep simulation applies it in its in-process transport: each payload Zenoh delivers is
+    lost, or held until its receive time plus its drawn delay and handed to the mailbox (with
+    that arrival time as its receive time) when the control thread next takes; a payload that
+    arrives behind a newer one is reordered as over a real link. One model per direction, seeded
+    as the lockstep's (common.linkmodel.pair), shared by the mailboxes of that direction."""
+
+    def __init__(self, params: LinkParams, seed: int | str) -> None:
+        self.params = params
+        self.model = LinkModel(params, seed)
+        self.lost = 0  # payloads the model dropped
+        self._lock = threading.Lock()  # two receive threads (a UDP sample session) may draw
+        self._n = 0
+
+    def hold(self, held: list[tuple[float, int, bytes]], payload: bytes, t_recv: float) -> None:
+        with self._lock:
+            d = self.model.transit()
+            if d is None:
+                self.lost += 1
+                return
+            self._n += 1
+            heapq.heappush(held, (t_recv + d, self._n, payload))
+
+    def due(self, held: list[tuple[float, int, bytes]], now: float) -> list[tuple[float, bytes]]:
+        out = []
+        with self._lock:
+            while held and held[0][0] <= now:
+                t, _, payload = heapq.heappop(held)
+                out.append((t, payload))
+        return out
 
 
 class CommandQueue:

@@ -37,7 +37,7 @@ import zenoh
 
 from common import wire
 from common.errors import BhtError, ConfigError
-from runtime.transport import CommandQueue, Mailbox
+from runtime.transport import CommandQueue, EmulatedLink, Mailbox
 
 DEFAULT_PORTS = {"console": 7450, "slave": 7451}
 # Zenoh runtime threads (RON, read once per process when Zenoh first starts a runtime)
@@ -228,6 +228,12 @@ class StationTransport:
             ),
         ]  # fmt: skip
         return self
+
+    def emulate_link(self, link: EmulatedLink) -> None:
+        """Apply `link` (config link.*) to what arrives from the peer: samples, states, heart
+        rate (operator commands are local: not delayed)."""
+        for box in (self.sample_in, self.state_in, self.heart_in):
+            box.link = link
 
     @property
     def peer_alive(self) -> bool:
