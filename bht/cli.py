@@ -32,6 +32,10 @@ def _commands() -> dict[str, tuple[str, Callable[[argparse.ArgumentParser], Comm
         demo.add_demo_arguments,
     )
     table["viewer"] = ("start the Rerun viewer on loopback", demo.add_viewer_arguments)
+    table["metrics"] = (
+        "the paper's metrics of a live pair run by hand (both stations with --out DIR)",
+        demo.add_metrics_arguments,
+    )
     table["router"] = ("run a Zenoh router session (multi-host)", demo.add_router_arguments)
     from bht import operator
     from bht.bench import cli as bench

@@ -40,6 +40,7 @@ import zenoh
 
 from bht.cliutil import RECORDING_ID_ENV, write_line
 from bht.configio import add_override_argument, check_duration
+from bht.experiment import NO_HOLD
 from bht.keys import write_key_file
 from bht.paths import output_dir
 from bht.procs import free_ports, rerun_exe
@@ -369,10 +370,19 @@ def _frac(loop: dict) -> float | None:
 
 
 def _live_metrics(args, out: Path, infos: dict) -> dict:
+    return live_metrics(out, args.config, args.overrides, args.duration, infos)
+
+
+def live_metrics(
+    out: Path, config: str, overrides: list[str], duration: float, infos: dict
+) -> dict:
+    """The paper's metrics (sim.metrics) of a live pair whose stations wrote their --out files
+    (console.npy, slave.npy and their JSON stats, `infos`) into `out`, the tables aligned on the
+    stations' clocks."""
     from sim.metrics import compute_metrics
     from sim.scenario import load_config
 
-    cfg = load_config(args.config, [*args.overrides, f"duration_s={args.duration}"])
+    cfg = load_config(config, [*overrides, f"duration_s={duration}"])
     for role in ROLES:
         if "epoch" not in infos[role]:
             raise BhtError(
@@ -388,6 +398,38 @@ def _live_metrics(args, out: Path, infos: dict) -> dict:
     return compute_metrics(
         cfg.scenario, cfg.heart.rate_bpm, cfg.scaling.k_f, c, s, hold, rtf, cfg.dt
     )
+
+
+def add_metrics_arguments(p: argparse.ArgumentParser):
+    p.add_argument(
+        "dir", type=Path, metavar="DIR",
+        help="the folder both stations wrote with --out DIR (console.npy/.json, slave.npy/.json)",
+    )  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    return run_metrics
+
+
+def run_metrics(args: argparse.Namespace) -> int:
+    """`bht metrics DIR`: the paper's metrics of a by-hand pair (both stations with --out DIR)."""
+    infos = {}
+    for role in ROLES:
+        f = args.dir / f"{role}.json"
+        if not f.is_file():
+            raise BhtError(f"{f} not found: run both stations with --out {args.dir}")
+        infos[role] = json.loads(f.read_text())
+    c = infos["console"]
+    m = _clean(live_metrics(args.dir, c["config"], c["overrides"], c["duration_s"], infos))
+    (args.dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(m, indent=2))
+        return 0
+    shown = {k: v for k, v in m.items() if v is not None}
+    for k, v in shown.items():
+        print(f"{k:36s} {v:.4g}" if isinstance(v, float) else f"{k:36s} {v}")
+    if m.get("hf_attenuation_db") is None:
+        print(f"n/a: {NO_HOLD}")
+    print(f"written to {args.dir / 'metrics.json'}")
+    return 0
 
 
 def lockstep_metrics(config: str, overrides: list[str], duration: float) -> dict:
