@@ -497,12 +497,19 @@ def format_summary(s: dict) -> str:
                 f"note: the {role} paused after a link gap beyond its watchdog (no fresh sample "
                 f"for link_timeout_s; {late}the longest accepted sample age "
                 f"{_fmt(None if age is None else age / 1e3)} ms) and waited {100 * paused:.0f} % "
-                "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S --key-file FILE console clutch` "
+                "of the run for a re-engage, as designed. Re-engage a running pair with `bht operator --session S --key-file operator.key console clutch` "
                 "then `... engage`; on a busy machine widen the watchdog with "
                 "--set slave.safety.link_timeout_s=0.2 --set master.safety.link_timeout_s=0.2."
             )
     if "metrics_error" in s:
         lines.append(f"metrics not computed: {s['metrics_error']}")
+    elif metrics and metrics.get("hf_attenuation_db") is None:
+        lines.append(f"n/a: {NO_HOLD}")
+    if metrics and metrics.get("heart_rate_est_error_bpm") is None:
+        lines.append(
+            "n/a: heart_rate_est_error_bpm compares the slave's estimate with the simulator's true "
+            "rate, which only the lockstep run knows (bht demo --lockstep)"
+        )
     return "\n".join(lines)
 
 

@@ -42,7 +42,11 @@ SIZES = {
 
 
 def add_arguments(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
-    p.add_argument("--quick", action="store_true", help="short runs: the whole bench in a few minutes (2.5 min measured on a 2-core VM)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="short runs: the whole bench in a few minutes (2.5 min measured on a 2-core VM)",
+    )
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     p.add_argument(
         "--docs", type=Path, default=None, help="regenerate the table in this benchmarks.md"

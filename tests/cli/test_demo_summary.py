@@ -27,3 +27,14 @@ def test_no_note_without_a_link_loss_or_for_the_last_moment_of_a_run():
     assert "note:" not in format_summary(_summary({}, 0.005))  # one station stops first
     note = format_summary(_summary({}, 0.2)).splitlines()[-1]
     assert "rejected as stale" not in note and "waited 20 %" in note
+
+
+def test_na_metrics_of_a_live_run_say_why():
+    """A demo shorter than the hold, and the live run's heart-rate error (no true rate live)."""
+    s = dict(_summary({}, 0.0, link_losses=0), tracking_error_slave_max_mm=0.2,
+             hf_attenuation_db=None, heart_rate_est_error_bpm=None)  # fmt: skip
+    lines = format_summary(s).splitlines()
+    assert any(ln.startswith("n/a: the hold metrics") for ln in lines)
+    assert any(ln.startswith("n/a: heart_rate_est_error_bpm compares") for ln in lines)
+    full = dict(s, hf_attenuation_db=14.0, heart_rate_est_error_bpm=0.3)
+    assert not any(ln.startswith("n/a:") for ln in format_summary(full).splitlines())
