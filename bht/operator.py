@@ -11,9 +11,9 @@ own host, the session key file. The command is one kind-4 wire message put on
 `bht/<session>/<station>/operator` (docs/protocol.md, Operator commands): tagged under the key of
 `<station>-operator`, addressed to the station run whose signed operating_state it has just
 received (that message's epoch and station id), with an epoch of its own and the station's clock
-as estimated from that message. If states of more than one run arrive (a replay of an earlier
-run's beside the live one), one command goes to each, with its own seq: only a running station
-can apply the one addressed to it. A copy replayed later, for another run of the station or after
+as estimated from that message. If states of more than one run arrive within one state period
+of the first (a replay of an earlier run's beside the live one), one command goes to each, with
+its own seq: only a running station can apply the one addressed to it. A copy replayed later, for another run of the station or after
 another `bht operator` run, is refused by the station.
 
 A pedal press must not vanish: the command is sent only once Zenoh reports a subscriber on the
@@ -147,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.monotonic()
         if not state.wait_fresh(t0, end):
             raise BhtError(state.why_none(args.session, args.wait))
+        time.sleep(RUNS_SETTLE_S)  # every run announcing itself: a live one, a replayed one
         epoch = secrets.randbits(64) or 1
         sent = send_commands(pub, word, args.station, epoch, op_key, state.runs(t0))
         ack = state.wait_ack(epoch, sent, max(end, time.monotonic() + ACK_WAIT_MIN_S))
@@ -176,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 ACK_WAIT_MIN_S = 1.0  # [s] the acknowledgement is waited for at least this long after sending
+# [s] after the first fresh state, how long states of other runs are collected: a station states
+# every 100 ms, so a live station beside a replayed run's states is seen within this
+RUNS_SETTLE_S = 0.12
 RUNS_MAX = 8  # station runs addressed at most by one press
 
 

@@ -19,7 +19,7 @@ send|recv --path P``), all started in one invocation so the ratios compare like 
 
 Every message, on every path: the sender ticks at 1 kHz on absolute deadlines of
 time.monotonic (`runtime.realtime.Ticker`), stamps ``t_send = time.monotonic()``, builds a
-`common.messages.MasterSample` and encodes it with `common.wire.encode_master` (112 bytes), then
+`common.messages.MasterSample` and encodes it with `common.wire.encode_master` (144 bytes), then
 sends it; the receiver decodes and validates it with `common.wire.decode_master` and stamps
 ``t_done``. The latency is ``t_done - t_send`` (one host: CLOCK_MONOTONIC is one clock for all
 processes), so each path pays the same encode and decode, whose cost alone is reported as

@@ -36,7 +36,7 @@ def test_every_path_delivers_the_messages(result):
     res, _ = result
     assert set(res["paths"]) == {"zenoh_peer", "zenoh_router", "udp", "zmq"}
     assert res["messages"] == N and res["repeats"] == 1 and res["rate_hz"] == 1000
-    assert res["payload_bytes"] == 136  # one MasterSample on the wire (schema 3, with its tag)
+    assert res["payload_bytes"] == 144  # one MasterSample on the wire (schema 4, with its tag)
     for name, p in res["paths"].items():
         assert p["sent"] == N, name
         assert p["received"] >= 0.95 * N, name
