@@ -470,7 +470,7 @@ def _time_sink(role, args, station, device, row, n: int) -> tuple[dict, str]:
     from bht.stations import _open_sink
     from sim.scene import SceneSampler
 
-    sink = _open_sink(role, args, station, device)
+    sink = _open_sink(role, args, args.connect, station, device)
     sample_scene = SceneSampler(role, device)
     buf = np.empty_like(row)
     nst = station.layout.width
