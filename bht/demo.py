@@ -453,6 +453,9 @@ def _clean(x):
     return x
 
 
+TRUTH_METRICS = ("hf_attenuation_true_db", "heart_rate_est_error_bpm")  # null in a live run
+
+
 def format_summary(s: dict) -> str:
     """A readable summary of summary.json."""
     lines = ["", "bht demo summary", "================"]
@@ -505,10 +508,11 @@ def format_summary(s: dict) -> str:
         lines.append(f"metrics not computed: {s['metrics_error']}")
     elif metrics and metrics.get("hf_attenuation_db") is None:
         lines.append(f"n/a: {NO_HOLD}")
-    if metrics and metrics.get("heart_rate_est_error_bpm") is None:
+    truth = [k for k in TRUTH_METRICS if k in metrics and metrics[k] is None]
+    if truth:
         lines.append(
-            "n/a: heart_rate_est_error_bpm compares the slave's estimate with the simulator's true "
-            "rate, which only the lockstep run knows (bht demo --lockstep)"
+            f"n/a: {' and '.join(truth)} compare with the simulator's truth (the true forces, the "
+            "true heart rate), which only the lockstep run knows (bht demo --lockstep)"
         )
     return "\n".join(lines)
 

@@ -35,6 +35,6 @@ def test_na_metrics_of_a_live_run_say_why():
              hf_attenuation_db=None, heart_rate_est_error_bpm=None)  # fmt: skip
     lines = format_summary(s).splitlines()
     assert any(ln.startswith("n/a: the hold metrics") for ln in lines)
-    assert any(ln.startswith("n/a: heart_rate_est_error_bpm compares") for ln in lines)
+    assert any(ln.startswith("n/a: heart_rate_est_error_bpm compare with") for ln in lines)
     full = dict(s, hf_attenuation_db=14.0, heart_rate_est_error_bpm=0.3)
     assert not any(ln.startswith("n/a:") for ln in format_summary(full).splitlines())
