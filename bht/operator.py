@@ -162,11 +162,10 @@ def run(args: argparse.Namespace) -> int:
             "arrived, and none took it (the station stopped, or that state was a replay of an "
             "earlier run); check the station and send it again"
         )
-    msg = ack
-    how = "applied" if msg.ack_result == wire.ACK_APPLIED else "refused"
+    how = "applied" if ack.ack_result == wire.ACK_APPLIED else "refused"
     line = (
-        f"{args.station} {how} {word!r} (station run {msg.epoch:#018x}, now "
-        f"{OperatingState(int(msg.state)).name})"
+        f"{args.station} {how} {word!r} (station run {ack.epoch:#018x}, now "
+        f"{OperatingState(int(ack.state)).name})"
     )
     if how == "refused":
         reason = ": no hand on the handle (the hand-presence sensor)" if word == "engage" else ""

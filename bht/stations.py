@@ -49,7 +49,7 @@ from bht.cliutil import RECORDING_ID_ENV, OneLineParser, report_errors, write_li
 from bht.configio import add_override_argument, check_duration
 from bht.keys import read_key_file
 from bht.paths import check_output_dir, output_dir, output_file
-from common import auth, wire
+from common import auth, linkmodel, wire
 from common.errors import BhtError
 from console.role import CONSOLE
 from runtime.devices import resolve as resolve_device
@@ -494,7 +494,8 @@ def emulated_link(role: str, cfg) -> EmulatedLink | None:  # type: ignore[no-unt
     p = cfg.link.params()
     if p.delay_ms <= 0.0 and not p.impaired:
         return None
-    return EmulatedLink(p, f"{cfg.seed}:{ROLES[role].peer}->{role}")
+    to_slave, to_console = linkmodel.pair(p, cfg.seed)  # the lockstep's streams, one per way
+    return EmulatedLink(to_slave if role == "slave" else to_console)
 
 
 def describe_link(role: str, link: EmulatedLink) -> str:

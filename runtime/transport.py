@@ -121,9 +121,9 @@ class EmulatedLink:
     arrives behind a newer one is reordered as over a real link. One model per direction, seeded
     as the lockstep's (common.linkmodel.pair), shared by the mailboxes of that direction."""
 
-    def __init__(self, params: LinkParams, seed: int | str) -> None:
-        self.params = params
-        self.model = LinkModel(params, seed)
+    def __init__(self, model: LinkModel) -> None:
+        self.params: LinkParams = model.params
+        self.model = model
         self.lost = 0  # payloads the model dropped
         self._lock = threading.Lock()  # two receive threads (a UDP sample session) may draw
         self._n = 0

@@ -4,7 +4,7 @@ in-process link delivers it."""
 
 import heapq
 
-from common.linkmodel import LinkModel, LinkParams
+from common.linkmodel import LinkModel, LinkParams, pair
 from runtime.transport import EmulatedLink, Mailbox
 
 
@@ -22,7 +22,7 @@ def test_a_delayed_payload_arrives_at_its_receive_time_plus_the_drawn_delay():
     now = [10.0]
     box = Mailbox(clock=lambda: now[0])
     p = LinkParams(delay_ms=100.0, jitter_ms=5.0, loss=0.2)
-    box.link = EmulatedLink(p, "7:console->slave")
+    box.link = EmulatedLink(pair(p, 7)[0])  # console -> slave, as a live slave receives
     twin = LinkModel(p, "7:console->slave")  # the same stream: the draws to expect
     want = []
     for k in range(200):
